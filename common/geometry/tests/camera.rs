@@ -1,0 +1,731 @@
+//! Camera models against reference data (OpenCV omnidir), round trips, visibility and
+//! calibration validation.
+
+use std::path::Path;
+
+use proptest::prelude::*;
+use serde::Deserialize;
+use trifocal_geometry::camera::{Calibration, CalibrationError, Camera, ModelKind};
+use trifocal_geometry::{DVec2, DVec3};
+
+/// Pixel agreement required against reference data and in round trips.
+const PX_TOL: f64 = 1e-9;
+/// Per-component agreement of unit bearings.
+const BEARING_TOL: f64 = 1e-9;
+
+#[derive(Deserialize)]
+struct CamerasFile {
+    #[allow(dead_code)]
+    about: String,
+    cameras: Vec<RefCamera>,
+}
+
+#[derive(Deserialize)]
+struct RefCamera {
+    name: String,
+    model: ModelKind,
+    zeta: Option<f64>,
+    f_px: f64,
+    cx: f64,
+    cy: f64,
+    width: u32,
+    height: u32,
+    bearings: Vec<[f64; 3]>,
+    pixels: Vec<[f64; 2]>,
+    not_visible: Vec<[f64; 3]>,
+}
+
+impl RefCamera {
+    fn calibration(&self) -> Calibration {
+        Calibration {
+            model: self.model,
+            zeta: self.zeta,
+            f_px: self.f_px,
+            cx: self.cx,
+            cy: self.cy,
+            width: self.width,
+            height: self.height,
+        }
+    }
+}
+
+#[derive(Deserialize)]
+struct OmnidirFile {
+    about: String,
+    cameras: Vec<OmnidirCamera>,
+}
+
+#[derive(Deserialize)]
+struct OmnidirCamera {
+    xi: f64,
+    f_px: f64,
+    cx: f64,
+    cy: f64,
+    width: u32,
+    height: u32,
+    bearings: Vec<[f64; 3]>,
+    pixels: Vec<[f64; 2]>,
+}
+
+fn cameras_json() -> CamerasFile {
+    serde_json::from_str(include_str!("data/cameras.json")).expect("cameras.json parses")
+}
+
+fn v3(a: [f64; 3]) -> DVec3 {
+    DVec3::from_array(a)
+}
+
+fn v2(a: [f64; 2]) -> DVec2 {
+    DVec2::from_array(a)
+}
+
+fn assert_px(got: DVec2, want: DVec2, what: &str) {
+    let err = (got - want).abs().max_element();
+    assert!(err <= PX_TOL, "{what}: pixel {got} != {want} (err {err:e})");
+}
+
+fn assert_bearing(got: DVec3, want: DVec3, what: &str) {
+    let err = (got - want).abs().max_element();
+    assert!(
+        err <= BEARING_TOL,
+        "{what}: bearing {got} != {want} (err {err:e})"
+    );
+    assert!((got.length() - 1.0).abs() <= 1e-12, "{what}: not unit");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reference data
+
+#[test]
+fn cameras_json_project_lift_and_visibility() {
+    let file = cameras_json();
+    assert_eq!(file.cameras.len(), 4);
+    for c in &file.cameras {
+        let cam = Camera::new(&c.calibration()).unwrap_or_else(|e| panic!("{}: {e}", c.name));
+        assert_eq!(c.bearings.len(), c.pixels.len());
+        assert!(!c.bearings.is_empty() && !c.not_visible.is_empty());
+        for (i, (&b, &p)) in c.bearings.iter().zip(&c.pixels).enumerate() {
+            let what = format!("{} #{i}", c.name);
+            let px = cam
+                .project(v3(b))
+                .unwrap_or_else(|| panic!("{what}: should be visible"));
+            assert_px(px, v2(p), &what);
+            let back = cam.lift(v2(p)).unwrap_or_else(|| panic!("{what}: no lift"));
+            assert_bearing(back, v3(b), &what);
+        }
+        for (i, &b) in c.not_visible.iter().enumerate() {
+            assert_eq!(
+                cam.project(v3(b)),
+                None,
+                "{} not_visible #{i} {b:?} projected",
+                c.name
+            );
+        }
+    }
+}
+
+#[test]
+fn paper_presets_match_reference_cameras() {
+    let file = cameras_json();
+    let by_name = |name: &str| {
+        file.cameras
+            .iter()
+            .find(|c| c.name == name)
+            .unwrap_or_else(|| panic!("{name} missing from cameras.json"))
+            .calibration()
+    };
+    for (preset, name) in [
+        (Calibration::paper_perspective(), "perspective"),
+        (Calibration::paper_paracatadioptric(), "paracatadioptric"),
+        (Calibration::paper_hypercatadioptric(), "hypercatadioptric"),
+    ] {
+        let reference = by_name(name);
+        // serde_json without its `float_roundtrip` feature may parse a float 1 ulp off, so f_px is
+        // compared to 1e-15 relative; everything else exactly.
+        assert!(
+            (preset.f_px - reference.f_px).abs() <= 1e-15 * reference.f_px,
+            "{name}"
+        );
+        assert_eq!(
+            Calibration {
+                f_px: reference.f_px,
+                ..preset.clone()
+            },
+            reference,
+            "{name}"
+        );
+        preset.validate().unwrap();
+        assert_eq!(Camera::new(&preset).unwrap().calibration(), preset);
+    }
+}
+
+#[test]
+fn unified_matches_opencv_omnidir() {
+    let file: OmnidirFile =
+        serde_json::from_str(include_str!("data/omnidir_mei.json")).expect("omnidir_mei.json");
+    assert!(file.about.contains("cv2.omnidir.projectPoints"));
+    let xis: Vec<f64> = file.cameras.iter().map(|c| c.xi).collect();
+    for xi in [0.0, 0.3, 0.6, 0.9, 1.0] {
+        assert!(xis.contains(&xi), "no reference camera with xi = {xi}");
+    }
+    let (mut inside, mut outside) = (0, 0);
+    for c in &file.cameras {
+        let cam = Camera::unified(c.xi, c.f_px, c.cx, c.cy, c.width, c.height).unwrap();
+        assert_eq!(c.bearings.len(), c.pixels.len());
+        for (i, (&b, &p)) in c.bearings.iter().zip(&c.pixels).enumerate() {
+            let what = format!("xi {} f {} #{i}", c.xi, c.f_px);
+            let px = cam
+                .project_unbounded(v3(b))
+                .unwrap_or_else(|| panic!("{what}: no projection"));
+            assert_px(px, v2(p), &what);
+            // The bounded projection differs only by the image rectangle.
+            if cam.contains(v2(p)) {
+                inside += 1;
+                assert_eq!(cam.project(v3(b)), Some(px), "{what}");
+            } else {
+                outside += 1;
+                assert_eq!(cam.project(v3(b)), None, "{what}");
+            }
+            // Every reference bearing is on the cap the model maps one-to-one, so lifting
+            // OpenCV's pixel must give the bearing back.
+            assert_bearing(cam.lift(v2(p)).unwrap(), v3(b), &what);
+        }
+    }
+    assert!(inside > 0 && outside > 0);
+}
+
+/// The paper's eq. 2, written literally; `lift` uses an algebraically identical form without
+/// the removable singularity on the horizon.
+fn lift_eq2(zeta: f64, m: DVec2) -> DVec3 {
+    let r2 = m.length_squared();
+    let gamma = (1.0 + (1.0 - zeta * zeta) * r2).sqrt();
+    let eta = (-gamma - zeta * r2) / (zeta * zeta * r2 - 1.0);
+    let xbar = DVec3::new(m.x, m.y, 1.0 / (1.0 + zeta * eta));
+    (1.0 / eta + zeta) * xbar
+}
+
+#[test]
+fn lift_equals_papers_eq2() {
+    let (f, cx, cy) = (180.0, 400.0, 300.0);
+    for zeta in [0.0, 0.25, 0.5, 0.9, 1.0] {
+        let cam = Camera::unified(zeta, f, cx, cy, 800, 600).unwrap();
+        for iu in 0..=40 {
+            for iv in 0..=30 {
+                let px = DVec2::new(f64::from(iu) * 20.0, f64::from(iv) * 20.0);
+                let m = (px - DVec2::new(cx, cy)) / f;
+                // Away from eq. 2's singular circle zeta² r² = 1, where it loses precision.
+                if (zeta * zeta * m.length_squared() - 1.0).abs() < 1e-3 {
+                    continue;
+                }
+                let want = lift_eq2(zeta, m);
+                assert!((want.length() - 1.0).abs() < 1e-9, "eq. 2 is unit");
+                assert_bearing(cam.lift(px).unwrap(), want, &format!("zeta {zeta} {px}"));
+            }
+        }
+    }
+}
+
+#[test]
+fn lift_is_regular_on_the_horizon() {
+    // Pixels on the circle zeta² r² = 1, where eq. 2's eta is infinite: the ray is horizontal.
+    for zeta in [0.5, 0.9, 1.0] {
+        let f = 100.0;
+        let cam = Camera::unified(zeta, f, 400.0, 300.0, 800, 600).unwrap();
+        for k in 0..8 {
+            let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
+            let px = DVec2::new(400.0, 300.0) + DVec2::from_angle(a) * (f / zeta);
+            let b = cam.lift(px).unwrap();
+            assert!(b.z.abs() < 1e-12, "zeta {zeta}: bz = {}", b.z);
+            assert_bearing(b, DVec3::new(a.cos(), a.sin(), 0.0), "horizon");
+            assert_px(cam.project(b).unwrap(), px, "horizon");
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Conventions and visibility
+
+#[test]
+fn perspective_axes() {
+    let cam = Camera::new(&Calibration::paper_perspective()).unwrap();
+    assert_eq!(cam.project(DVec3::Y), Some(DVec2::new(400.0, 300.0)));
+    // Scale does not matter.
+    assert_eq!(cam.project(DVec3::Y * 1e-3), Some(DVec2::new(400.0, 300.0)));
+    let right = cam.project(DVec3::new(0.1, 1.0, 0.0)).unwrap();
+    assert_px(right, DVec2::new(440.0, 300.0), "robot +x is image +u");
+    let up = cam.project(DVec3::new(0.0, 1.0, 0.1)).unwrap();
+    assert_px(up, DVec2::new(400.0, 260.0), "robot +z is image -v");
+    assert_bearing(
+        cam.lift(DVec2::new(400.0, 300.0)).unwrap(),
+        DVec3::Y,
+        "axis",
+    );
+    // Behind, and on the image plane.
+    assert_eq!(cam.project(-DVec3::Y), None);
+    assert_eq!(cam.project_unbounded(-DVec3::Y), None);
+    assert_eq!(cam.project_unbounded(DVec3::new(1.0, 0.0, 0.3)), None);
+}
+
+#[test]
+fn unified_axes() {
+    let cam = Camera::new(&Calibration::paper_hypercatadioptric()).unwrap();
+    assert_eq!(cam.project(DVec3::Z), Some(DVec2::new(400.0, 300.0)));
+    assert_bearing(
+        cam.lift(DVec2::new(400.0, 300.0)).unwrap(),
+        DVec3::Z,
+        "axis",
+    );
+    let b = DVec3::new(0.6, 0.0, -0.8);
+    let want = DVec2::new(400.0 + cam.f_px() * 0.6 / (0.9 - 0.8), 300.0);
+    assert_px(
+        cam.project_unbounded(b).unwrap(),
+        want,
+        "u = f bx/(bz+zeta) + cx",
+    );
+    let b = DVec3::new(0.0, 0.6, 0.8);
+    let want = DVec2::new(400.0, 300.0 + cam.f_px() * 0.6 / 1.7);
+    assert_px(cam.project(b).unwrap(), want, "v = f by/(bz+zeta) + cy");
+}
+
+#[test]
+fn unified_rejects_points_behind_the_second_centre() {
+    // bz + zeta < 0: the formula lands inside the image, on the pixel of another ray.
+    let cam = Camera::unified(0.5, 50.0, 400.0, 300.0, 800, 600).unwrap();
+    let b = DVec3::new(0.2, 0.1, -0.9).normalize();
+    assert!(b.z + 0.5 < 0.0);
+    assert_eq!(cam.project(b), None);
+    assert_eq!(cam.project_unbounded(b), None);
+    // The pixel the formula would give lifts to a different bearing, on the visible cap.
+    let m = DVec2::new(b.x, b.y) / (b.z + 0.5);
+    let other = cam.lift(DVec2::new(400.0, 300.0) + 50.0 * m).unwrap();
+    assert!(other.z > -0.5 && (other - b).length() > 0.1);
+
+    // Exactly on the cap boundary (the image of infinity), for each zeta in (0, 1].
+    for zeta in [0.3, 0.9, 1.0] {
+        let cam = Camera::unified(zeta, 200.0, 400.0, 300.0, 800, 600).unwrap();
+        let s = (1.0 - zeta * zeta).sqrt();
+        assert_eq!(cam.project_unbounded(DVec3::new(s, 0.0, -zeta)), None);
+        assert_eq!(cam.project_unbounded(-DVec3::Z), None);
+    }
+    // zeta = 0 is a pinhole looking along +z: the lower hemisphere and the horizon are unseen.
+    let pinhole = Camera::unified(0.0, 200.0, 400.0, 300.0, 800, 600).unwrap();
+    assert_eq!(pinhole.project_unbounded(DVec3::X), None);
+    assert_eq!(pinhole.project_unbounded(DVec3::new(0.0, 0.1, -1.0)), None);
+    assert_eq!(pinhole.project(DVec3::Z), Some(DVec2::new(400.0, 300.0)));
+}
+
+#[test]
+fn image_bounds_are_half_open() {
+    let cam = Camera::perspective(100.0, 0.0, 0.0, 640, 480).unwrap();
+    assert!(cam.contains(DVec2::new(0.0, 0.0)));
+    assert!(cam.contains(DVec2::new(639.999, 479.999)));
+    assert!(!cam.contains(DVec2::new(640.0, 10.0)));
+    assert!(!cam.contains(DVec2::new(10.0, 480.0)));
+    assert!(!cam.contains(DVec2::new(-1e-12, 10.0)));
+    assert!(!cam.contains(DVec2::NAN));
+    // The principal point at the corner: the optical axis itself is visible, left of it is not.
+    assert_eq!(cam.project(DVec3::Y), Some(DVec2::ZERO));
+    assert_eq!(cam.project(DVec3::new(-0.01, 1.0, 0.0)), None);
+    assert!(cam.project_unbounded(DVec3::new(-0.01, 1.0, 0.0)).is_some());
+}
+
+#[test]
+fn lift_outside_the_image() {
+    // Trackers can leave the frame by a fraction of a pixel; lift still answers.
+    for cal in [
+        Calibration::paper_perspective(),
+        Calibration::paper_paracatadioptric(),
+        Calibration::paper_hypercatadioptric(),
+    ] {
+        let cam = Camera::new(&cal).unwrap();
+        for px in [
+            DVec2::new(-0.5, 10.0),
+            DVec2::new(800.5, 599.5),
+            DVec2::new(-3000.0, 5000.0),
+        ] {
+            let b = cam.lift(px).unwrap();
+            assert_px(cam.project_unbounded(b).unwrap(), px, "outside");
+            assert_eq!(cam.project(b), None);
+        }
+    }
+}
+
+#[test]
+fn degenerate_inputs_give_none() {
+    let cams = [
+        Camera::new(&Calibration::paper_perspective()).unwrap(),
+        Camera::new(&Calibration::paper_paracatadioptric()).unwrap(),
+        Camera::new(&Calibration::paper_hypercatadioptric()).unwrap(),
+        Camera::unified(0.0, 300.0, 400.0, 300.0, 800, 600).unwrap(),
+    ];
+    let bad_bearings = [
+        DVec3::ZERO,
+        DVec3::NAN,
+        DVec3::new(0.0, f64::NAN, 1.0),
+        DVec3::new(0.0, 1.0, f64::NAN),
+        DVec3::new(f64::INFINITY, 1.0, 1.0),
+        DVec3::new(0.0, f64::INFINITY, 0.0),
+        DVec3::new(0.0, 0.0, f64::NEG_INFINITY),
+        DVec3::INFINITY,
+    ];
+    let bad_pixels = [
+        DVec2::NAN,
+        DVec2::new(f64::NAN, 300.0),
+        DVec2::new(400.0, f64::NAN),
+        DVec2::new(f64::INFINITY, 300.0),
+        DVec2::new(400.0, f64::NEG_INFINITY),
+    ];
+    for cam in cams {
+        for b in bad_bearings {
+            assert_eq!(cam.project(b), None, "{b}");
+            assert_eq!(cam.project_unbounded(b), None, "{b}");
+        }
+        for p in bad_pixels {
+            assert_eq!(cam.lift(p), None, "{p}");
+        }
+        // Extreme but finite inputs never panic; any answer is finite (and unit for lift).
+        for b in [
+            DVec3::splat(f64::MAX),
+            DVec3::new(f64::MIN_POSITIVE / 4.0, 5e-324, 1e-310),
+            DVec3::new(1e300, 1e-300, -1e300),
+        ] {
+            if let Some(px) = cam.project_unbounded(b) {
+                assert!(px.is_finite());
+            }
+        }
+        for p in [
+            DVec2::splat(f64::MAX),
+            DVec2::new(f64::MIN, 0.0),
+            DVec2::new(1e200, -1e200),
+        ] {
+            if let Some(b) = cam.lift(p) {
+                assert!(b.is_finite() && (b.length() - 1.0).abs() < 1e-12);
+            }
+        }
+    }
+    // Huge and tiny but finite bearings are directions like any other.
+    let cam = cams[0];
+    assert_eq!(
+        cam.project(DVec3::new(0.0, 1e300, 0.0)),
+        cam.project(DVec3::Y)
+    );
+    assert_eq!(
+        cam.project(DVec3::new(0.0, 1e-310, 0.0)),
+        cam.project(DVec3::Y)
+    );
+}
+
+#[test]
+fn angular_sigma_is_sigma_over_f() {
+    let cam = Camera::new(&Calibration::paper_perspective()).unwrap();
+    assert_eq!(cam.angular_sigma(1.0), 1.0 / 400.0);
+    // It is the exact local scale at a perspective principal point.
+    let a = cam.lift(DVec2::new(400.0, 300.0)).unwrap();
+    let b = cam.lift(DVec2::new(400.001, 300.0)).unwrap();
+    // atan2 form: acos loses half the digits at small angles.
+    let angle = a.cross(b).length().atan2(a.dot(b));
+    let want = cam.angular_sigma(0.001);
+    assert!((angle - want).abs() < 1e-9 * want, "{angle} vs {want}");
+}
+
+#[test]
+fn accessors() {
+    let cam = Camera::unified(0.9, 178.0, 401.0, 299.0, 800, 600).unwrap();
+    assert_eq!(cam.model(), ModelKind::Unified);
+    assert_eq!(cam.zeta(), Some(0.9));
+    assert_eq!(cam.f_px(), 178.0);
+    assert_eq!(cam.principal_point(), DVec2::new(401.0, 299.0));
+    assert_eq!((cam.width(), cam.height()), (800, 600));
+    let p = Camera::perspective(400.0, 400.0, 300.0, 800, 600).unwrap();
+    assert_eq!(p.model(), ModelKind::Perspective);
+    assert_eq!(p.zeta(), None);
+    assert_eq!(p.calibration(), Calibration::paper_perspective());
+}
+
+// ---------------------------------------------------------------------------------------------
+// Property tests
+
+/// A random valid camera: either model; zeta often exactly 0 or 1; principal point anywhere in
+/// (or slightly outside) the image. Images up to 2000 px with f >= 50 keep every pixel within
+/// 40 focal lengths, where a unit bearing still pins its pixel to well below 1e-9 px.
+fn any_camera() -> impl Strategy<Value = Camera> {
+    let zeta = prop_oneof![
+        1 => Just(None),
+        1 => Just(Some(0.0)),
+        1 => Just(Some(1.0)),
+        4 => (0.0..=1.0f64).prop_map(Some),
+    ];
+    (
+        zeta,
+        50.0..800.0f64,
+        16u32..2000,
+        16u32..2000,
+        -0.1..1.1f64,
+        -0.1..1.1f64,
+    )
+        .prop_map(|(zeta, f, w, h, sx, sy)| {
+            let (cx, cy) = (sx * f64::from(w), sy * f64::from(h));
+            match zeta {
+                None => Camera::perspective(f, cx, cy, w, h),
+                Some(z) => Camera::unified(z, f, cx, cy, w, h),
+            }
+            .expect("valid by construction")
+        })
+}
+
+/// A direction uniform on the sphere, at a random scale (bearings need not be unit).
+fn any_bearing() -> impl Strategy<Value = DVec3> {
+    (-1.0..=1.0f64, 0.0..std::f64::consts::TAU, -6i32..6).prop_map(|(z, phi, e)| {
+        let s = (1.0 - z * z).sqrt();
+        DVec3::new(s * phi.cos(), s * phi.sin(), z) * 10f64.powi(e)
+    })
+}
+
+fn any_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        any::<u64>().prop_map(f64::from_bits),
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(f64::NEG_INFINITY),
+        Just(0.0),
+        -1e4..1e4f64,
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn lift_inverts_project(cam in any_camera(), bearings in prop::collection::vec(any_bearing(), 32)) {
+        for b in bearings {
+            if let Some(px) = cam.project(b) {
+                prop_assert!(cam.contains(px));
+                let back = cam.lift(px).expect("visible pixels lift");
+                let want = b.normalize();
+                let err = (back - want).abs().max_element();
+                prop_assert!(err <= BEARING_TOL, "{cam:?} {b} -> {px} -> {back} (err {err:e})");
+            }
+        }
+    }
+
+    #[test]
+    fn project_inverts_lift(cam in any_camera(), fracs in prop::collection::vec((0.0..1.0f64, 0.0..1.0f64), 32)) {
+        for (fu, fv) in fracs {
+            let px = DVec2::new(fu * f64::from(cam.width()), fv * f64::from(cam.height()));
+            if !cam.contains(px) {
+                continue; // fu * width can round up to width
+            }
+            let b = cam.lift(px).expect("every finite pixel has a ray");
+            prop_assert!((b.length() - 1.0).abs() <= 1e-12);
+            let back = cam.project(b).expect("a lifted image pixel is visible");
+            let err = (back - px).abs().max_element();
+            prop_assert!(err <= PX_TOL, "{cam:?} {px} -> {b} -> {back} (err {err:e})");
+        }
+    }
+
+    #[test]
+    fn never_panics(cam in any_camera(), x in any_f64(), y in any_f64(), z in any_f64()) {
+        let b = DVec3::new(x, y, z);
+        if let Some(px) = cam.project_unbounded(b) {
+            prop_assert!(px.is_finite());
+            prop_assert_eq!(cam.project(b).is_some(), cam.contains(px));
+        } else {
+            prop_assert_eq!(cam.project(b), None);
+        }
+        if let Some(l) = cam.lift(DVec2::new(x, y)) {
+            prop_assert!(l.is_finite() && (l.length() - 1.0).abs() <= 1e-12);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Calibration parsing and validation
+
+const UNIFIED_TOML: &str = "model = \"unified\"\nzeta = 0.9\nf_px = 178.1\ncx = 400\ncy = 300\nwidth = 800\nheight = 600\n";
+
+/// A valid unified calibration with one line replaced (or removed, for an empty replacement).
+fn unified_with(key: &str, line: &str) -> String {
+    UNIFIED_TOML
+        .lines()
+        .map(|l| {
+            if l.split('=').next().unwrap().trim() == key {
+                line
+            } else {
+                l
+            }
+        })
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn toml_err(s: &str) -> String {
+    Calibration::from_toml_str(s)
+        .expect_err("should be rejected")
+        .to_string()
+}
+
+#[test]
+fn toml_parses_with_integer_floats() {
+    let cal = Calibration::from_toml_str(UNIFIED_TOML).unwrap();
+    assert_eq!(
+        cal,
+        Calibration {
+            model: ModelKind::Unified,
+            zeta: Some(0.9),
+            f_px: 178.1,
+            cx: 400.0,
+            cy: 300.0,
+            width: 800,
+            height: 600,
+        }
+    );
+    // Integers for every float, including zeta = 1 and the focal length.
+    let cal = Calibration::from_toml_str(&unified_with("zeta", "zeta = 1").replace("178.1", "210"))
+        .unwrap();
+    assert_eq!((cal.zeta, cal.f_px), (Some(1.0), 210.0));
+    let p = Calibration::from_toml_str(
+        "model = \"perspective\"\nf_px = 400\ncx = 400.0\ncy = 300\nwidth = 800\nheight = 600",
+    )
+    .unwrap();
+    assert_eq!(p, Calibration::paper_perspective());
+}
+
+#[test]
+fn toml_round_trip() {
+    for cal in [
+        Calibration::paper_perspective(),
+        Calibration::paper_paracatadioptric(),
+        Calibration::paper_hypercatadioptric(),
+    ] {
+        let text = toml::to_string(&cal).unwrap();
+        assert_eq!(Calibration::from_toml_str(&text).unwrap(), cal, "{text}");
+        // Perspective files carry no zeta at all.
+        assert_eq!(
+            text.contains("zeta"),
+            cal.model == ModelKind::Unified,
+            "{text}"
+        );
+    }
+}
+
+#[test]
+fn validation_errors_name_the_field() {
+    let cases = [
+        (unified_with("zeta", "zeta = 1.5"), "zeta = 1.5 is outside [0, 1]"),
+        (unified_with("zeta", "zeta = -0.1"), "zeta = -0.1 is outside [0, 1]"),
+        (unified_with("zeta", "zeta = nan"), "zeta must be finite"),
+        (unified_with("zeta", "zeta = inf"), "zeta must be finite"),
+        (unified_with("zeta", ""), "zeta is required for the unified model"),
+        (unified_with("f_px", "f_px = 0"), "f_px must be > 0 (got 0)"),
+        (unified_with("f_px", "f_px = -1"), "f_px must be > 0 (got -1)"),
+        (unified_with("f_px", "f_px = -inf"), "f_px must be finite"),
+        (unified_with("cx", "cx = nan"), "cx must be finite"),
+        (unified_with("cy", "cy = inf"), "cy must be finite"),
+        (unified_with("width", "width = 0"), "width must be > 0"),
+        (unified_with("height", "height = 0"), "height must be > 0"),
+        (
+            "model = \"perspective\"\nzeta = 0.5\nf_px = 400\ncx = 400\ncy = 300\nwidth = 800\nheight = 600"
+                .to_string(),
+            "zeta is not a parameter of the perspective model",
+        ),
+    ];
+    for (text, want) in cases {
+        let msg = toml_err(&text);
+        assert!(msg.contains(want), "{text:?}: got {msg:?}, want {want:?}");
+    }
+}
+
+#[test]
+fn validation_error_values() {
+    let mut cal = Calibration::paper_hypercatadioptric();
+    cal.zeta = Some(1.5);
+    assert_eq!(cal.validate(), Err(CalibrationError::ZetaOutOfRange(1.5)));
+    assert_eq!(
+        Camera::new(&cal),
+        Err(CalibrationError::ZetaOutOfRange(1.5))
+    );
+    assert_eq!(
+        Camera::unified(0.9, -3.0, 400.0, 300.0, 800, 600)
+            .unwrap_err()
+            .to_string(),
+        "f_px must be > 0 (got -3)"
+    );
+    let nan = Camera::unified(f64::NAN, 100.0, 400.0, 300.0, 800, 600).unwrap_err();
+    assert_eq!(nan.to_string(), "zeta must be finite (got NaN)");
+    assert_eq!(nan.field(), Some("zeta"));
+    assert_eq!(
+        Camera::perspective(f64::NAN, 400.0, 300.0, 800, 600)
+            .unwrap_err()
+            .field(),
+        Some("f_px")
+    );
+    assert_eq!(
+        Camera::perspective(100.0, 400.0, 300.0, 0, 600),
+        Err(CalibrationError::EmptyImage("width"))
+    );
+    assert_eq!(
+        Camera::perspective(100.0, 400.0, 300.0, 800, 0)
+            .unwrap_err()
+            .field(),
+        Some("height")
+    );
+    // zeta = 0 and zeta = 1 are both valid ends of the range.
+    assert!(Camera::unified(0.0, 100.0, 400.0, 300.0, 800, 600).is_ok());
+    assert!(Camera::unified(1.0, 100.0, 400.0, 300.0, 800, 600).is_ok());
+}
+
+#[test]
+fn toml_errors_name_the_key() {
+    // Unknown key.
+    let msg = toml_err(&format!("{UNIFIED_TOML}focal = 3\n"));
+    assert!(msg.contains("focal"), "{msg}");
+    // Wrong types.
+    let msg = toml_err(&unified_with("f_px", "f_px = \"big\""));
+    assert!(msg.contains("f_px"), "{msg}");
+    let msg = toml_err(&unified_with("width", "width = 800.5"));
+    assert!(msg.contains("width"), "{msg}");
+    let msg = toml_err(&unified_with("height", "height = -600"));
+    assert!(msg.contains("height"), "{msg}");
+    let msg = toml_err(&unified_with("model", "model = \"fisheye\""));
+    assert!(msg.contains("model") && msg.contains("fisheye"), "{msg}");
+    // Missing required key.
+    let msg = toml_err(&unified_with("cy", ""));
+    assert!(msg.contains("cy"), "{msg}");
+    // Not TOML at all.
+    let msg = toml_err("model = ");
+    assert!(msg.contains("line 1"), "{msg}");
+}
+
+#[test]
+fn load_names_the_path() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("camera-tests");
+    std::fs::create_dir_all(&dir).unwrap();
+
+    let good = dir.join("hyper.toml");
+    std::fs::write(&good, UNIFIED_TOML).unwrap();
+    assert_eq!(Calibration::load(&good).unwrap().zeta, Some(0.9));
+
+    let bad = dir.join("bad-zeta.toml");
+    std::fs::write(&bad, unified_with("zeta", "zeta = 2")).unwrap();
+    let err = Calibration::load(&bad).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("bad-zeta.toml") && msg.contains("zeta = 2 is outside"),
+        "{msg}"
+    );
+    assert_eq!(err.field(), Some("zeta"));
+
+    let unknown = dir.join("unknown-key.toml");
+    std::fs::write(&unknown, format!("{UNIFIED_TOML}skew = 0\n")).unwrap();
+    let msg = Calibration::load(&unknown).unwrap_err().to_string();
+    assert!(
+        msg.contains("unknown-key.toml") && msg.contains("skew"),
+        "{msg}"
+    );
+
+    let missing = dir.join("does-not-exist.toml");
+    let err = Calibration::load(&missing).unwrap_err();
+    assert!(matches!(err, CalibrationError::Io { .. }));
+    assert!(err.to_string().contains("does-not-exist.toml"), "{err}");
+}

@@ -1,0 +1,241 @@
+//! Robust estimation with wrong matches: the inliers are found and the tensor is as accurate as
+//! the estimate from clean data.
+
+use glam::DVec3;
+use trifocal_geometry::angles::{angle_difference, planar_angles};
+use trifocal_geometry::camera::{Calibration, Camera};
+use trifocal_geometry::estimate::{
+    BearingTriplet, EstimationError, TensorEstimator, UnknownSet, View,
+};
+use trifocal_geometry::robust::{RobustConfig, RobustEstimator, transfer_residual};
+use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, observe, random_points};
+use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
+
+const NOISE_PX: f64 = 0.5;
+
+fn camera() -> Camera {
+    Camera::new(&Calibration::paper_hypercatadioptric()).unwrap()
+}
+
+/// An L2-like configuration: C1 = (4, -9, 40 deg), C2 one metre straight ahead of it.
+fn poses() -> (PlanarPose, PlanarPose) {
+    let phi = 40f64.to_radians();
+    let c1 = PlanarPose::new(4.0, -9.0, phi);
+    (c1, PlanarPose::new(c1.x - phi.sin(), c1.y + phi.cos(), phi))
+}
+
+/// `n` noisy triplets (target at height `tz`); the first `wrong` get the C2 bearing of another
+/// random point (a wrong match in the tracked view).
+fn scene(rng: &mut SeededRng, n: usize, wrong: usize, tz: f64) -> Vec<BearingTriplet> {
+    let cam = camera();
+    let (c1, c2) = poses();
+    let mut out = Vec::new();
+    while out.len() < n {
+        let p = random_points(
+            rng,
+            1,
+            Layout::Ring {
+                r_min: 4.0,
+                r_max: 22.0,
+            },
+            (-0.5, 3.0),
+        )[0];
+        let target = observe(&cam, PlanarPose::default(), tz, p, NOISE_PX, rng);
+        let a = observe(&cam, c1, 0.0, p, NOISE_PX, rng);
+        let b = observe(&cam, c2, 0.0, p, NOISE_PX, rng);
+        if let (Some(t), Some(a), Some(b)) = (target, a, b) {
+            out.push(BearingTriplet::new(t, a, b));
+        }
+    }
+    for triplet in out.iter_mut().take(wrong) {
+        loop {
+            let q = random_points(
+                rng,
+                1,
+                Layout::Ring {
+                    r_min: 4.0,
+                    r_max: 22.0,
+                },
+                (-0.5, 3.0),
+            )[0];
+            if let Some(b) = observe(&cam, c2, 0.0, q, NOISE_PX, rng) {
+                triplet.c2 = b;
+                break;
+            }
+        }
+    }
+    out
+}
+
+fn phi_error(t: &TrifocalTensor) -> f64 {
+    let (c1, c2) = poses();
+    let a = planar_angles(t).unwrap();
+    angle_difference(a.phi1, c1.phi)
+        .abs()
+        .max(angle_difference(a.phi2, c2.phi).abs())
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn residual_is_zero_for_true_triplets_and_large_for_wrong_ones() {
+    let (c1, c2) = poses();
+    let truth = TrifocalTensor::from_planar_poses(c1, c2, 0.0);
+    let mut rng = SeededRng::new(1);
+    let pts = random_points(
+        &mut rng,
+        50,
+        Layout::Ring {
+            r_min: 4.0,
+            r_max: 22.0,
+        },
+        (-0.5, 3.0),
+    );
+    let exact: Vec<_> = pts
+        .iter()
+        .map(|&p| {
+            BearingTriplet::new(
+                bearing(PlanarPose::default(), 0.0, p).unwrap(),
+                bearing(c1, 0.0, p).unwrap(),
+                bearing(c2, 0.0, p).unwrap(),
+            )
+        })
+        .collect();
+    for t in &exact {
+        assert!(transfer_residual(&truth, t) < 1e-9);
+    }
+    let mut wrong = 0;
+    for k in 0..exact.len() {
+        let mut t = exact[k];
+        t.c2 = exact[(k + 7) % exact.len()].c2;
+        if transfer_residual(&truth, &t) > 0.05 {
+            wrong += 1;
+        }
+    }
+    assert!(wrong >= 48, "only {wrong} of 50 swapped matches stand out");
+}
+
+/// The issue's check: 30% wrong matches among 60 points at 0.5 px; the robust tensor is as
+/// accurate as the clean linear estimate (median phi error within 2x).
+#[test]
+fn thirty_percent_wrong_matches_are_rejected() {
+    let mut rng = SeededRng::new(2026);
+    let mut linear = TensorEstimator::new();
+    let mut robust =
+        RobustEstimator::new(RobustConfig::for_noise(camera().angular_sigma(NOISE_PX)));
+    let (mut clean_err, mut robust_err, mut naive_err) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut missed, mut kept) = (0, 0);
+    for _ in 0..60 {
+        let data = scene(&mut rng, 60, 18, 0.0);
+        // The clean estimate uses the 42 true matches only.
+        let clean = linear.estimate(&data[18..], UnknownSet::Planar12).unwrap();
+        clean_err.push(phi_error(&clean.tensor));
+        naive_err.push(phi_error(
+            &linear.estimate(&data, UnknownSet::Planar12).unwrap().tensor,
+        ));
+        let r = robust.estimate(&data, UnknownSet::Planar12).unwrap();
+        robust_err.push(phi_error(&r.estimate.tensor));
+        missed += (0..18).filter(|&k| r.inliers.contains(k)).count();
+        kept += (18..60).filter(|&k| r.inliers.contains(k)).count();
+    }
+    let (clean, rob, naive) = (
+        median(&mut clean_err),
+        median(&mut robust_err),
+        median(&mut naive_err),
+    );
+    eprintln!(
+        "median phi error: clean {:.4} deg, robust {:.4} deg, naive {:.3} deg; \
+         wrong matches accepted: {missed} of {}; true matches kept: {kept} of {}",
+        clean.to_degrees(),
+        rob.to_degrees(),
+        naive.to_degrees(),
+        60 * 18,
+        60 * 42
+    );
+    assert!(rob <= 2.0 * clean, "robust {rob} vs clean {clean}");
+    assert!(
+        naive > 5.0 * clean,
+        "the wrong matches should ruin a plain estimate"
+    );
+    assert!(
+        missed * 50 < 60 * 18,
+        "{missed} wrong matches accepted as inliers"
+    );
+    assert!(kept * 10 > 60 * 42 * 9, "only {kept} true matches kept");
+}
+
+#[test]
+fn robust_virtual_tensor_rejects_wrong_matches() {
+    let mut rng = SeededRng::new(77);
+    let mut robust =
+        RobustEstimator::new(RobustConfig::for_noise(camera().angular_sigma(NOISE_PX)));
+    let (c1, c2) = poses();
+    let truth = TrifocalTensor::from_planar_poses(c1, c2, -9.5);
+    let data = scene(&mut rng, 60, 18, -9.5);
+    let r = robust.estimate(&data, UnknownSet::Virtual20).unwrap();
+    assert!((0..18).all(|k| !r.inliers.contains(k)), "{:?}", r.inliers);
+    assert!(r.inliers.len() >= 38);
+    let t = r
+        .estimate
+        .tensor
+        .normalised_by(trifocal_geometry::tensor::Element::T323)
+        .unwrap();
+    let truth = truth
+        .normalised_by(trifocal_geometry::tensor::Element::T323)
+        .unwrap();
+    assert!(
+        (t.t332() - truth.t332()).abs() < 0.02,
+        "{} vs {}",
+        t.t332(),
+        truth.t332()
+    );
+}
+
+#[test]
+fn same_input_same_result() {
+    let mut rng = SeededRng::new(5);
+    let data = scene(&mut rng, 60, 18, 0.0);
+    let mut robust = RobustEstimator::new(RobustConfig::default());
+    let a = robust.estimate(&data, UnknownSet::Planar12).unwrap();
+    let b = robust.estimate(&data, UnknownSet::Planar12).unwrap();
+    assert_eq!(a, b);
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let mut rng = SeededRng::new(6);
+    let mut data = scene(&mut rng, 20, 0, 0.0);
+    let mut robust = RobustEstimator::new(RobustConfig::default());
+    assert!(matches!(
+        robust.estimate(&data[..2], UnknownSet::Planar12),
+        Err(EstimationError::TooFewTriplets {
+            got: 2,
+            need: 3,
+            ..
+        })
+    ));
+    data[9].target = DVec3::new(0.0, f64::NAN, 1.0);
+    assert_eq!(
+        robust.estimate(&data, UnknownSet::Planar12).unwrap_err(),
+        EstimationError::InvalidBearing {
+            index: 9,
+            view: View::Target
+        }
+    );
+    // Nothing but wrong matches: no consensus, not a garbage tensor.
+    let mut rng = SeededRng::new(8);
+    let garbage: Vec<_> = (0..40)
+        .map(|_| {
+            let mut r = || DVec3::new(rng.normal(), rng.normal(), rng.normal());
+            BearingTriplet::new(r(), r(), r())
+        })
+        .collect();
+    let mut strict = RobustEstimator::new(RobustConfig::for_noise(1e-4));
+    assert!(matches!(
+        strict.estimate(&garbage, UnknownSet::Planar12),
+        Err(EstimationError::NoConsensus { .. })
+    ));
+}
