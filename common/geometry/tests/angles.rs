@@ -4,46 +4,15 @@
 use std::f64::consts::PI;
 
 use proptest::prelude::*;
-use serde::Deserialize;
-use trifocal_geometry::DVec2;
 use trifocal_geometry::angles::{
     AnglesError, angle_difference, paper_eq6_angles, planar_angles, planar_angles_fit,
 };
-use trifocal_geometry::camera::{Calibration, Camera};
-use trifocal_geometry::estimate::{BearingTriplet, TensorEstimator, UnknownSet};
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, random_points};
+use trifocal_geometry::estimate::{TensorEstimator, UnknownSet};
+use trifocal_geometry::synthetic::SeededRng;
 use trifocal_geometry::tensor::{Element, PlanarPose, TrifocalTensor};
 
-#[derive(Deserialize)]
-struct TensorsFile {
-    cases: Vec<TensorCase>,
-}
-
-#[derive(Deserialize)]
-struct TensorCase {
-    name: String,
-    c1: [f64; 3],
-    c2: [f64; 3],
-    virtual_height_m: f64,
-    #[serde(rename = "T")]
-    t: [[[f64; 3]; 3]; 3],
-    bearings_target: Vec<[f64; 3]>,
-    bearings_c1: Vec<[f64; 3]>,
-    bearings_c2: Vec<[f64; 3]>,
-    phi1: f64,
-    phi2: f64,
-}
-
-fn cases() -> Vec<TensorCase> {
-    let file: TensorsFile =
-        serde_json::from_str(include_str!("data/tensors.json")).expect("tensors.json parses");
-    assert_eq!(file.cases.len(), 7);
-    file.cases
-}
-
-fn v3(a: [f64; 3]) -> trifocal_geometry::DVec3 {
-    trifocal_geometry::DVec3::from_array(a)
-}
+mod support;
+use support::{Views, l2_poses, median, ring_points, tensor_cases};
 
 /// Both headings within `tol` (wrapped differences).
 fn assert_angles(name: &str, got: (f64, f64), want: (f64, f64), tol: f64) {
@@ -61,7 +30,7 @@ fn assert_angles(name: &str, got: (f64, f64), want: (f64, f64), tol: f64) {
 
 #[test]
 fn least_squares_recovers_reference_angles_in_any_scale() {
-    for case in cases() {
+    for case in tensor_cases() {
         let t = TrifocalTensor::from_array(case.t);
         // The reference angles are the poses' headings.
         assert_eq!((case.phi1, case.phi2), (case.c1[2], case.c2[2]));
@@ -89,16 +58,8 @@ fn least_squares_recovers_reference_angles_in_any_scale() {
 #[test]
 fn least_squares_recovers_angles_from_noise_free_estimates() {
     let mut estimator = TensorEstimator::new();
-    for case in cases() {
-        let triplets: Vec<BearingTriplet> = (0..case.bearings_target.len())
-            .map(|n| {
-                BearingTriplet::new(
-                    v3(case.bearings_target[n]),
-                    v3(case.bearings_c1[n]),
-                    v3(case.bearings_c2[n]),
-                )
-            })
-            .collect();
+    for case in tensor_cases() {
+        let triplets = case.triplets();
         // The virtual-height cases have the 8 extra elements of eq. 5; the angles only read the
         // planar ones, which do not depend on the height.
         let set = if case.virtual_height_m == 0.0 {
@@ -114,7 +75,7 @@ fn least_squares_recovers_angles_from_noise_free_estimates() {
 
 #[test]
 fn paper_eq6_loses_sign_and_quadrant() {
-    for case in cases() {
+    for case in tensor_cases() {
         let t = TrifocalTensor::from_array(case.t);
         let eq6 = paper_eq6_angles(&t).expect("no reference case is perpendicular");
         let (phi1, phi2) = (case.phi1, case.phi2);
@@ -257,60 +218,20 @@ proptest! {
     }
 }
 
-/// Pixel noise of the statistics tests (px, per coordinate).
-const SIGMA_PX: f64 = 0.5;
-
-/// The bearing of `point` seen from `pose` through `camera`, with N(0, SIGMA_PX) noise added to
-/// each pixel coordinate; `None` when the camera does not see it.
-fn noisy_bearing(
-    camera: &Camera,
-    rng: &mut SeededRng,
-    pose: PlanarPose,
-    point: trifocal_geometry::DVec3,
-) -> Option<trifocal_geometry::DVec3> {
-    let px = camera.project(bearing(pose, 0.0, point)?)?;
-    camera.lift(px + DVec2::new(rng.normal(), rng.normal()) * SIGMA_PX)
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 /// 200 seeded trials of an L2-like start with 60 points and 0.5 px noise on every view (through
 /// the hypercatadioptric model): the least-squares headings of the Planar12 estimate of T(0)
 /// stay within a fraction of a degree.
 #[test]
 fn noisy_estimates_give_sub_degree_headings() {
-    let camera = Camera::new(&Calibration::paper_hypercatadioptric()).unwrap();
-    let target = PlanarPose::new(0.0, 0.0, 0.0);
-    let c1 = PlanarPose::new(4.0, -9.0, 40f64.to_radians());
-    let d0 = 1.0;
-    let c2 = PlanarPose::new(c1.x - c1.phi.sin() * d0, c1.y + c1.phi.cos() * d0, c1.phi);
+    let (c1, c2) = l2_poses();
+    let views = Views::new(c1, c2);
     let mut estimator = TensorEstimator::new();
     let (mut err1, mut err2, mut unit_dev) = (Vec::new(), Vec::new(), Vec::new());
     let mut eq6_failures = 0;
     for trial in 0..200u64 {
         let mut rng = SeededRng::new(0x5eed_0000 + trial);
-        let points = random_points(
-            &mut rng,
-            60,
-            Layout::Ring {
-                r_min: 4.0,
-                r_max: 22.0,
-            },
-            (-0.5, 3.0),
-        );
-        let triplets: Vec<BearingTriplet> = points
-            .iter()
-            .filter_map(|&p| {
-                Some(BearingTriplet::new(
-                    noisy_bearing(&camera, &mut rng, target, p)?,
-                    noisy_bearing(&camera, &mut rng, c1, p)?,
-                    noisy_bearing(&camera, &mut rng, c2, p)?,
-                ))
-            })
-            .collect();
+        let points = ring_points(&mut rng, 60);
+        let (triplets, _) = views.observe_all(&mut rng, &points);
         assert!(
             triplets.len() >= 50,
             "trial {trial}: {} visible",

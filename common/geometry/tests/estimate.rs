@@ -3,54 +3,15 @@
 
 use glam::DVec3;
 use proptest::prelude::*;
-use serde::Deserialize;
-use trifocal_geometry::camera::{Calibration, Camera};
 use trifocal_geometry::estimate::{
     BearingTriplet, EstimationError, MAX_TRIPLETS, TensorEstimator, UnknownSet, View,
     estimate_by_svd,
 };
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, observe, random_points};
+use trifocal_geometry::synthetic::{Layout, SeededRng, random_points};
 use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
 
-#[derive(Deserialize)]
-struct Case {
-    name: String,
-    c1: [f64; 3],
-    c2: [f64; 3],
-    virtual_height_m: f64,
-    #[serde(rename = "T")]
-    t: [[[f64; 3]; 3]; 3],
-    bearings_target: Vec<[f64; 3]>,
-    bearings_c1: Vec<[f64; 3]>,
-    bearings_c2: Vec<[f64; 3]>,
-}
-
-#[derive(Deserialize)]
-struct Cases {
-    cases: Vec<Case>,
-}
-
-fn cases() -> Vec<Case> {
-    serde_json::from_str::<Cases>(include_str!("data/tensors.json"))
-        .unwrap()
-        .cases
-}
-
-fn pose(p: [f64; 3]) -> PlanarPose {
-    PlanarPose::new(p[0], p[1], p[2])
-}
-
-fn triplets_of(c: &Case) -> Vec<BearingTriplet> {
-    (0..c.bearings_target.len())
-        .map(|n| {
-            BearingTriplet::new(
-                DVec3::from(c.bearings_target[n]),
-                DVec3::from(c.bearings_c1[n]),
-                DVec3::from(c.bearings_c2[n]),
-            )
-        })
-        .collect()
-}
+mod support;
+use support::{Views, ahead, exact_triplet, median, pose, tensor_cases};
 
 /// Largest element difference after scaling both to unit norm with the same sign.
 fn distance_up_to_scale(a: &TrifocalTensor, b: &TrifocalTensor) -> f64 {
@@ -66,7 +27,7 @@ fn distance_up_to_scale(a: &TrifocalTensor, b: &TrifocalTensor) -> f64 {
 
 #[test]
 fn analytic_tensor_matches_reference() {
-    for c in cases() {
+    for c in tensor_cases() {
         let t = TrifocalTensor::from_planar_poses(pose(c.c1), pose(c.c2), c.virtual_height_m);
         let reference = TrifocalTensor::from_array(c.t);
         let scale = reference.frobenius_norm();
@@ -106,14 +67,14 @@ fn planar_tensor_has_the_twelve_elements_of_eq4() {
 
 #[test]
 fn reference_bearings_satisfy_the_incidence_relation() {
-    for c in cases() {
+    for c in tensor_cases() {
         let t = TrifocalTensor::from_array(c.t);
-        for tr in triplets_of(&c) {
+        for tr in c.triplets() {
             let r = t.incidence_residual(tr.target, tr.c1, tr.c2);
             assert!(r < 1e-12, "{}: residual {r}", c.name);
         }
         // The paper's eq. 3 as printed (C1 carrying index i) does not hold.
-        let tr = triplets_of(&c)[0];
+        let tr = c.triplets()[0];
         assert!(
             t.incidence_residual(tr.c1, tr.c2, tr.target) > 1e-6,
             "{}",
@@ -125,9 +86,9 @@ fn reference_bearings_satisfy_the_incidence_relation() {
 #[test]
 fn estimates_recover_reference_tensors() {
     let mut est = TensorEstimator::new();
-    for c in cases() {
+    for c in tensor_cases() {
         let truth = TrifocalTensor::from_array(c.t);
-        let triplets = triplets_of(&c);
+        let triplets = c.triplets();
         let sets: &[UnknownSet] = if c.virtual_height_m == 0.0 {
             &[UnknownSet::Planar12, UnknownSet::Virtual20]
         } else {
@@ -153,37 +114,21 @@ fn estimates_recover_reference_tensors() {
     }
 }
 
-/// Noisy triplets of a ring scene seen through the hypercatadioptric camera.
+/// `n` noisy C1 and C2 bearings of ring points seen through the hypercatadioptric camera at
+/// 0.5 px, with the exact target bearings at height `tz`.
 fn noisy_scene(
     rng: &mut SeededRng,
     n: usize,
     c1: PlanarPose,
     c2: PlanarPose,
     tz: f64,
-    noise_px: f64,
 ) -> Vec<BearingTriplet> {
-    let camera = Camera::new(&Calibration::paper_hypercatadioptric()).unwrap();
-    let mut out = Vec::new();
-    while out.len() < n {
-        let p = random_points(
-            rng,
-            1,
-            Layout::Ring {
-                r_min: 4.0,
-                r_max: 22.0,
-            },
-            (-0.5, 3.0),
-        )[0];
-        let target = bearing(PlanarPose::default(), tz, p).unwrap();
-        let seen = (
-            observe(&camera, c1, 0.0, p, noise_px, rng),
-            observe(&camera, c2, 0.0, p, noise_px, rng),
-        );
-        if let (Some(a), Some(b)) = seen {
-            out.push(BearingTriplet::new(target, a, b));
-        }
-    }
-    out
+    let views = Views {
+        tz,
+        exact_target: true,
+        ..Views::new(c1, c2)
+    };
+    views.ring_scene(rng, n)
 }
 
 #[test]
@@ -198,7 +143,7 @@ fn fast_path_equals_svd_of_the_full_system() {
         (UnknownSet::All27, -9.5),
     ] {
         for n in [set.minimal_triplets() + 2, 20, 60, MAX_TRIPLETS] {
-            let triplets = noisy_scene(&mut rng, n, c1, c2, tz, 0.5);
+            let triplets = noisy_scene(&mut rng, n, c1, c2, tz);
             let fast = est.estimate(&triplets, set).unwrap();
             let svd = estimate_by_svd(&triplets, set).unwrap();
             let d = distance_up_to_scale(&fast.tensor, &svd.tensor);
@@ -234,7 +179,6 @@ fn the_estimator_reuses_its_workspace_across_calls() {
         PlanarPose::new(0.0, -11.0, 0.0),
         PlanarPose::new(0.0, -10.0, 0.0),
         0.0,
-        0.5,
     );
     let b = noisy_scene(
         &mut rng,
@@ -242,7 +186,6 @@ fn the_estimator_reuses_its_workspace_across_calls() {
         PlanarPose::new(-5.0, -13.0, 0.0),
         PlanarPose::new(-5.0, -12.0, 0.0),
         0.0,
-        0.5,
     );
     let first = est.estimate(&a, UnknownSet::Planar12).unwrap();
     let _ = est.estimate(&b, UnknownSet::Planar12).unwrap();
@@ -255,11 +198,11 @@ fn planar_unknowns_beat_the_general_tensor_on_coplanar_views() {
     let mut est = TensorEstimator::new();
     let mut rng = SeededRng::new(5);
     let c1 = PlanarPose::new(4.0, -9.0, 0.7);
-    let c2 = PlanarPose::new(4.0 - 0.7f64.sin(), -9.0 + 0.7f64.cos(), 0.7);
+    let c2 = ahead(c1, 1.0);
     let truth = TrifocalTensor::from_planar_poses(c1, c2, 0.0);
     let (mut e12, mut e27) = (Vec::new(), Vec::new());
     for _ in 0..40 {
-        let triplets = noisy_scene(&mut rng, 50, c1, c2, 0.0, 0.5);
+        let triplets = noisy_scene(&mut rng, 50, c1, c2, 0.0);
         e12.push(distance_up_to_scale(
             &est.estimate(&triplets, UnknownSet::Planar12)
                 .unwrap()
@@ -278,16 +221,11 @@ fn planar_unknowns_beat_the_general_tensor_on_coplanar_views() {
     );
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 #[test]
 fn too_few_triplets_is_an_error() {
     let mut est = TensorEstimator::new();
-    let c = &cases()[1];
-    let triplets = triplets_of(c);
+    let c = &tensor_cases()[1];
+    let triplets = c.triplets();
     for set in [
         UnknownSet::Planar12,
         UnknownSet::Virtual20,
@@ -323,7 +261,7 @@ fn too_few_triplets_is_an_error() {
 #[test]
 fn bad_bearings_are_named() {
     let mut est = TensorEstimator::new();
-    let mut triplets = triplets_of(&cases()[0]);
+    let mut triplets = tensor_cases()[0].triplets();
     triplets[4].c1 = DVec3::new(f64::NAN, 0.0, 1.0);
     let err = est.estimate(&triplets, UnknownSet::Planar12).unwrap_err();
     assert_eq!(
@@ -356,7 +294,7 @@ fn bad_bearings_are_named() {
 #[test]
 fn duplicate_points_are_a_clear_error() {
     let mut est = TensorEstimator::new();
-    let triplets = triplets_of(&cases()[1]);
+    let triplets = tensor_cases()[1].triplets();
     // Three triplets, two of them the same point: only two distinct, three needed.
     let dup = [triplets[0], triplets[1], triplets[1]];
     let err = est.estimate(&dup, UnknownSet::Planar12).unwrap_err();
@@ -378,7 +316,7 @@ fn duplicate_points_are_a_clear_error() {
 #[test]
 fn capacity_is_enforced() {
     let mut est = TensorEstimator::new();
-    let t = triplets_of(&cases()[0]);
+    let t = tensor_cases()[0].triplets();
     let many: Vec<_> = t.iter().cycle().take(MAX_TRIPLETS + 3).copied().collect();
     assert_eq!(
         est.estimate(&many, UnknownSet::Planar12).unwrap_err(),
@@ -406,11 +344,7 @@ proptest! {
         prop_assume!(c1.x.hypot(c1.y) > 0.3 && c2.x.hypot(c2.y) > 0.3);
         let mut rng = SeededRng::new(seed);
         let pts = random_points(&mut rng, n, Layout::Ring { r_min: 20.0, r_max: 40.0 }, (-3.0, 6.0));
-        let triplets: Vec<_> = pts.iter().map(|&p| BearingTriplet::new(
-            bearing(PlanarPose::default(), tz, p).unwrap(),
-            bearing(c1, 0.0, p).unwrap(),
-            bearing(c2, 0.0, p).unwrap(),
-        )).collect();
+        let triplets: Vec<_> = pts.iter().map(|&p| exact_triplet(c1, c2, tz, p)).collect();
         let truth = TrifocalTensor::from_planar_poses(c1, c2, tz);
         let mut est = TensorEstimator::new();
         let sets: &[UnknownSet] = if tz == 0.0 { &[UnknownSet::Planar12] } else { &[UnknownSet::Virtual20, UnknownSet::All27] };

@@ -3,62 +3,29 @@
 
 use glam::DVec3;
 use trifocal_geometry::angles::{angle_difference, planar_angles};
-use trifocal_geometry::camera::{Calibration, Camera};
 use trifocal_geometry::estimate::{
     BearingTriplet, EstimationError, TensorEstimator, UnknownSet, View,
 };
 use trifocal_geometry::robust::{RobustConfig, RobustEstimator, transfer_residual};
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, observe, random_points};
-use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
+use trifocal_geometry::synthetic::{SeededRng, observe};
+use trifocal_geometry::tensor::TrifocalTensor;
 
-const NOISE_PX: f64 = 0.5;
-
-fn camera() -> Camera {
-    Camera::new(&Calibration::paper_hypercatadioptric()).unwrap()
-}
-
-/// An L2-like configuration: C1 = (4, -9, 40 deg), C2 one metre straight ahead of it.
-fn poses() -> (PlanarPose, PlanarPose) {
-    let phi = 40f64.to_radians();
-    let c1 = PlanarPose::new(4.0, -9.0, phi);
-    (c1, PlanarPose::new(c1.x - phi.sin(), c1.y + phi.cos(), phi))
-}
+mod support;
+use support::{NOISE_PX, Views, camera, exact_triplet, l2_poses, median, ring_points};
 
 /// `n` noisy triplets (target at height `tz`); the first `wrong` get the C2 bearing of another
 /// random point (a wrong match in the tracked view).
 fn scene(rng: &mut SeededRng, n: usize, wrong: usize, tz: f64) -> Vec<BearingTriplet> {
-    let cam = camera();
-    let (c1, c2) = poses();
-    let mut out = Vec::new();
-    while out.len() < n {
-        let p = random_points(
-            rng,
-            1,
-            Layout::Ring {
-                r_min: 4.0,
-                r_max: 22.0,
-            },
-            (-0.5, 3.0),
-        )[0];
-        let target = observe(&cam, PlanarPose::default(), tz, p, NOISE_PX, rng);
-        let a = observe(&cam, c1, 0.0, p, NOISE_PX, rng);
-        let b = observe(&cam, c2, 0.0, p, NOISE_PX, rng);
-        if let (Some(t), Some(a), Some(b)) = (target, a, b) {
-            out.push(BearingTriplet::new(t, a, b));
-        }
-    }
+    let (c1, c2) = l2_poses();
+    let views = Views {
+        tz,
+        ..Views::new(c1, c2)
+    };
+    let mut out = views.ring_scene(rng, n);
     for triplet in out.iter_mut().take(wrong) {
         loop {
-            let q = random_points(
-                rng,
-                1,
-                Layout::Ring {
-                    r_min: 4.0,
-                    r_max: 22.0,
-                },
-                (-0.5, 3.0),
-            )[0];
-            if let Some(b) = observe(&cam, c2, 0.0, q, NOISE_PX, rng) {
+            let q = ring_points(rng, 1)[0];
+            if let Some(b) = observe(&views.camera, c2, 0.0, q, NOISE_PX, rng) {
                 triplet.c2 = b;
                 break;
             }
@@ -68,42 +35,20 @@ fn scene(rng: &mut SeededRng, n: usize, wrong: usize, tz: f64) -> Vec<BearingTri
 }
 
 fn phi_error(t: &TrifocalTensor) -> f64 {
-    let (c1, c2) = poses();
+    let (c1, c2) = l2_poses();
     let a = planar_angles(t).unwrap();
     angle_difference(a.phi1, c1.phi)
         .abs()
         .max(angle_difference(a.phi2, c2.phi).abs())
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 #[test]
 fn residual_is_zero_for_true_triplets_and_large_for_wrong_ones() {
-    let (c1, c2) = poses();
+    let (c1, c2) = l2_poses();
     let truth = TrifocalTensor::from_planar_poses(c1, c2, 0.0);
     let mut rng = SeededRng::new(1);
-    let pts = random_points(
-        &mut rng,
-        50,
-        Layout::Ring {
-            r_min: 4.0,
-            r_max: 22.0,
-        },
-        (-0.5, 3.0),
-    );
-    let exact: Vec<_> = pts
-        .iter()
-        .map(|&p| {
-            BearingTriplet::new(
-                bearing(PlanarPose::default(), 0.0, p).unwrap(),
-                bearing(c1, 0.0, p).unwrap(),
-                bearing(c2, 0.0, p).unwrap(),
-            )
-        })
-        .collect();
+    let pts = ring_points(&mut rng, 50);
+    let exact: Vec<_> = pts.iter().map(|&p| exact_triplet(c1, c2, 0.0, p)).collect();
     for t in &exact {
         assert!(transfer_residual(&truth, t) < 1e-9);
     }
@@ -172,7 +117,7 @@ fn robust_virtual_tensor_rejects_wrong_matches() {
     let mut rng = SeededRng::new(77);
     let mut robust =
         RobustEstimator::new(RobustConfig::for_noise(camera().angular_sigma(NOISE_PX)));
-    let (c1, c2) = poses();
+    let (c1, c2) = l2_poses();
     let truth = TrifocalTensor::from_planar_poses(c1, c2, -9.5);
     let data = scene(&mut rng, 60, 18, -9.5);
     let r = robust.estimate(&data, UnknownSet::Virtual20).unwrap();

@@ -4,14 +4,16 @@
 
 use proptest::prelude::*;
 use serde::Deserialize;
-use trifocal_geometry::camera::{Calibration, Camera};
+use trifocal_geometry::DVec3;
 use trifocal_geometry::estimate::{BearingTriplet, TensorEstimator, UnknownSet, View};
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, random_points};
+use trifocal_geometry::synthetic::{SeededRng, bearing};
 use trifocal_geometry::tensor::{Element, PlanarPose, Transfer, TrifocalTensor};
 use trifocal_geometry::virtual_target::{
     InvalidBearing, TransferSource, VirtualTarget, VirtualTargetConfig, VirtualTargetError, outputs,
 };
-use trifocal_geometry::{DVec2, DVec3};
+
+mod support;
+use support::{Views, line_angle, median, pose, ring_points, triplets_from};
 
 #[derive(Deserialize)]
 struct VirtualTargetFile {
@@ -53,19 +55,11 @@ struct Case {
 
 impl Case {
     fn triplets(&self) -> Vec<BearingTriplet> {
-        (0..self.points_world.len())
-            .map(|n| {
-                BearingTriplet::new(
-                    DVec3::from_array(self.bearings_target[n]),
-                    DVec3::from_array(self.bearings_c1[n]),
-                    DVec3::from_array(self.bearings_c2_0[n]),
-                )
-            })
-            .collect()
-    }
-
-    fn pose(p: [f64; 3]) -> PlanarPose {
-        PlanarPose::new(p[0], p[1], p[2])
+        triplets_from(
+            &self.bearings_target,
+            &self.bearings_c1,
+            &self.bearings_c2_0,
+        )
     }
 }
 
@@ -77,11 +71,6 @@ fn cases() -> Vec<Case> {
     file.cases
 }
 
-/// Angle between two bearings taken as lines (transferred bearings have no sign).
-fn line_angle(a: DVec3, b: DVec3) -> f64 {
-    a.cross(b).length().atan2(a.dot(b).abs())
-}
-
 fn max_tensor_difference(a: &TrifocalTensor, b: &Tensor) -> f64 {
     let b = TrifocalTensor::from_array(*b);
     a.to_flat()
@@ -89,11 +78,6 @@ fn max_tensor_difference(a: &TrifocalTensor, b: &Tensor) -> f64 {
         .zip(b.to_flat())
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max)
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn build(
@@ -161,7 +145,7 @@ fn reference_cases_reproduce_every_intermediate_for_both_sources() {
             assert_close(name, "psi_0", vt.psi_0, case.psi_0, 1e-9);
 
             // The metric values behind them: alpha = 1/T_N, xi1 = alpha (x sin phi - y cos phi).
-            let (c1, c2) = (Case::pose(case.c1), Case::pose(case.c2_0));
+            let (c1, c2) = (pose(case.c1), pose(case.c2_0));
             let (tx1, ty1) = c1.translation();
             let t_n = if vt.normaliser == Element::T313 {
                 -tx1
@@ -336,7 +320,7 @@ fn bad_inputs_are_clear_errors() {
     assert!(matches!(err, VirtualTargetError::Angles(_)), "{err}");
 
     // No move (C2(0) = C1): alpha = 0.
-    let c1 = Case::pose(case.c1);
+    let c1 = pose(case.c1);
     let no_move = TrifocalTensor::from_planar_poses(c1, c1, 0.0);
     let err = VirtualTarget::from_tensor(&no_move, 1.0, &cfg).unwrap_err();
     assert!(matches!(err, VirtualTargetError::BadAlpha(_)), "{err}");
@@ -466,56 +450,22 @@ fn psi_is_nan_exactly_at_the_goal() {
     assert!((out.phi - 0.1).abs() < 1e-12);
 }
 
-/// Pixel noise of the statistics test (px, per coordinate), through the hypercatadioptric model.
-const SIGMA_PX: f64 = 0.5;
-
-fn noisy_bearing(
-    camera: &Camera,
-    rng: &mut SeededRng,
-    pose: PlanarPose,
-    point: DVec3,
-) -> Option<DVec3> {
-    let px = camera.project(bearing(pose, 0.0, point)?)?;
-    camera.lift(px + DVec2::new(rng.normal(), rng.normal()) * SIGMA_PX)
-}
-
 /// 50 seeded trials per reference start (200 in all), 60 points in a ring 4-22 m at 0.5 px: the
 /// robust source's virtual bearings are much closer to the true virtual camera's than the
 /// paper's.
 #[test]
 fn robust_source_is_at_least_5x_more_accurate_under_noise() {
-    let camera = Camera::new(&Calibration::paper_hypercatadioptric()).unwrap();
     let target = PlanarPose::new(0.0, 0.0, 0.0);
     let mut estimator = TensorEstimator::new();
     let (mut all_robust, mut all_paper) = (Vec::new(), Vec::new());
     let mut max_move_angle = 0.0f64;
     for (n, case) in cases().iter().enumerate() {
-        let (c1, c2) = (Case::pose(case.c1), Case::pose(case.c2_0));
+        let views = Views::new(pose(case.c1), pose(case.c2_0));
         let (mut robust, mut paper, mut heights) = (Vec::new(), Vec::new(), Vec::new());
         for trial in 0..50u64 {
             let mut rng = SeededRng::new(0x7a49_e700 + 1000 * n as u64 + trial);
-            let points = random_points(
-                &mut rng,
-                60,
-                Layout::Ring {
-                    r_min: 4.0,
-                    r_max: 22.0,
-                },
-                (-0.5, 3.0),
-            );
-            let mut visible = Vec::with_capacity(points.len());
-            let mut triplets = Vec::with_capacity(points.len());
-            for &p in &points {
-                let b = (
-                    noisy_bearing(&camera, &mut rng, target, p),
-                    noisy_bearing(&camera, &mut rng, c1, p),
-                    noisy_bearing(&camera, &mut rng, c2, p),
-                );
-                if let (Some(t), Some(b1), Some(b2)) = b {
-                    triplets.push(BearingTriplet::new(t, b1, b2));
-                    visible.push(p);
-                }
-            }
+            let points = ring_points(&mut rng, 60);
+            let (triplets, visible) = views.observe_all(&mut rng, &points);
             assert!(triplets.len() >= 50, "{} trial {trial}", case.case);
             let t0 = estimator
                 .estimate(&triplets, UnknownSet::Planar12)

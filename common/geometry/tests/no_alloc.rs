@@ -1,0 +1,88 @@
+//! The per-frame calls allocate nothing once their workspaces exist: a counting global
+//! allocator watches estimation (fast path and robust), transfers and the control outputs.
+
+use std::alloc::{GlobalAlloc, Layout as AllocLayout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use trifocal_geometry::estimate::{BearingTriplet, TensorEstimator, UnknownSet};
+use trifocal_geometry::robust::{RobustConfig, RobustEstimator, transfer_residual};
+use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, random_points};
+use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
+use trifocal_geometry::virtual_target::outputs;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: AllocLayout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: AllocLayout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations_during(f: impl FnOnce()) -> usize {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    f();
+    ALLOCATIONS.load(Ordering::Relaxed) - before
+}
+
+#[test]
+fn steady_state_calls_do_not_allocate() {
+    let c1 = PlanarPose::new(4.0, -9.0, 0.7);
+    let c2 = PlanarPose::new(3.0, -7.0, 0.5);
+    let mut rng = SeededRng::new(4);
+    let points = random_points(
+        &mut rng,
+        100,
+        Layout::Ring {
+            r_min: 4.0,
+            r_max: 22.0,
+        },
+        (-0.5, 3.0),
+    );
+    let mut triplets: Vec<BearingTriplet> = points
+        .iter()
+        .map(|&p| {
+            let noisy = |b: glam::DVec3, rng: &mut SeededRng| {
+                (b + glam::DVec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.002).normalize()
+            };
+            BearingTriplet::new(
+                noisy(bearing(PlanarPose::default(), -9.5, p).unwrap(), &mut rng),
+                noisy(bearing(c1, 0.0, p).unwrap(), &mut rng),
+                noisy(bearing(c2, 0.0, p).unwrap(), &mut rng),
+            )
+        })
+        .collect();
+    for k in 0..20 {
+        triplets[k].c2 = triplets[k + 50].c2; // wrong matches for the robust path
+    }
+    let mut linear = TensorEstimator::new();
+    let mut robust = RobustEstimator::new(RobustConfig::default());
+    let truth = TrifocalTensor::from_planar_poses(c1, c2, -9.5);
+    // Warm-up: whatever lazy initialisation the standard library does (CPU feature detection).
+    linear.estimate(&triplets, UnknownSet::Virtual20).unwrap();
+
+    let n = allocations_during(|| {
+        for set in [
+            UnknownSet::Planar12,
+            UnknownSet::Virtual20,
+            UnknownSet::All27,
+        ] {
+            std::hint::black_box(linear.estimate(&triplets, set).unwrap());
+        }
+        std::hint::black_box(robust.estimate(&triplets, UnknownSet::Virtual20).unwrap());
+        for t in &triplets {
+            std::hint::black_box(truth.transfer_to_target(t.c1, t.target));
+            std::hint::black_box(transfer_residual(&truth, t));
+        }
+        std::hint::black_box(outputs(&truth, 1.0));
+    });
+    assert_eq!(n, 0, "{n} heap allocations in the steady state");
+}
