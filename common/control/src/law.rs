@@ -1,0 +1,470 @@
+//! The input-output linearising law (paper section 4.1 with the sign fix of DESIGN 3.8),
+//! saturation, and the [`Controller`] that runs a whole regulation.
+//!
+//! Differentiating the outputs along the kinematics gives
+//! `xi1' = -alpha v - T331 w`, `xi2' = -((T131^2 + T132^2)/T131^2) w`, so the errors
+//! `e = xi - xi_d` obey `e' = J u - xi_d'` with
+//! `J = [[-alpha, -T331], [0, -(T131^2 + T132^2)/T131^2]]` (the paper's eq. 8 prints `+ xi_d'`).
+//! Choosing `u = J^-1 (xi_d' + v_aux)` gives `e' = v_aux`, and `J^-1` is the paper's eq. 9.
+
+use crate::super_twisting::{SuperTwisting, SuperTwistingGains};
+use crate::trajectory::{
+    Plan, PlanParams, PsiFilter, choose_plan, cosine_blend, cosine_decay, end_fade,
+};
+use serde::{Deserialize, Serialize};
+
+/// Velocity and acceleration limits applied to every command.
+///
+/// Defaults: `v_max` 0.5 m/s and `w_max` 30 deg/s are within what a small indoor differential
+/// drive does and well above what the 90 s plans need (~0.2-0.3 m/s, a few deg/s); `a_max`
+/// 0.5 m/s^2 and `alpha_max` 60 deg/s^2 (0.15 m/s and 18 deg/s per 0.3 s step) only clip
+/// transients, e.g. a spike of the measured tensor, so they rarely act in a healthy run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Limits {
+    /// |v| bound, m/s.
+    pub v_max: f64,
+    /// |w| bound, rad/s.
+    pub w_max: f64,
+    /// |dv/dt| bound, m/s^2.
+    pub a_max: f64,
+    /// |dw/dt| bound, rad/s^2.
+    pub alpha_max: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            v_max: 0.5,
+            w_max: 30f64.to_radians(),
+            a_max: 0.5,
+            alpha_max: 60f64.to_radians(),
+        }
+    }
+}
+
+impl Limits {
+    /// Clamps `(v, w)` to the bounds, and its change from `prev` to the rate bounds times `ts`.
+    /// The rate limit is applied after the magnitude limit and `prev` is within bounds, so the
+    /// result satisfies both.
+    pub fn apply(&self, v: f64, w: f64, prev: (f64, f64), ts: f64) -> (f64, f64) {
+        let v = v.clamp(-self.v_max, self.v_max);
+        let w = w.clamp(-self.w_max, self.w_max);
+        let dv = self.a_max * ts;
+        let dw = self.alpha_max * ts;
+        (
+            v.clamp(prev.0 - dv, prev.0 + dv),
+            w.clamp(prev.1 - dw, prev.1 + dw),
+        )
+    }
+}
+
+/// `u = J^-1 r` with `r = xi_d' + v_aux` (paper eq. 9): returns `(v, w)`.
+///
+/// `cos^2 phi = T131^2 / (T131^2 + T132^2)` is computed from the tensor, so the law never needs
+/// phi itself. Singular at alpha = 0 and at |phi| = 90 deg (T131 = 0).
+pub fn decouple(alpha: f64, t131: f64, t132: f64, t331: f64, r1: f64, r2: f64) -> (f64, f64) {
+    let c2 = t131 * t131 / (t131 * t131 + t132 * t132);
+    let w = -c2 * r2;
+    let v = -r1 / alpha + t331 * c2 / alpha * r2;
+    (v, w)
+}
+
+/// psi' from the kinematic model: `psi' = v tx2 / (x^2 + y^2) = alpha v T331 / (T331^2 + T332^2)`.
+/// Returns 0 at the goal (`T331 = T332 = 0`), where psi is undefined anyway.
+pub fn psi_rate(alpha: f64, v: f64, t331: f64, t332: f64) -> f64 {
+    let n = t331 * t331 + t332 * t332;
+    if n > 0.0 { alpha * v * t331 / n } else { 0.0 }
+}
+
+/// d|t2|/dt from the kinematic model: `|t2| = |alpha| r`, `r' = -v ty2 / r`, hence
+/// `d|t2|/dt = -alpha v T332 / |t2|`. Used for the feed-forward of the end fade.
+pub fn t2_norm_rate(alpha: f64, v: f64, t332: f64, t2_norm: f64) -> f64 {
+    if t2_norm > 0.0 {
+        -alpha * v * t332 / t2_norm
+    } else {
+        0.0
+    }
+}
+
+/// What the control needs from one tensor estimate Tbar(t), normalised by the run's element.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Measurement {
+    /// `xi1 = T332`.
+    pub xi1: f64,
+    /// `xi2 = T132 / T131 = -tan(phi)`.
+    pub xi2: f64,
+    /// Lateral angle `psi = atan(x/y)` (paper's formula), radians.
+    pub psi: f64,
+    /// T131 (`-tz_norm cos phi`).
+    pub t131: f64,
+    /// T132 (`tz_norm sin phi`).
+    pub t132: f64,
+    /// T331 (`alpha tx2`).
+    pub t331: f64,
+    /// T332 (`alpha ty2`).
+    pub t332: f64,
+    /// `|t2| = |(T331, T332)|`, the normalised distance to the goal.
+    pub t2_norm: f64,
+}
+
+impl Measurement {
+    fn is_finite(&self) -> bool {
+        [
+            self.xi1,
+            self.xi2,
+            self.psi,
+            self.t131,
+            self.t132,
+            self.t331,
+            self.t332,
+            self.t2_norm,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+    }
+}
+
+/// Which part of the plan produced a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Phase {
+    /// In-place rotation of [`Plan::RotateThenTrack`] (v = 0).
+    Rotate,
+    /// Tracking of the xi1 cosine and `xi2d = K psi`, up to tau.
+    Track,
+    /// After tau: the desired outputs are 0 and the loop keeps regulating.
+    Hold,
+    /// The measurement was non-finite or |phi| reached the singular band near 90 deg: the
+    /// command is (0, 0) and the run must be reported as failed.
+    Fault,
+}
+
+/// One control output.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Forward velocity, m/s.
+    pub v: f64,
+    /// Turn rate, rad/s.
+    pub w: f64,
+    /// Phase of the plan.
+    pub phase: Phase,
+    /// Desired xi1.
+    pub xi1d: f64,
+    /// Desired xi2.
+    pub xi2d: f64,
+}
+
+/// Errors of [`Controller::new`].
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// Ts must be positive and finite.
+    #[error("control period must be positive, got {0}")]
+    BadPeriod(f64),
+    /// alpha = 0 makes J singular (and a non-finite alpha is meaningless).
+    #[error("scale alpha must be finite and non-zero, got {0}")]
+    BadAlpha(f64),
+    /// tau must exceed tau1 (the rotation must leave time to drive).
+    #[error("horizon tau = {tau} must be finite and exceed the rotation time tau1 = {tau1}")]
+    BadHorizon {
+        /// tau.
+        tau: f64,
+        /// tau1.
+        tau1: f64,
+    },
+}
+
+/// Configuration of a [`Controller`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ControllerConfig {
+    /// Control period Ts, s (default 0.3).
+    pub ts: f64,
+    /// Horizon tau of the xi1 cosine, s (default 90).
+    pub tau: f64,
+    /// Plan choice parameters.
+    pub plan: PlanParams,
+    /// Super-twisting gains.
+    pub gains: SuperTwistingGains,
+    /// Time constant of the psi low-pass, s (default 3).
+    pub psi_tc: f64,
+    /// End fade of xi2d: 0 below `fade_lo`, 1 above `fade_hi` (fractions of |t2(0)|,
+    /// defaults 0.025 and 0.05, DESIGN 3.7). Once xi2d is faded the lateral error is zero
+    /// dynamics and stays: noise-free it is the bulk of the final error (L3: 7.4 mm of x at
+    /// 2.5%/5%, 3.1 mm at 1.25%/2.5%). Smaller values help only while psi is clean.
+    pub fade_lo: f64,
+    /// See `fade_lo`.
+    pub fade_hi: f64,
+    /// Saturation.
+    pub limits: Limits,
+    /// Fault when `cos^2 phi` drops below this (default `cos^2(85 deg)`).
+    pub min_cos2_phi: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            ts: 0.3,
+            tau: 90.0,
+            plan: PlanParams::default(),
+            gains: SuperTwistingGains::default(),
+            psi_tc: 3.0,
+            fade_lo: 0.025,
+            fade_hi: 0.05,
+            limits: Limits::default(),
+            min_cos2_phi: 85f64.to_radians().cos().powi(2),
+        }
+    }
+}
+
+/// Values latched at the first step (t = 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Initial {
+    t0: f64,
+    xi2: f64,
+    psi: f64,
+    t2_norm: f64,
+}
+
+/// The full control law: plan, trajectories, two super-twisting channels and the psi filter.
+///
+/// Plain data, no allocation, no clock: `step` is a pure function of the state and its inputs,
+/// so a replay of the same measurements gives bit-identical commands.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    alpha: f64,
+    st: [SuperTwisting; 2],
+    psi: PsiFilter,
+    init: Option<Initial>,
+    plan: Option<Plan>,
+    /// (start time relative to t0, xi1 at that time) of the xi1 cosine.
+    track_start: Option<(f64, f64)>,
+    prev: (f64, f64),
+}
+
+impl Controller {
+    /// A controller for a run with scale `alpha` (from the odometric move, sign included).
+    /// The previous command is taken as (0, 0): the robot is at rest at t = 0.
+    pub fn new(cfg: ControllerConfig, alpha: f64) -> Result<Self, ControlError> {
+        if !(cfg.ts > 0.0 && cfg.ts.is_finite()) {
+            return Err(ControlError::BadPeriod(cfg.ts));
+        }
+        if !(alpha.is_finite() && alpha != 0.0) {
+            return Err(ControlError::BadAlpha(alpha));
+        }
+        if !(cfg.tau.is_finite() && cfg.tau > cfg.plan.tau1 && cfg.plan.tau1 >= 0.0) {
+            return Err(ControlError::BadHorizon {
+                tau: cfg.tau,
+                tau1: cfg.plan.tau1,
+            });
+        }
+        let g = cfg.gains;
+        Ok(Self {
+            cfg,
+            alpha,
+            st: [
+                SuperTwisting::new(g.k1[0], g.k2[0]),
+                SuperTwisting::new(g.k1[1], g.k2[1]),
+            ],
+            psi: PsiFilter::new(cfg.psi_tc, cfg.ts, 0.0),
+            init: None,
+            plan: None,
+            track_start: None,
+            prev: (0.0, 0.0),
+        })
+    }
+
+    /// The plan, once the first measurement has been seen.
+    pub fn plan(&self) -> Option<Plan> {
+        self.plan
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// Integrator states (z1, z2) of the two channels.
+    pub fn integrators(&self) -> (f64, f64) {
+        (self.st[0].z(), self.st[1].z())
+    }
+
+    /// One control period. The first call defines t = 0 (its `t` is the time origin), latches
+    /// xi(0), psi(0), |t2(0)| and chooses the plan.
+    pub fn step(&mut self, t: f64, m: Measurement) -> Command {
+        let n = m.t131 * m.t131 + m.t132 * m.t132;
+        if !m.is_finite() || !t.is_finite() || n <= 0.0 {
+            return self.fault(0.0, 0.0);
+        }
+        let cos2 = m.t131 * m.t131 / n;
+        let init = match self.init {
+            Some(i) => i,
+            None => {
+                let i = Initial {
+                    t0: t,
+                    xi2: m.xi2,
+                    psi: m.psi,
+                    t2_norm: m.t2_norm,
+                };
+                self.init = Some(i);
+                self.psi = PsiFilter::new(self.cfg.psi_tc, self.cfg.ts, m.psi);
+                let phi0 = -m.xi2.atan();
+                self.plan = Some(choose_plan(m.xi1, m.xi2, m.psi, phi0, &self.cfg.plan));
+                i
+            }
+        };
+        // Filter psi on every sample (also while rotating: psi is constant then).
+        let psi_f = self.psi.update(m.psi);
+        if cos2 < self.cfg.min_cos2_phi {
+            return self.fault(m.xi1, m.xi2);
+        }
+        let plan = self.plan.unwrap_or(Plan::Straight {
+            k_star: self.cfg.plan.k_star,
+        });
+        let tr = t - init.t0;
+        let ts = self.cfg.ts;
+
+        if let Plan::RotateThenTrack { k_star, tau1 } = plan {
+            if tr < tau1 {
+                let (xi2d, xi2d_dot) = cosine_blend(tr, tau1, init.xi2, k_star * init.psi);
+                self.st[0].set_frozen(true);
+                let v2 = self.st[1].update(m.xi2 - xi2d, ts);
+                let w = -cos2 * (xi2d_dot + v2);
+                return self.output(0.0, w, Phase::Rotate, m.xi1, xi2d);
+            }
+        }
+        self.st[0].set_frozen(false);
+        let (ts0, xi1s) = *self.track_start.get_or_insert((tr, m.xi1));
+        let (xi1d, xi1d_dot) = cosine_decay(tr, ts0, self.cfg.tau, xi1s);
+
+        // xi2d = K psi_f fade(rho), rho = |t2|/|t2(0)|; its derivative is fed forward from the
+        // kinematic model with the previous (applied) v, not from finite differences of psi.
+        let k = plan.gain();
+        let rho = if init.t2_norm > 0.0 {
+            m.t2_norm / init.t2_norm
+        } else {
+            0.0
+        };
+        let (fade, dfade) = end_fade(rho, self.cfg.fade_lo, self.cfg.fade_hi);
+        let v_prev = self.prev.0;
+        let psi_dot = psi_rate(self.alpha, v_prev, m.t331, m.t332);
+        let rho_dot = if init.t2_norm > 0.0 {
+            t2_norm_rate(self.alpha, v_prev, m.t332, m.t2_norm) / init.t2_norm
+        } else {
+            0.0
+        };
+        let xi2d = k * psi_f * fade;
+        let xi2d_dot = k * (psi_dot * fade + psi_f * dfade * rho_dot);
+
+        let v1 = self.st[0].update(m.xi1 - xi1d, ts);
+        let v2 = self.st[1].update(m.xi2 - xi2d, ts);
+        let (v, w) = decouple(
+            self.alpha,
+            m.t131,
+            m.t132,
+            m.t331,
+            xi1d_dot + v1,
+            xi2d_dot + v2,
+        );
+        let phase = if tr >= self.cfg.tau {
+            Phase::Hold
+        } else {
+            Phase::Track
+        };
+        self.output(v, w, phase, xi1d, xi2d)
+    }
+
+    fn output(&mut self, v: f64, w: f64, phase: Phase, xi1d: f64, xi2d: f64) -> Command {
+        let (v, w) = self.cfg.limits.apply(v, w, self.prev, self.cfg.ts);
+        self.prev = (v, w);
+        Command {
+            v,
+            w,
+            phase,
+            xi1d,
+            xi2d,
+        }
+    }
+
+    fn fault(&mut self, xi1d: f64, xi2d: f64) -> Command {
+        self.prev = (0.0, 0.0);
+        Command {
+            v: 0.0,
+            w: 0.0,
+            phase: Phase::Fault,
+            xi1d,
+            xi2d,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decouple_inverts_j() {
+        let (alpha, t131, t132, t331) = (-0.09, -0.8, 0.35, 0.12);
+        let (r1, r2) = (0.013, -0.021);
+        let (v, w) = decouple(alpha, t131, t132, t331, r1, r2);
+        let j22 = -(t131 * t131 + t132 * t132) / (t131 * t131);
+        assert!((-alpha * v - t331 * w - r1).abs() < 1e-15);
+        assert!((j22 * w - r2).abs() < 1e-15);
+    }
+
+    #[test]
+    fn psi_rate_matches_kinematics() {
+        // psi = atan(x/y) along the exact motion, against the model rate in tensor terms.
+        let alpha = -1.0 / 11.0;
+        for &(x, y, phi, v) in &[
+            (3.0, -8.0, 0.4, 0.2),
+            (-5.0, -12.0, -0.6, 0.3),
+            (1.0, -2.0, 0.1, -0.1),
+        ] {
+            let f = |s: f64| {
+                let p = crate::integrate(crate::Pose::new(x, y, phi), v, 0.05, s);
+                (p.x / p.y).atan()
+            };
+            let h = 1e-5;
+            let num = (f(h) - f(-h)) / (2.0 * h);
+            let tx = -x * phi.cos() - y * phi.sin();
+            let ty = x * phi.sin() - y * phi.cos();
+            let model = psi_rate(alpha, v, alpha * tx, alpha * ty);
+            assert!((num - model).abs() < 1e-9, "{num} vs {model}");
+            let g = |s: f64| {
+                let p = crate::integrate(crate::Pose::new(x, y, phi), v, 0.05, s);
+                alpha.abs() * p.x.hypot(p.y)
+            };
+            let num_r = (g(h) - g(-h)) / (2.0 * h);
+            let n = alpha.abs() * x.hypot(y);
+            assert!((num_r - t2_norm_rate(alpha, v, alpha * ty, n)).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn limits_clamp_magnitude_and_rate() {
+        let l = Limits::default();
+        let (v, w) = l.apply(2.0, -3.0, (0.0, 0.0), 0.3);
+        assert!((v - 0.15).abs() < 1e-15);
+        assert!((w + 18f64.to_radians()).abs() < 1e-15);
+        let (v, _) = l.apply(2.0, 0.0, (0.45, 0.0), 0.3);
+        assert_eq!(v, 0.5);
+    }
+
+    #[test]
+    fn rejects_bad_config() {
+        let c = ControllerConfig::default();
+        assert!(Controller::new(c, 0.0).is_err());
+        assert!(Controller::new(ControllerConfig { ts: 0.0, ..c }, -0.1).is_err());
+        assert!(Controller::new(ControllerConfig { tau: 10.0, ..c }, -0.1).is_err());
+        assert!(Controller::new(c, -0.1).is_ok());
+    }
+
+    #[test]
+    fn faults_on_bad_measurement() {
+        let mut c = Controller::new(ControllerConfig::default(), -0.1).unwrap();
+        let m = Measurement {
+            xi1: f64::NAN,
+            ..Default::default()
+        };
+        assert_eq!(c.step(0.0, m).phase, Phase::Fault);
+    }
+}

@@ -1,0 +1,166 @@
+//! Discrete super-twisting auxiliary control, one instance per output channel.
+//!
+//! After input-output linearisation each error obeys `e' = v_aux` plus what the linearisation
+//! misses (model error, the lag of the psi filter, sampling). Super-twisting is a second-order
+//! sliding mode that rejects such Lipschitz disturbances with a continuous command (no
+//! discontinuous `sign` reaches the wheels directly, only its integral), which is why the paper
+//! uses it. Discretised at the control period Ts (DESIGN 3.10):
+//!
+//! ```text
+//! v_aux = -k1 |e|^0.5 sign(e) + z,      z <- z - k2 sign(e) Ts
+//! ```
+//!
+//! Gains are small on purpose: the jitter of v grows like `k1^2 Ts / |alpha|` with |alpha| ~ 0.1.
+
+use serde::{Deserialize, Serialize};
+
+/// Gains of the two channels (index 0: xi1 / v, index 1: xi2 / w).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SuperTwistingGains {
+    /// Proportional (square-root) gains.
+    pub k1: [f64; 2],
+    /// Integral gains.
+    pub k2: [f64; 2],
+}
+
+impl Default for SuperTwistingGains {
+    /// The working gains of DESIGN 3.10: k1 = (0.03, 0.05), k2 = (0.001, 0.002).
+    fn default() -> Self {
+        Self {
+            k1: [0.03, 0.05],
+            k2: [0.001, 0.002],
+        }
+    }
+}
+
+/// `sign` with `sign(0) = 0` (`f64::signum` returns 1 for +0, which would make z drift at rest).
+fn sign(e: f64) -> f64 {
+    if e > 0.0 {
+        1.0
+    } else if e < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// One super-twisting channel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SuperTwisting {
+    /// Gain of the `|e|^0.5` term.
+    pub k1: f64,
+    /// Gain of the integrator.
+    pub k2: f64,
+    z: f64,
+    frozen: bool,
+}
+
+impl SuperTwisting {
+    /// A channel with zero integrator state, not frozen.
+    pub const fn new(k1: f64, k2: f64) -> Self {
+        Self {
+            k1,
+            k2,
+            z: 0.0,
+            frozen: false,
+        }
+    }
+
+    /// One sample: returns `v_aux` computed with the current `z`, then advances `z` by `Ts`
+    /// (unless frozen).
+    pub fn update(&mut self, e: f64, ts: f64) -> f64 {
+        let s = sign(e);
+        let out = -self.k1 * e.abs().sqrt() * s + self.z;
+        if !self.frozen {
+            self.z -= self.k2 * s * ts;
+        }
+        out
+    }
+
+    /// Zeroes the integrator.
+    pub fn reset(&mut self) {
+        self.z = 0.0;
+    }
+
+    /// Freezes (or releases) the integrator. Channel 1 is frozen during the in-place rotation:
+    /// v is forced to 0 there, so integrating its error would only wind up.
+    pub fn set_frozen(&mut self, frozen: bool) {
+        self.frozen = frozen;
+    }
+
+    /// Whether the integrator is frozen.
+    pub fn is_frozen(&self) -> bool {
+        self.frozen
+    }
+
+    /// Integrator state z.
+    pub fn z(&self) -> f64 {
+        self.z
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sign_conventions() {
+        let mut st = SuperTwisting::new(0.03, 0.001);
+        let u = st.update(0.04, 0.3);
+        assert!(
+            (u - (-0.03 * 0.2)).abs() < 1e-15,
+            "positive error pushes down"
+        );
+        assert!(
+            (st.z() + 0.001 * 0.3).abs() < 1e-18,
+            "integrator moves down"
+        );
+        let mut st = SuperTwisting::new(0.03, 0.001);
+        assert!(st.update(-0.04, 0.3) > 0.0);
+        assert!(st.z() > 0.0);
+        let mut st = SuperTwisting::new(0.03, 0.001);
+        assert_eq!(st.update(0.0, 0.3), 0.0);
+        assert_eq!(st.z(), 0.0);
+    }
+
+    #[test]
+    fn freeze_and_reset() {
+        let mut st = SuperTwisting::new(0.05, 0.002);
+        st.set_frozen(true);
+        for _ in 0..10 {
+            st.update(1.0, 0.3);
+        }
+        assert_eq!(st.z(), 0.0);
+        st.set_frozen(false);
+        st.update(1.0, 0.3);
+        assert!(st.z() < 0.0);
+        st.reset();
+        assert_eq!(st.z(), 0.0);
+    }
+
+    /// Discrete plant `e_{k+1} = e_k + Ts (v_aux + d(t))`, with a constant plus slowly varying
+    /// disturbance well inside what k2 can reject: e reaches a small band around 0 (the
+    /// discrete chattering band, of order `k1^2 Ts^2`, i.e. 1e-4 to 2e-4 here, against e(0) =
+    /// 0.5).
+    #[test]
+    fn drives_disturbed_integrator_to_zero() {
+        let g = SuperTwistingGains::default();
+        for ch in 0..2 {
+            let ts = 0.3;
+            let mut st = SuperTwisting::new(g.k1[ch], g.k2[ch]);
+            let mut e = 0.5;
+            let mut worst_tail: f64 = 0.0;
+            let n = 4000;
+            for k in 0..n {
+                let t = k as f64 * ts;
+                let d = 0.3 * g.k2[ch] * (1.0 + 0.5 * (0.01 * t).sin());
+                let u = st.update(e, ts);
+                e += ts * (u + d);
+                if k > n - 300 {
+                    worst_tail = worst_tail.max(e.abs());
+                }
+            }
+            assert!(worst_tail < 1e-3, "channel {ch}: tail |e| = {worst_tail}");
+        }
+    }
+}
