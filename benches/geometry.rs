@@ -5,37 +5,27 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
+use trifocal_geometry::camera::{Calibration, Camera};
 use trifocal_geometry::estimate::{BearingTriplet, TensorEstimator, UnknownSet};
 use trifocal_geometry::robust::{RobustConfig, RobustEstimator};
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, random_points};
+use trifocal_geometry::synthetic::{Layout, SeededRng, ThreeViews};
 use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
 
-/// Noisy bearing triplets of a ring scene seen from the target (at `tz`), C1 and C2.
+/// `n` triplets of the paper's ring scene through the hypercatadioptric camera at 0.5 px, the
+/// target view at height `tz` (exact when virtual, as the pipeline's virtual target is).
 fn triplets(n: usize, tz: f64, seed: u64) -> Vec<BearingTriplet> {
-    let mut rng = SeededRng::new(seed);
-    let pts = random_points(
-        &mut rng,
-        n,
-        Layout::Ring {
-            r_min: 4.0,
-            r_max: 22.0,
-        },
-        (-0.5, 3.0),
-    );
-    let c1 = PlanarPose::new(4.0, -9.0, 0.7);
-    let c2 = PlanarPose::new(3.0, -6.0, 0.4);
-    let target = PlanarPose::new(0.0, 0.0, 0.0);
-    let noisy = |b: glam::DVec3, rng: &mut SeededRng| {
-        (b + glam::DVec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.0028).normalize()
+    let camera = Camera::new(&Calibration::paper_hypercatadioptric()).expect("preset");
+    let views = ThreeViews {
+        tz,
+        exact_target: tz != 0.0,
+        ..ThreeViews::new(
+            camera,
+            PlanarPose::new(4.0, -9.0, 0.7),
+            PlanarPose::new(3.0, -6.0, 0.4),
+            0.5,
+        )
     };
-    pts.iter()
-        .map(|&p| {
-            let t = bearing(target, tz, p).unwrap();
-            let a = bearing(c1, 0.0, p).unwrap();
-            let b = bearing(c2, 0.0, p).unwrap();
-            BearingTriplet::new(noisy(t, &mut rng), noisy(a, &mut rng), noisy(b, &mut rng))
-        })
-        .collect()
+    views.scene(&mut SeededRng::new(seed), n, Layout::PAPER_RING)
 }
 
 fn estimation(c: &mut Criterion) {

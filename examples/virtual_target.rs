@@ -9,9 +9,11 @@ use std::process::ExitCode;
 
 use glam::DVec3;
 use trifocal_geometry::camera::{Calibration, Camera};
-use trifocal_geometry::estimate::{BearingTriplet, TensorEstimator, UnknownSet};
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, observe, random_points};
-use trifocal_geometry::tensor::{PlanarPose, Transfer};
+use trifocal_geometry::estimate::{TensorEstimator, UnknownSet};
+use trifocal_geometry::synthetic::{
+    Layout, PAPER_HEIGHTS, SeededRng, ThreeViews, bearing, random_points,
+};
+use trifocal_geometry::tensor::{PlanarPose, Transfer, line_angle};
 use trifocal_geometry::virtual_target::{TransferSource, VirtualTarget, VirtualTargetConfig};
 
 fn main() -> ExitCode {
@@ -36,28 +38,13 @@ fn main() -> ExitCode {
 
     let camera = Camera::new(&Calibration::paper_hypercatadioptric()).expect("preset is valid");
     let c1 = PlanarPose::new(x, y, phi_deg.to_radians());
-    let c2 = PlanarPose::new(c1.x - c1.phi.sin() * d0, c1.y + c1.phi.cos() * d0, c1.phi);
+    let c2 = c1.ahead(d0);
     let target = PlanarPose::default();
 
     let mut rng = SeededRng::new(seed);
-    let ring = Layout::Ring {
-        r_min: 4.0,
-        r_max: 22.0,
-    };
-    let points = random_points(&mut rng, 60, ring, (-0.5, 3.0));
-    let mut triplets = Vec::new();
-    let mut seen = Vec::new();
-    for &p in &points {
-        let views = (
-            observe(&camera, target, 0.0, p, noise_px, &mut rng),
-            observe(&camera, c1, 0.0, p, noise_px, &mut rng),
-            observe(&camera, c2, 0.0, p, noise_px, &mut rng),
-        );
-        if let (Some(t), Some(a), Some(b)) = views {
-            triplets.push(BearingTriplet::new(t, a, b));
-            seen.push(p);
-        }
-    }
+    let points = random_points(&mut rng, 60, Layout::PAPER_RING, PAPER_HEIGHTS);
+    let views = ThreeViews::new(camera, c1, c2, noise_px);
+    let (triplets, seen) = views.observe_all(&mut rng, &points);
     println!(
         "start C1 = ({x}, {y}, {phi_deg} deg), C2(0) = C1 + {d0} m ahead; {} of 60 points in all three views, {noise_px} px noise",
         triplets.len()
@@ -112,10 +99,7 @@ fn main() -> ExitCode {
             .zip(&seen)
             .map(|(t, &p)| {
                 let want = bearing(target, height, p).expect("points are off the axis");
-                t.bearing
-                    .cross(want)
-                    .length()
-                    .atan2(t.bearing.dot(want).abs())
+                line_angle(t.bearing, want)
             })
             .collect();
         errors.sort_by(f64::total_cmp);

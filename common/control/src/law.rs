@@ -12,6 +12,8 @@ use crate::trajectory::{
     Plan, PlanParams, PsiFilter, choose_plan, cosine_blend, cosine_decay, end_fade,
 };
 use serde::{Deserialize, Serialize};
+use trifocal_geometry::tensor::TrifocalTensor;
+use trifocal_geometry::virtual_target::outputs;
 
 /// Velocity and acceleration limits applied to every command.
 ///
@@ -108,6 +110,21 @@ pub struct Measurement {
 }
 
 impl Measurement {
+    /// The measurement of a normalised virtual tensor Tbar(t) with tz-elements `tz_norm`.
+    pub fn from_tensor(tbar: &TrifocalTensor, tz_norm: f64) -> Self {
+        let o = outputs(tbar, tz_norm);
+        Self {
+            xi1: o.xi1,
+            xi2: o.xi2,
+            psi: o.psi,
+            t131: tbar.t131(),
+            t132: tbar.t132(),
+            t331: tbar.t331(),
+            t332: tbar.t332(),
+            t2_norm: o.t2_norm,
+        }
+    }
+
     fn is_finite(&self) -> bool {
         [
             self.xi1,

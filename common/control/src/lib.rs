@@ -1,8 +1,9 @@
-//! Control law of trifocal visual servoing, on plain numbers (no IPC, no geometry dependency).
+//! Control law of trifocal visual servoing (no IPC).
 //!
-//! The tensor service hands this crate a handful of normalised tensor elements of the virtual
-//! tensor `Tbar(t)` (see `docs/METHOD.md`, sections 3.7-3.11); everything here works on those
-//! numbers so that the law can be tested against an analytic, noise-free measurement model.
+//! The law reads a handful of normalised elements of the virtual tensor `Tbar(t)` (see
+//! `docs/METHOD.md`, sections 3.7-3.11), gathered in a [`Measurement`] (built from the geometry
+//! crate's tensor by [`Measurement::from_tensor`]); it works on those numbers alone, so it can be
+//! tested against an analytic, noise-free measurement model.
 //!
 //! - [`unicycle`]: the robot's kinematics and their exact discretisation (the simulated plant).
 //! - [`super_twisting`]: the auxiliary control of each output channel.

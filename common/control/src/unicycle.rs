@@ -8,30 +8,9 @@
 //! order as the sub-centimetre accuracy the closed loop is judged on. With (v, w) constant
 //! over the step the motion is a circular arc (or a segment), which integrates in closed form.
 
-use serde::{Deserialize, Serialize};
-
-/// Planar pose (x, y, phi) in the world frame (the target pose C3 is the origin).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Pose {
-    /// Lateral position, metres.
-    pub x: f64,
-    /// Forward position, metres.
-    pub y: f64,
-    /// Heading, radians (not wrapped: it stays continuous along a run).
-    pub phi: f64,
-}
-
-impl Pose {
-    /// A pose from its components.
-    pub const fn new(x: f64, y: f64, phi: f64) -> Self {
-        Self { x, y, phi }
-    }
-
-    /// World direction of travel `(-sin phi, cos phi)`.
-    pub fn heading(&self) -> (f64, f64) {
-        (-self.phi.sin(), self.phi.cos())
-    }
-}
+/// The robot pose: the geometry crate's planar pose (x lateral, y forward, heading phi, in the
+/// target frame; the heading is not wrapped, it stays continuous along a run).
+pub use trifocal_geometry::tensor::PlanarPose as Pose;
 
 /// `sin(u)/u`, with its Taylor series near 0 (where the quotient would be 0/0).
 fn sinc(u: f64) -> f64 {

@@ -7,31 +7,18 @@
 
 use std::f64::consts::PI;
 use trifocal_control::{Controller, ControllerConfig, Measurement, Phase, Plan, Pose, integrate};
-use trifocal_geometry::tensor::{Element, PlanarPose, TrifocalTensor};
-use trifocal_geometry::virtual_target::outputs;
+use trifocal_geometry::tensor::{Element, TrifocalTensor};
 
 /// Normalised tensor of (virtual target at height tz, C1, C2), built by the geometry crate, and
 /// alpha = 1 / T_N.
 fn tensor(c1: Pose, c2: Pose, tz_norm: f64) -> (TrifocalTensor, f64) {
-    let planar = |p: Pose| PlanarPose::new(p.x, p.y, p.phi);
-    let t_n = -planar(c1).translation().1; // T323 = -t_y1, the normaliser behind the target
-    let metric = TrifocalTensor::from_planar_poses(planar(c1), planar(c2), tz_norm * t_n);
+    let t_n = -c1.translation().1; // T323 = -t_y1, the normaliser behind the target
+    let metric = TrifocalTensor::from_planar_poses(c1, c2, tz_norm * t_n);
     (metric.normalised_by(Element::T323).unwrap(), 1.0 / t_n)
 }
 
 fn measure(c1: Pose, c2: Pose, tz_norm: f64) -> Measurement {
-    let (t, _) = tensor(c1, c2, tz_norm);
-    let o = outputs(&t, tz_norm);
-    Measurement {
-        xi1: o.xi1,
-        xi2: o.xi2,
-        psi: o.psi,
-        t131: t.t131(),
-        t132: t.t132(),
-        t331: t.t331(),
-        t332: t.t332(),
-        t2_norm: o.t2_norm,
-    }
+    Measurement::from_tensor(&tensor(c1, c2, tz_norm).0, tz_norm)
 }
 
 #[test]
@@ -76,8 +63,7 @@ fn run(start: Pose, tz_norm: f64) -> Outcome {
     let ts: f64 = 0.3;
     let cfg = ControllerConfig::default();
     let c1 = start;
-    let (hx, hy) = start.heading();
-    let mut pose = Pose::new(start.x + hx, start.y + hy, start.phi);
+    let mut pose = start.ahead(1.0);
     let (_, alpha) = tensor(c1, pose, tz_norm);
     let mut ctl = Controller::new(cfg, alpha).unwrap();
     let (mut v_max, mut w_max, mut max_phi): (f64, f64, f64) = (0.0, 0.0, 0.0);

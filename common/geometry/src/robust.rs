@@ -10,7 +10,7 @@ use crate::estimate::{
     validate_triplets,
 };
 use crate::synthetic::SeededRng;
-use crate::tensor::TrifocalTensor;
+use crate::tensor::{TrifocalTensor, line_angle};
 
 /// A set of triplet indices below [`MAX_TRIPLETS`], as a fixed-size bit set.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -101,11 +101,7 @@ pub struct RobustEstimate {
 /// target and C1 bearings: 0 for a true triplet. `PI/2` when the transfer is undetermined.
 pub fn transfer_residual(t: &TrifocalTensor, triplet: &BearingTriplet) -> f64 {
     let transferred = t.transfer_to_c2(triplet.target, triplet.c1).bearing;
-    let c2 = triplet.c2.normalize();
-    let angle = transferred
-        .cross(c2)
-        .length()
-        .atan2(transferred.dot(c2).abs());
+    let angle = line_angle(transferred, triplet.c2.normalize());
     if angle.is_finite() {
         angle
     } else {

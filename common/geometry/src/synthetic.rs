@@ -9,6 +9,7 @@ use rand_core::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use crate::camera::Camera;
+use crate::estimate::BearingTriplet;
 use crate::tensor::PlanarPose;
 
 /// A seeded, portable random source with the few draws the project needs.
@@ -57,6 +58,23 @@ pub enum Layout {
         half_width: f64,
     },
 }
+
+impl Layout {
+    /// The omnidirectional scene of the paper's simulations: a ring 4-22 m around the target.
+    pub const PAPER_RING: Layout = Layout::Ring {
+        r_min: 4.0,
+        r_max: 22.0,
+    };
+    /// The perspective scene: a band 4-30 m ahead of the target, |x| < 14 m.
+    pub const PAPER_BAND: Layout = Layout::Band {
+        y_min: 4.0,
+        y_max: 30.0,
+        half_width: 14.0,
+    };
+}
+
+/// Heights of the paper's scene points relative to the cameras' plane, metres.
+pub const PAPER_HEIGHTS: (f64, f64) = (-0.5, 3.0);
 
 /// Seeded random points with heights in [z_min, z_max].
 pub fn random_points(
@@ -110,4 +128,79 @@ pub fn observe(
     let pixel = camera.project(bearing(pose, height, point)?)?;
     let noisy = pixel + DVec2::new(rng.normal(), rng.normal()) * noise_px;
     camera.lift(noisy)
+}
+
+/// The three views of a tensor through one camera: the target at the origin (height `tz`,
+/// heading 0), C1 and C2 at height 0, each with pixel noise.
+#[derive(Clone, Copy, Debug)]
+pub struct ThreeViews {
+    pub camera: Camera,
+    pub c1: PlanarPose,
+    pub c2: PlanarPose,
+    /// Height of the target view (non-zero for a virtual target).
+    pub tz: f64,
+    /// Pixel noise of C1, C2 and (unless `exact_target`) the target, px per coordinate.
+    pub noise_px: f64,
+    /// The target bearing is exact: not projected, perturbed or tested for visibility (a virtual
+    /// target has no image).
+    pub exact_target: bool,
+}
+
+impl ThreeViews {
+    /// A real target (height 0) seen through `camera` with `noise_px`.
+    pub fn new(camera: Camera, c1: PlanarPose, c2: PlanarPose, noise_px: f64) -> Self {
+        Self {
+            camera,
+            c1,
+            c2,
+            tz: 0.0,
+            noise_px,
+            exact_target: false,
+        }
+    }
+
+    /// What the three views measure of `point` ([`observe`], drawing the noise of the target,
+    /// C1 and C2 in that order, each when its view sees the point); `None` unless all three
+    /// see it.
+    pub fn triplet(&self, rng: &mut SeededRng, point: DVec3) -> Option<BearingTriplet> {
+        let origin = PlanarPose::default();
+        let target = if self.exact_target {
+            bearing(origin, self.tz, point)
+        } else {
+            observe(&self.camera, origin, self.tz, point, self.noise_px, rng)
+        };
+        let b1 = observe(&self.camera, self.c1, 0.0, point, self.noise_px, rng);
+        let b2 = observe(&self.camera, self.c2, 0.0, point, self.noise_px, rng);
+        Some(BearingTriplet::new(target?, b1?, b2?))
+    }
+
+    /// The triplets of those of `points` that all three views see, and those points.
+    pub fn observe_all(
+        &self,
+        rng: &mut SeededRng,
+        points: &[DVec3],
+    ) -> (Vec<BearingTriplet>, Vec<DVec3>) {
+        let mut triplets = Vec::with_capacity(points.len());
+        let mut visible = Vec::with_capacity(points.len());
+        for &p in points {
+            if let Some(t) = self.triplet(rng, p) {
+                triplets.push(t);
+                visible.push(p);
+            }
+        }
+        (triplets, visible)
+    }
+
+    /// `n` triplets of points drawn one at a time from `layout` (heights [`PAPER_HEIGHTS`])
+    /// until all three views have seen `n`.
+    pub fn scene(&self, rng: &mut SeededRng, n: usize, layout: Layout) -> Vec<BearingTriplet> {
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let p = random_points(rng, 1, layout, PAPER_HEIGHTS)[0];
+            if let Some(t) = self.triplet(rng, p) {
+                out.push(t);
+            }
+        }
+        out
+    }
 }

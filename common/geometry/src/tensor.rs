@@ -32,6 +32,18 @@ impl PlanarPose {
         (-self.x * c - self.y * s, self.x * s - self.y * c)
     }
 
+    /// Unit direction of travel in the target frame, `(-sin phi, cos phi)`: the robot drives
+    /// along its own +y.
+    pub fn heading(&self) -> (f64, f64) {
+        (-self.phi.sin(), self.phi.cos())
+    }
+
+    /// The pose `d` metres straight ahead, same heading (the initial move from C1 to C2(0)).
+    pub fn ahead(&self, d: f64) -> Self {
+        let (hx, hy) = self.heading();
+        Self::new(self.x + hx * d, self.y + hy * d, self.phi)
+    }
+
     /// The pose whose camera has translation `(tx, ty)` and heading `phi` (inverse of
     /// [`PlanarPose::translation`]): `C = -Rz(phi) t`.
     pub fn from_translation(tx: f64, ty: f64, phi: f64) -> Self {
@@ -361,6 +373,12 @@ pub fn skew(a: DVec3) -> DMat3 {
         DVec3::new(-a.z, 0.0, a.x),
         DVec3::new(a.y, -a.x, 0.0),
     )
+}
+
+/// Angle between two bearings taken as lines through the centre, in [0, pi/2]: transferred
+/// bearings are defined up to sign. Precise near 0 (atan2 of cross and dot, not acos).
+pub fn line_angle(a: DVec3, b: DVec3) -> f64 {
+    a.cross(b).length().atan2(a.dot(b).abs())
 }
 
 /// Two orthonormal great circles through the bearing `p`, as their unit normals (homogeneous

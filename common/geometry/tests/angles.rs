@@ -12,7 +12,7 @@ use trifocal_geometry::synthetic::SeededRng;
 use trifocal_geometry::tensor::{Element, PlanarPose, TrifocalTensor};
 
 mod support;
-use support::{Views, l2_poses, median, ring_points, tensor_cases};
+use support::{l2_poses, median, ring_points, tensor_cases, views};
 
 /// Both headings within `tol` (wrapped differences).
 fn assert_angles(name: &str, got: (f64, f64), want: (f64, f64), tol: f64) {
@@ -224,7 +224,7 @@ proptest! {
 #[test]
 fn noisy_estimates_give_sub_degree_headings() {
     let (c1, c2) = l2_poses();
-    let views = Views::new(c1, c2);
+    let views = views(c1, c2);
     let mut estimator = TensorEstimator::new();
     let (mut err1, mut err2, mut unit_dev) = (Vec::new(), Vec::new(), Vec::new());
     let mut eq6_failures = 0;

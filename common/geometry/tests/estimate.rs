@@ -7,11 +7,11 @@ use trifocal_geometry::estimate::{
     BearingTriplet, EstimationError, MAX_TRIPLETS, TensorEstimator, UnknownSet, View,
     estimate_by_svd,
 };
-use trifocal_geometry::synthetic::{Layout, SeededRng, random_points};
+use trifocal_geometry::synthetic::{Layout, SeededRng, ThreeViews, random_points};
 use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
 
 mod support;
-use support::{Views, ahead, exact_triplet, median, pose, tensor_cases};
+use support::{exact_triplet, median, pose, tensor_cases, views};
 
 /// Largest element difference after scaling both to unit norm with the same sign.
 fn distance_up_to_scale(a: &TrifocalTensor, b: &TrifocalTensor) -> f64 {
@@ -123,12 +123,12 @@ fn noisy_scene(
     c2: PlanarPose,
     tz: f64,
 ) -> Vec<BearingTriplet> {
-    let views = Views {
+    let views = ThreeViews {
         tz,
         exact_target: true,
-        ..Views::new(c1, c2)
+        ..views(c1, c2)
     };
-    views.ring_scene(rng, n)
+    views.scene(rng, n, Layout::PAPER_RING)
 }
 
 #[test]
@@ -198,7 +198,7 @@ fn planar_unknowns_beat_the_general_tensor_on_coplanar_views() {
     let mut est = TensorEstimator::new();
     let mut rng = SeededRng::new(5);
     let c1 = PlanarPose::new(4.0, -9.0, 0.7);
-    let c2 = ahead(c1, 1.0);
+    let c2 = c1.ahead(1.0);
     let truth = TrifocalTensor::from_planar_poses(c1, c2, 0.0);
     let (mut e12, mut e27) = (Vec::new(), Vec::new());
     for _ in 0..40 {

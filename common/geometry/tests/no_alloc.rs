@@ -4,9 +4,9 @@
 use std::alloc::{GlobalAlloc, Layout as AllocLayout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use trifocal_geometry::estimate::{BearingTriplet, TensorEstimator, UnknownSet};
+use trifocal_geometry::estimate::{TensorEstimator, UnknownSet};
 use trifocal_geometry::robust::{RobustConfig, RobustEstimator, transfer_residual};
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, random_points};
+use trifocal_geometry::synthetic::{Layout, SeededRng, ThreeViews};
 use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
 use trifocal_geometry::virtual_target::outputs;
 
@@ -24,6 +24,8 @@ unsafe impl GlobalAlloc for Counting {
     }
 }
 
+mod support;
+
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
@@ -37,29 +39,12 @@ fn allocations_during(f: impl FnOnce()) -> usize {
 fn steady_state_calls_do_not_allocate() {
     let c1 = PlanarPose::new(4.0, -9.0, 0.7);
     let c2 = PlanarPose::new(3.0, -7.0, 0.5);
-    let mut rng = SeededRng::new(4);
-    let points = random_points(
-        &mut rng,
-        100,
-        Layout::Ring {
-            r_min: 4.0,
-            r_max: 22.0,
-        },
-        (-0.5, 3.0),
-    );
-    let mut triplets: Vec<BearingTriplet> = points
-        .iter()
-        .map(|&p| {
-            let noisy = |b: glam::DVec3, rng: &mut SeededRng| {
-                (b + glam::DVec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.002).normalize()
-            };
-            BearingTriplet::new(
-                noisy(bearing(PlanarPose::default(), -9.5, p).unwrap(), &mut rng),
-                noisy(bearing(c1, 0.0, p).unwrap(), &mut rng),
-                noisy(bearing(c2, 0.0, p).unwrap(), &mut rng),
-            )
-        })
-        .collect();
+    let views = ThreeViews {
+        tz: -9.5,
+        exact_target: true,
+        ..support::views(c1, c2)
+    };
+    let mut triplets = views.scene(&mut SeededRng::new(4), 100, Layout::PAPER_RING);
     for k in 0..20 {
         triplets[k].c2 = triplets[k + 50].c2; // wrong matches for the robust path
     }

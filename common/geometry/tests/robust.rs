@@ -7,21 +7,21 @@ use trifocal_geometry::estimate::{
     BearingTriplet, EstimationError, TensorEstimator, UnknownSet, View,
 };
 use trifocal_geometry::robust::{RobustConfig, RobustEstimator, transfer_residual};
-use trifocal_geometry::synthetic::{SeededRng, observe};
+use trifocal_geometry::synthetic::{Layout, SeededRng, ThreeViews, observe};
 use trifocal_geometry::tensor::TrifocalTensor;
 
 mod support;
-use support::{NOISE_PX, Views, camera, exact_triplet, l2_poses, median, ring_points};
+use support::{NOISE_PX, camera, exact_triplet, l2_poses, median, ring_points, views};
 
 /// `n` noisy triplets (target at height `tz`); the first `wrong` get the C2 bearing of another
 /// random point (a wrong match in the tracked view).
 fn scene(rng: &mut SeededRng, n: usize, wrong: usize, tz: f64) -> Vec<BearingTriplet> {
     let (c1, c2) = l2_poses();
-    let views = Views {
+    let views = ThreeViews {
         tz,
-        ..Views::new(c1, c2)
+        ..views(c1, c2)
     };
-    let mut out = views.ring_scene(rng, n);
+    let mut out = views.scene(rng, n, Layout::PAPER_RING);
     for triplet in out.iter_mut().take(wrong) {
         loop {
             let q = ring_points(rng, 1)[0];

@@ -13,7 +13,8 @@ use trifocal_geometry::virtual_target::{
 };
 
 mod support;
-use support::{Views, line_angle, median, pose, ring_points, triplets_from};
+use support::{median, pose, ring_points, triplets_from, views};
+use trifocal_geometry::tensor::line_angle;
 
 #[derive(Deserialize)]
 struct VirtualTargetFile {
@@ -460,7 +461,7 @@ fn robust_source_is_at_least_5x_more_accurate_under_noise() {
     let (mut all_robust, mut all_paper) = (Vec::new(), Vec::new());
     let mut max_move_angle = 0.0f64;
     for (n, case) in cases().iter().enumerate() {
-        let views = Views::new(pose(case.c1), pose(case.c2_0));
+        let views = views(pose(case.c1), pose(case.c2_0));
         let (mut robust, mut paper, mut heights) = (Vec::new(), Vec::new(), Vec::new());
         for trial in 0..50u64 {
             let mut rng = SeededRng::new(0x7a49_e700 + 1000 * n as u64 + trial);

@@ -7,7 +7,9 @@ use serde::Deserialize;
 use trifocal_geometry::DVec3;
 use trifocal_geometry::camera::{Calibration, Camera};
 use trifocal_geometry::estimate::BearingTriplet;
-use trifocal_geometry::synthetic::{Layout, SeededRng, bearing, observe, random_points};
+use trifocal_geometry::synthetic::{
+    Layout, PAPER_HEIGHTS, SeededRng, ThreeViews, bearing, random_points,
+};
 use trifocal_geometry::tensor::PlanarPose;
 
 /// One case of `data/tensors.json`.
@@ -64,19 +66,10 @@ pub fn pose(p: [f64; 3]) -> PlanarPose {
     PlanarPose::new(p[0], p[1], p[2])
 }
 
-/// The pose `d` metres straight ahead of `pose`, same heading.
-pub fn ahead(pose: PlanarPose, d: f64) -> PlanarPose {
-    PlanarPose::new(
-        pose.x - pose.phi.sin() * d,
-        pose.y + pose.phi.cos() * d,
-        pose.phi,
-    )
-}
-
 /// An L2-like configuration: C1 = (4, -9, 40 deg), C2 one metre straight ahead of it.
 pub fn l2_poses() -> (PlanarPose, PlanarPose) {
     let c1 = PlanarPose::new(4.0, -9.0, 40f64.to_radians());
-    (c1, ahead(c1, 1.0))
+    (c1, c1.ahead(1.0))
 }
 
 /// The paper's hypercatadioptric camera.
@@ -87,17 +80,9 @@ pub fn camera() -> Camera {
 /// Pixel noise of the noisy scenes (px, per coordinate).
 pub const NOISE_PX: f64 = 0.5;
 
-/// `n` seeded points in the ring the omnidirectional scenes use: radius 4-22 m, height -0.5-3 m.
+/// `n` seeded points of the paper's omnidirectional scene.
 pub fn ring_points(rng: &mut SeededRng, n: usize) -> Vec<DVec3> {
-    random_points(
-        rng,
-        n,
-        Layout::Ring {
-            r_min: 4.0,
-            r_max: 22.0,
-        },
-        (-0.5, 3.0),
-    )
+    random_points(rng, n, Layout::PAPER_RING, PAPER_HEIGHTS)
 }
 
 /// The exact triplet of `point`: the target at the origin (height `tz`, heading 0), C1 and C2
@@ -110,85 +95,13 @@ pub fn exact_triplet(c1: PlanarPose, c2: PlanarPose, tz: f64, point: DVec3) -> B
     )
 }
 
-/// Three views through one camera with pixel noise: the target at the origin (height `tz`,
-/// heading 0), C1 and C2 at height 0.
-pub struct Views {
-    pub camera: Camera,
-    pub c1: PlanarPose,
-    pub c2: PlanarPose,
-    /// Height of the target view.
-    pub tz: f64,
-    /// Pixel noise of C1, C2 and (unless `exact_target`) the target.
-    pub noise_px: f64,
-    /// The target bearing is exact: not projected, perturbed or tested for visibility.
-    pub exact_target: bool,
-}
-
-impl Views {
-    /// The hypercatadioptric camera at `NOISE_PX`, the target noisy at height 0.
-    pub fn new(c1: PlanarPose, c2: PlanarPose) -> Self {
-        Self {
-            camera: camera(),
-            c1,
-            c2,
-            tz: 0.0,
-            noise_px: NOISE_PX,
-            exact_target: false,
-        }
-    }
-
-    /// What the three views measure of `point` (`synthetic::observe`, drawing the noise of the
-    /// target, C1 and C2 in that order, each when its view sees the point); `None` unless all
-    /// three see it.
-    pub fn triplet(&self, rng: &mut SeededRng, point: DVec3) -> Option<BearingTriplet> {
-        let origin = PlanarPose::default();
-        let target = if self.exact_target {
-            bearing(origin, self.tz, point)
-        } else {
-            observe(&self.camera, origin, self.tz, point, self.noise_px, rng)
-        };
-        let b1 = observe(&self.camera, self.c1, 0.0, point, self.noise_px, rng);
-        let b2 = observe(&self.camera, self.c2, 0.0, point, self.noise_px, rng);
-        Some(BearingTriplet::new(target?, b1?, b2?))
-    }
-
-    /// The triplets of those of `points` that all three views see, and those points.
-    pub fn observe_all(
-        &self,
-        rng: &mut SeededRng,
-        points: &[DVec3],
-    ) -> (Vec<BearingTriplet>, Vec<DVec3>) {
-        let mut triplets = Vec::with_capacity(points.len());
-        let mut visible = Vec::with_capacity(points.len());
-        for &p in points {
-            if let Some(t) = self.triplet(rng, p) {
-                triplets.push(t);
-                visible.push(p);
-            }
-        }
-        (triplets, visible)
-    }
-
-    /// `n` triplets of ring points, drawn one at a time until all three views have seen `n`.
-    pub fn ring_scene(&self, rng: &mut SeededRng, n: usize) -> Vec<BearingTriplet> {
-        let mut out = Vec::with_capacity(n);
-        while out.len() < n {
-            let p = ring_points(rng, 1)[0];
-            if let Some(t) = self.triplet(rng, p) {
-                out.push(t);
-            }
-        }
-        out
-    }
+/// The hypercatadioptric camera at `NOISE_PX` looking at a real target (height 0).
+pub fn views(c1: PlanarPose, c2: PlanarPose) -> ThreeViews {
+    ThreeViews::new(camera(), c1, c2, NOISE_PX)
 }
 
 /// The median (upper median for even lengths); sorts `v`.
 pub fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
-}
-
-/// Angle between two bearings taken as lines (transferred bearings have no sign).
-pub fn line_angle(a: DVec3, b: DVec3) -> f64 {
-    a.cross(b).length().atan2(a.dot(b).abs())
 }
