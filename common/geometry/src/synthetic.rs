@@ -116,7 +116,7 @@ pub fn bearing(pose: PlanarPose, height: f64, point: DVec3) -> Option<DVec3> {
 /// What a camera at `pose` (and `height`) measures of `point`: the bearing projected to a pixel,
 /// perturbed by isotropic Gaussian pixel noise of `noise_px`, and lifted back to a unit bearing.
 /// `None` when the point is not visible (behind the camera or mirror, or outside the image) or
-/// the noisy pixel does not lift.
+/// the noisy pixel does not lift. Draws two normals from `rng` only when the point is visible.
 pub fn observe(
     camera: &Camera,
     pose: PlanarPose,
@@ -125,9 +125,21 @@ pub fn observe(
     noise_px: f64,
     rng: &mut SeededRng,
 ) -> Option<DVec3> {
+    observe_pixel(camera, pose, height, point, noise_px, rng).map(|(_, b)| b)
+}
+
+/// [`observe`], also returning the noisy pixel the bearing was lifted from.
+pub fn observe_pixel(
+    camera: &Camera,
+    pose: PlanarPose,
+    height: f64,
+    point: DVec3,
+    noise_px: f64,
+    rng: &mut SeededRng,
+) -> Option<(DVec2, DVec3)> {
     let pixel = camera.project(bearing(pose, height, point)?)?;
     let noisy = pixel + DVec2::new(rng.normal(), rng.normal()) * noise_px;
-    camera.lift(noisy)
+    Some((noisy, camera.lift(noisy)?))
 }
 
 /// The three views of a tensor through one camera: the target at the origin (height `tz`,

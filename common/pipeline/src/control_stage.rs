@@ -1,0 +1,332 @@
+//! The control stage: the initial odometric move, the virtual target at t = 0, and the control
+//! law afterwards (docs/METHOD.md, "The run, phase by phase").
+
+use trifocal_control::{Controller, ControllerConfig, Measurement, Phase};
+use trifocal_geometry::estimate::BearingTriplet;
+use trifocal_geometry::virtual_target::{
+    TransferSource, VirtualTarget, VirtualTargetConfig, VirtualTargetError,
+};
+
+use crate::frame::{
+    FeatureFrame, ReferenceKind, ReferenceViews, TensorOutput, VelocityCommand, ViewSet,
+};
+
+/// Transfers less determined than this (the ratio of the two smallest singular values of the
+/// 4x3 line system) are left out of the virtual target: the point is nearly degenerate.
+const MAX_TRANSFER_AMBIGUITY: f64 = 0.5;
+
+/// The phase of a step, as `steps.csv` names it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepPhase {
+    /// Open-loop straight move from C1 until odometry reports d0.
+    InitialMove,
+    /// At C2(0): the real reference views are out, T(0) is awaited.
+    VirtualTarget,
+    /// The law's phases.
+    Rotate,
+    Track,
+    Hold,
+}
+
+impl StepPhase {
+    pub fn label(self) -> &'static str {
+        match self {
+            StepPhase::InitialMove => "initial-move",
+            StepPhase::VirtualTarget => "virtual-target",
+            StepPhase::Rotate => "rotate",
+            StepPhase::Track => "track",
+            StepPhase::Hold => "hold",
+        }
+    }
+}
+
+/// What control reports with every command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Telemetry {
+    /// Time since t = 0; NaN before (the initial move).
+    pub t_s: f64,
+    pub xi1: f64,
+    pub xi2: f64,
+    pub xi1d: f64,
+    pub xi2d: f64,
+    /// The measured psi (unfiltered), rad.
+    pub psi: f64,
+    /// Triplets the tensor estimate used.
+    pub features_used: usize,
+}
+
+impl Telemetry {
+    const NONE: Telemetry = Telemetry {
+        t_s: f64::NAN,
+        xi1: f64::NAN,
+        xi2: f64::NAN,
+        xi1d: f64::NAN,
+        xi2d: f64::NAN,
+        psi: f64::NAN,
+        features_used: 0,
+    };
+}
+
+/// One control step's output.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlOutput {
+    pub command: VelocityCommand,
+    pub phase: StepPhase,
+    /// New reference views for the tensor stage, when this step announces them.
+    pub references: Option<ReferenceViews>,
+    pub telemetry: Telemetry,
+}
+
+/// Why control stopped the run.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ControlStageError {
+    #[error("the virtual target could not be built: {0}")]
+    VirtualTarget(#[from] VirtualTargetError),
+    #[error("only {got} points could be transferred into the virtual target, {need} are needed")]
+    TooFewVirtualPoints { got: usize, need: usize },
+    #[error("the controller could not be set up: {0}")]
+    Controller(#[from] trifocal_control::ControlError),
+    #[error(
+        "frame {frame_seq}: no tensor estimate from the current reference views \
+         (expected refs {expected}, got {got:?})"
+    )]
+    MissingEstimate {
+        frame_seq: u64,
+        expected: u64,
+        got: Option<u64>,
+    },
+    #[error(
+        "frame {frame_seq}: the controller faulted (measured phi = {measured_phi_deg:.1} deg: \
+         non-finite, or in the singular band near 90 deg)"
+    )]
+    Fault {
+        frame_seq: u64,
+        /// The heading the tensor measured, NaN when the measurement was not finite.
+        measured_phi_deg: f64,
+    },
+}
+
+/// Settings of the stage, from the scenario.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlSettings {
+    pub controller: ControllerConfig,
+    pub virtual_target: VirtualTargetConfig,
+    /// Length of the initial move, m.
+    pub d0_m: f64,
+    /// Its speed, m/s.
+    pub move_speed_mps: f64,
+}
+
+enum State {
+    InitialMove,
+    AwaitT0 { refs_seq: u64 },
+    Tracking { refs_seq: u64, t0_s: f64 },
+}
+
+/// The virtual target and controller of a run.
+pub struct ControlStage {
+    settings: ControlSettings,
+    target: ViewSet,
+    initial: Option<ViewSet>,
+    state: State,
+    next_refs_seq: u64,
+    vt: Option<VirtualTarget>,
+    controller: Option<Controller>,
+}
+
+impl ControlStage {
+    /// `target`: the target view p'' (the camera's `TargetView`).
+    pub fn new(settings: ControlSettings, target: ViewSet) -> Self {
+        Self {
+            settings,
+            target,
+            initial: None,
+            state: State::InitialMove,
+            next_refs_seq: 1,
+            vt: None,
+            controller: None,
+        }
+    }
+
+    /// The virtual target, once built (t >= 0).
+    pub fn virtual_target(&self) -> Option<&VirtualTarget> {
+        self.vt.as_ref()
+    }
+
+    /// One step: `frame` is the current image, `odometry_m` the distance driven since the
+    /// placement, `estimate` the tensor stage's output for this frame, if any.
+    pub fn step(
+        &mut self,
+        frame: &FeatureFrame,
+        odometry_m: f64,
+        estimate: Option<&TensorOutput>,
+    ) -> Result<ControlOutput, ControlStageError> {
+        let ts = self.settings.controller.ts;
+        let stop = VelocityCommand {
+            frame_seq: frame.seq,
+            v: 0.0,
+            w: 0.0,
+        };
+        match self.state {
+            State::InitialMove => {
+                let initial = self
+                    .initial
+                    .get_or_insert_with(|| ViewSet::from_frame(frame));
+                let remaining = self.settings.d0_m - odometry_m;
+                // Odometry is exact to rounding in simulation; a real robot stops within its
+                // own resolution, which the tolerance of a micrometre ignores.
+                if remaining > 1e-6 {
+                    let v = self.settings.move_speed_mps.min(remaining / ts);
+                    return Ok(ControlOutput {
+                        command: VelocityCommand { v, ..stop },
+                        phase: StepPhase::InitialMove,
+                        references: None,
+                        telemetry: Telemetry::NONE,
+                    });
+                }
+                let refs = ReferenceViews {
+                    seq: self.next_refs_seq,
+                    kind: ReferenceKind::Real,
+                    target: self.target.clone(),
+                    initial: initial.clone(),
+                    normaliser: None,
+                    tz_norm: self.settings.virtual_target.tz_norm,
+                };
+                self.next_refs_seq += 1;
+                self.state = State::AwaitT0 { refs_seq: refs.seq };
+                Ok(ControlOutput {
+                    command: stop,
+                    phase: StepPhase::VirtualTarget,
+                    references: Some(refs),
+                    telemetry: Telemetry::NONE,
+                })
+            }
+            State::AwaitT0 { refs_seq } => {
+                let est = current(estimate, frame.seq, refs_seq)?;
+                self.start_law(frame, odometry_m, est)
+            }
+            State::Tracking { refs_seq, t0_s } => {
+                let est = current(estimate, frame.seq, refs_seq)?;
+                let m = Measurement::from_tensor(&est.tensor, self.settings.virtual_target.tz_norm);
+                // Stamps are nanoseconds: rounding keeps the lockstep times exact multiples of
+                // Ts (no 0.29999999999999893 in steps.csv).
+                let t = ((frame.time_s - t0_s) * 1e9).round() / 1e9;
+                self.command(frame, t, m, est.used)
+            }
+        }
+    }
+
+    /// t = 0: the virtual target from T(0), the virtual reference views, the first command.
+    fn start_law(
+        &mut self,
+        frame: &FeatureFrame,
+        odometry_m: f64,
+        t0: &TensorOutput,
+    ) -> Result<ControlOutput, ControlStageError> {
+        let cfg = self.settings.virtual_target;
+        let vt = VirtualTarget::from_tensor(&t0.tensor, odometry_m, &cfg)?;
+        let initial = self
+            .initial
+            .clone()
+            .expect("the initial view is stored at the first frame");
+        let current = ViewSet::from_frame(frame);
+        let virtual_view = ViewSet::from_pairs(initial.iter().filter_map(|(id, p)| {
+            let other = match cfg.source {
+                TransferSource::InitialTarget => self.target.get(id)?,
+                TransferSource::InitialCurrent => current.get(id)?,
+            };
+            let triplet = BearingTriplet::new(other, p, other);
+            let t = vt.transfer(&triplet).ok()?;
+            (t.ambiguity < MAX_TRANSFER_AMBIGUITY && t.bearing.is_finite())
+                .then_some((id, t.bearing))
+        }));
+        let need = ReferenceKind::Virtual.unknowns().minimal_triplets();
+        if virtual_view.len() < need {
+            return Err(ControlStageError::TooFewVirtualPoints {
+                got: virtual_view.len(),
+                need,
+            });
+        }
+        let refs = ReferenceViews {
+            seq: self.next_refs_seq,
+            kind: ReferenceKind::Virtual,
+            target: virtual_view,
+            initial,
+            normaliser: Some(vt.normaliser),
+            tz_norm: cfg.tz_norm,
+        };
+        self.next_refs_seq += 1;
+        self.controller = Some(Controller::new(self.settings.controller, vt.alpha)?);
+        self.state = State::Tracking {
+            refs_seq: refs.seq,
+            t0_s: frame.time_s,
+        };
+        // Tbar(0) is rebuilt exactly from the recovered parameters: the first command needs no
+        // second estimate.
+        let m = Measurement::from_tensor(&vt.tbar0, cfg.tz_norm);
+        self.vt = Some(vt);
+        let mut out = self.command(frame, 0.0, m, t0.used)?;
+        out.references = Some(refs);
+        Ok(out)
+    }
+
+    fn command(
+        &mut self,
+        frame: &FeatureFrame,
+        t_s: f64,
+        m: Measurement,
+        features_used: usize,
+    ) -> Result<ControlOutput, ControlStageError> {
+        let controller = self
+            .controller
+            .as_mut()
+            .expect("the controller exists while tracking");
+        let c = controller.step(t_s, m);
+        let phase = match c.phase {
+            Phase::Rotate => StepPhase::Rotate,
+            Phase::Track => StepPhase::Track,
+            Phase::Hold => StepPhase::Hold,
+            Phase::Fault => {
+                let tz = self.settings.virtual_target.tz_norm;
+                return Err(ControlStageError::Fault {
+                    frame_seq: frame.seq,
+                    measured_phi_deg: (m.t132 / tz).atan2(-m.t131 / tz).to_degrees(),
+                });
+            }
+        };
+        Ok(ControlOutput {
+            command: VelocityCommand {
+                frame_seq: frame.seq,
+                v: c.v,
+                w: c.w,
+            },
+            phase,
+            references: None,
+            telemetry: Telemetry {
+                t_s,
+                xi1: m.xi1,
+                xi2: m.xi2,
+                xi1d: c.xi1d,
+                xi2d: c.xi2d,
+                psi: m.psi,
+                features_used,
+            },
+        })
+    }
+}
+
+/// The estimate for this frame from the expected reference views, or why there is none.
+fn current(
+    estimate: Option<&TensorOutput>,
+    frame_seq: u64,
+    refs_seq: u64,
+) -> Result<&TensorOutput, ControlStageError> {
+    match estimate {
+        Some(e) if e.refs_seq == refs_seq && e.frame_seq == frame_seq => Ok(e),
+        other => Err(ControlStageError::MissingEstimate {
+            frame_seq,
+            expected: refs_seq,
+            got: other.map(|e| e.refs_seq),
+        }),
+    }
+}

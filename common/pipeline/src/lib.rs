@@ -1,0 +1,15 @@
+//! The pipeline of trifocal visual servoing as library stages, with no IPC: the synthetic
+//! camera, the tensor estimation, the virtual target + control, and the plant, each a plain
+//! `step(input) -> output`; the in-process lockstep runner that chains them; and the writers of
+//! a run's outputs. The services wrap these same stages, so in-process and multi-process runs
+//! share every line of logic.
+
+pub mod camera;
+pub mod control_stage;
+pub mod frame;
+pub mod output;
+pub mod plant;
+pub mod runner;
+pub mod scenario;
+pub mod sweep;
+pub mod tensor_stage;

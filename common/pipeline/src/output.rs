@@ -1,0 +1,211 @@
+//! The run's outputs shared by the in-process and multi-process modes: `steps.csv` (one writer,
+//! so the two modes can be compared byte for byte) and the summary (`summary.json`).
+
+use std::io::{self, Write};
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use trifocal_geometry::camera::ModelKind;
+use trifocal_geometry::tensor::PlanarPose;
+
+use crate::runner::{RunRecord, StepRecord};
+use crate::scenario::Scenario;
+
+/// Header of `steps.csv`. Angles in degrees; empty cells where a value is undefined (the
+/// outputs before t = 0).
+pub const STEPS_HEADER: &str =
+    "seq,t_s,x_m,y_m,phi_deg,v_mps,w_dps,xi1,xi2,xi1d,xi2d,psi_deg,features_used,phase";
+
+/// Writes `steps.csv`.
+pub fn write_steps_csv(mut out: impl Write, steps: &[StepRecord]) -> io::Result<()> {
+    writeln!(out, "{STEPS_HEADER}")?;
+    for s in steps {
+        let t = &s.telemetry;
+        writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            s.seq,
+            cell(t.t_s),
+            cell(s.pose.x),
+            cell(s.pose.y),
+            cell(s.pose.phi.to_degrees()),
+            cell(s.command.v),
+            cell(s.command.w.to_degrees()),
+            cell(t.xi1),
+            cell(t.xi2),
+            cell(t.xi1d),
+            cell(t.xi2d),
+            cell(t.psi.to_degrees()),
+            t.features_used,
+            s.phase.label()
+        )?;
+    }
+    Ok(())
+}
+
+/// Shortest representation that reads back to the same f64 (deterministic), empty for NaN.
+fn cell(v: f64) -> String {
+    if v.is_nan() {
+        String::new()
+    } else {
+        format!("{v}")
+    }
+}
+
+/// Percentiles of one latency histogram, microseconds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl Percentiles {
+    pub fn of(h: &Histogram<u64>) -> Self {
+        let us = |ns: u64| ns as f64 / 1e3;
+        Self {
+            count: h.len(),
+            p50: us(h.value_at_quantile(0.5)),
+            p90: us(h.value_at_quantile(0.9)),
+            p99: us(h.value_at_quantile(0.99)),
+            p999: us(h.value_at_quantile(0.999)),
+            max: us(h.max()),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PoseOut {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub phi_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ErrorOut {
+    pub position_m: f64,
+    pub orientation_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LatencyOut {
+    pub end_to_end: Percentiles,
+    pub camera: Percentiles,
+    pub tensor: Percentiles,
+    pub control: Percentiles,
+    pub plant: Percentiles,
+}
+
+/// What the method recovered at t = 0.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct VirtualTargetOut {
+    pub normaliser: String,
+    pub phi1_deg: f64,
+    pub phi2_0_deg: f64,
+    pub alpha: f64,
+    pub virtual_height_m: f64,
+    pub points: usize,
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub description: String,
+    /// `in-process` or `multi-process`.
+    pub mode: String,
+    pub camera: String,
+    pub seed: u64,
+    pub noise_px: f64,
+    pub steps: usize,
+    pub final_pose: PoseOut,
+    pub final_error: ErrorOut,
+    pub converged: bool,
+    pub failure: Option<String>,
+    pub warning: Option<String>,
+    pub max_abs_v_mps: f64,
+    pub max_abs_w_dps: f64,
+    pub virtual_target: Option<VirtualTargetOut>,
+    pub latency_us: LatencyOut,
+    pub budget_s: f64,
+    pub within_budget: bool,
+    pub simulation_wall_s: f64,
+}
+
+/// Heading wrapped to (-180, 180] degrees.
+fn wrap_deg(phi: f64) -> f64 {
+    let d = phi.to_degrees() % 360.0;
+    if d > 180.0 {
+        d - 360.0
+    } else if d <= -180.0 {
+        d + 360.0
+    } else {
+        d
+    }
+}
+
+impl Summary {
+    pub fn new(scenario_name: &str, scenario: &Scenario, mode: &str, run: &RunRecord) -> Self {
+        let p: PlanarPose = run.final_pose;
+        let position_m = p.x.hypot(p.y);
+        let orientation_deg = wrap_deg(p.phi).abs();
+        let converged = run.failure.is_none()
+            && position_m <= scenario.tolerance.position_m
+            && orientation_deg <= scenario.tolerance.orientation_deg;
+        let budget_s = scenario.timing.period_s;
+        let within_budget = run.latency.end_to_end.is_empty()
+            || (run.latency.end_to_end.max() as f64) < budget_s * 1e9;
+        let camera = match (scenario.camera.model, scenario.camera.zeta) {
+            (ModelKind::Perspective, _) => "perspective".to_string(),
+            (ModelKind::Unified, Some(1.0)) => "paracatadioptric (unified, zeta = 1)".into(),
+            (ModelKind::Unified, Some(z)) => format!("unified, zeta = {z}"),
+            (ModelKind::Unified, None) => "unified".into(),
+        };
+        let max_abs =
+            |f: fn(&StepRecord) -> f64| run.steps.iter().map(f).fold(0.0f64, |a, v| a.max(v.abs()));
+        Self {
+            scenario: scenario_name.to_string(),
+            description: scenario.description.clone(),
+            mode: mode.to_string(),
+            camera,
+            seed: scenario.seed,
+            noise_px: scenario.noise_px,
+            steps: run.steps.len(),
+            final_pose: PoseOut {
+                x_m: p.x,
+                y_m: p.y,
+                phi_deg: wrap_deg(p.phi),
+            },
+            final_error: ErrorOut {
+                position_m,
+                orientation_deg,
+            },
+            converged,
+            failure: run.failure.as_ref().map(|f| f.to_string()),
+            warning: scenario.domain_warning(),
+            max_abs_v_mps: max_abs(|s| s.command.v),
+            max_abs_w_dps: max_abs(|s| s.command.w.to_degrees()),
+            virtual_target: run.virtual_target.as_ref().map(|vt| VirtualTargetOut {
+                normaliser: vt.normaliser.to_string(),
+                phi1_deg: vt.phi1.to_degrees(),
+                phi2_0_deg: vt.phi2_0.to_degrees(),
+                alpha: vt.alpha,
+                virtual_height_m: vt.virtual_height_m,
+                points: run.images.virtual_target.len(),
+            }),
+            latency_us: LatencyOut {
+                end_to_end: Percentiles::of(&run.latency.end_to_end),
+                camera: Percentiles::of(&run.latency.camera),
+                tensor: Percentiles::of(&run.latency.tensor),
+                control: Percentiles::of(&run.latency.control),
+                plant: Percentiles::of(&run.latency.plant),
+            },
+            budget_s,
+            within_budget,
+            simulation_wall_s: run.wall_s,
+        }
+    }
+}

@@ -1,0 +1,214 @@
+//! The whole method in one process on the paper's scenarios: noise-free and noisy runs of L1,
+//! L2, L3 with each camera reach the target; the same seed gives the same steps.csv.
+
+use std::path::PathBuf;
+
+use trifocal_pipeline::output::{Summary, write_steps_csv};
+use trifocal_pipeline::runner::{Failure, RunError, RunRecord, run_in_process};
+use trifocal_pipeline::scenario::Scenario;
+
+fn scenario(name: &str, overrides: &[&str]) -> Scenario {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../launch/scenarios")
+        .join(format!("{name}.toml"));
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    Scenario::load_with_overrides(&path, &overrides).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn run(name: &str, overrides: &[&str]) -> (Scenario, RunRecord) {
+    let s = scenario(name, overrides);
+    let r = run_in_process(&s).unwrap_or_else(|e| panic!("{name}: {e}"));
+    (s, r)
+}
+
+const CASES: [&str; 3] = ["l1", "l2", "l3"];
+const CAMERAS: [&str; 3] = ["perspective", "paracatadioptric", "hypercatadioptric"];
+
+fn summary(name: &str, s: &Scenario, r: &RunRecord) -> Summary {
+    let sum = Summary::new(name, s, "in-process", r);
+    eprintln!(
+        "{name:32} error {:.4} m {:.4} deg, max |v| {:.3} m/s, failure {:?}",
+        sum.final_error.position_m, sum.final_error.orientation_deg, sum.max_abs_v_mps, sum.failure
+    );
+    sum
+}
+
+#[test]
+fn noise_free_runs_end_within_a_centimetre() {
+    for case in CASES {
+        for cam in CAMERAS {
+            let name = format!("{case}-{cam}");
+            let (s, r) = run(&name, &["noise_px=0"]);
+            let sum = summary(&name, &s, &r);
+            assert_eq!(sum.failure, None, "{name}");
+            assert!(
+                sum.final_error.position_m < 0.01,
+                "{name}: {:?}",
+                sum.final_error
+            );
+            assert!(
+                sum.final_error.orientation_deg < 0.05,
+                "{name}: {:?}",
+                sum.final_error
+            );
+        }
+    }
+}
+
+#[test]
+fn noisy_runs_reach_the_target() {
+    for case in CASES {
+        for cam in CAMERAS {
+            for seed in 1..=3 {
+                let name = format!("{case}-{cam}");
+                let (s, r) = run(&name, &[&format!("seed={seed}")]);
+                let sum = summary(&format!("{name} seed {seed}"), &s, &r);
+                let (pos, ori) = if cam == "perspective" {
+                    (0.12, 0.5)
+                } else {
+                    (0.03, 0.2)
+                };
+                assert_eq!(sum.failure, None, "{name} seed {seed}");
+                assert!(
+                    sum.final_error.position_m < pos,
+                    "{name} seed {seed}: {:?}",
+                    sum.final_error
+                );
+                assert!(
+                    sum.final_error.orientation_deg < ori,
+                    "{name} seed {seed}: {:?}",
+                    sum.final_error
+                );
+                assert!(
+                    sum.max_abs_v_mps < 0.5,
+                    "{name} seed {seed}: {}",
+                    sum.max_abs_v_mps
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_steps_csv() {
+    let csv = |seed: &str| {
+        let (_, r) = run("l2-hypercatadioptric", &[seed]);
+        let mut out = Vec::new();
+        write_steps_csv(&mut out, &r.steps).unwrap();
+        out
+    };
+    let a = csv("seed=7");
+    assert_eq!(a, csv("seed=7"));
+    assert_ne!(a, csv("seed=8"));
+}
+
+#[test]
+fn phases_follow_the_method() {
+    let (_, r) = run("l3-hypercatadioptric", &["noise_px=0"]);
+    let labels: Vec<&str> = r.steps.iter().map(|s| s.phase.label()).collect();
+    // 1 m at 0.1 m/s and Ts = 0.3 s: 34 steps of the move, one at C2(0) awaiting T(0).
+    let moves = labels.iter().take_while(|l| **l == "initial-move").count();
+    assert_eq!(moves, 34);
+    assert_eq!(labels[moves], "virtual-target");
+    // L3 starts with psi0 = 21 deg and phi0 = 0: the plan rotates first.
+    assert_eq!(labels[moves + 1], "rotate");
+    assert!(labels.contains(&"track") && labels.contains(&"hold"));
+    let t0 = &r.steps[moves + 1];
+    assert_eq!(t0.telemetry.t_s, 0.0);
+    // The odometric move ends exactly d0 = 1 m ahead of the start.
+    let c2 = t0.pose;
+    assert!(((c2.x + 5.0).hypot(c2.y + 13.0) - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn the_paper_literal_source_runs_and_is_reported() {
+    let (s, r) = run(
+        "l2-hypercatadioptric",
+        &["virtual_target.source=\"initial-current\""],
+    );
+    let sum = summary("l2 paper-literal", &s, &r);
+    assert!(sum.virtual_target.is_some());
+    // DESIGN: at 0.5 px the paper's transfer puts the goal decimetres to metres off.
+    assert!(
+        !sum.converged || sum.final_error.position_m > 0.03,
+        "{:?}",
+        sum.final_error
+    );
+}
+
+#[test]
+fn too_few_visible_points_is_a_clear_error() {
+    let s = scenario("l2-perspective", &["points.count=12", "start=[4, -9, 80]"]);
+    match run_in_process(&s) {
+        Err(RunError::TooFewVisible { got, need: 12 }) => assert!(got < 12),
+        other => panic!("expected TooFewVisible, got {other:?}"),
+    }
+}
+
+#[test]
+fn losing_the_scene_is_reported_as_a_failure() {
+    // A perspective camera turning away from the band of points while it manoeuvres.
+    let (_, r) = run("l2-perspective", &["start=[6, -3, -30]"]);
+    assert!(
+        matches!(r.failure, Some(Failure::FeaturesLost { .. })),
+        "{:?}",
+        r.failure
+    );
+}
+
+#[test]
+fn reaching_the_heading_singularity_is_reported_as_a_failure() {
+    let (s, r) = run("l2-perspective", &["start=[9, -9, -40]"]);
+    assert!(
+        matches!(r.failure, Some(Failure::HeadingLimit { .. })),
+        "{:?}",
+        r.failure
+    );
+    let sum = Summary::new("l2-perspective", &s, "in-process", &r);
+    assert!(!sum.converged);
+    assert!(sum.failure.unwrap().contains("90 deg"));
+}
+
+#[test]
+fn starts_outside_the_domain_are_warned_about() {
+    assert!(
+        scenario("l2-hypercatadioptric", &["start=[8, -4, 0]"])
+            .domain_warning()
+            .is_some()
+    );
+    for case in CASES {
+        assert_eq!(
+            scenario(&format!("{case}-hypercatadioptric"), &[]).domain_warning(),
+            None
+        );
+    }
+}
+
+#[test]
+fn wrong_matches_need_the_robust_estimator() {
+    let (s, r) = run("l2-hypercatadioptric", &["tracking.wrong_match_rate=0.1"]);
+    let robust = summary("l2 10% wrong matches, robust", &s, &r);
+    assert!(
+        robust.converged,
+        "{:?} {:?}",
+        robust.final_error, robust.failure
+    );
+    let (s, r) = run(
+        "l2-hypercatadioptric",
+        &["tracking.wrong_match_rate=0.1", "tracking.robust=\"off\""],
+    );
+    let plain = summary("l2 10% wrong matches, linear", &s, &r);
+    assert!(!plain.converged);
+    assert!(plain.failure.is_some());
+}
+
+#[test]
+fn dropped_features_are_tolerated() {
+    let (s, r) = run("l2-hypercatadioptric", &["tracking.dropout=0.3"]);
+    let sum = summary("l2 30% dropout", &s, &r);
+    assert!(sum.converged, "{:?} {:?}", sum.final_error, sum.failure);
+    // Features come and go: the number used varies from frame to frame.
+    let used: std::collections::BTreeSet<usize> =
+        r.steps.iter().map(|s| s.telemetry.features_used).collect();
+    assert!(used.len() > 5);
+}

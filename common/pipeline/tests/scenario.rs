@@ -1,0 +1,741 @@
+//! Scenario files: the shipped ones load, overrides work, and every class of bad input gives an
+//! error that names the file and the key.
+
+use std::path::{Path, PathBuf};
+
+use proptest::prelude::*;
+use trifocal_control::ControllerConfig;
+use trifocal_geometry::camera::{Calibration, ModelKind};
+use trifocal_geometry::synthetic::Layout;
+use trifocal_geometry::virtual_target::TransferSource;
+use trifocal_pipeline::scenario::{
+    DEFAULT_SCENARIO, LayoutKind, Scenario, ScenarioError, ScenarioErrorKind, SourceKind,
+};
+
+const SCENARIOS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../launch/scenarios");
+
+const NAMES: [&str; 9] = [
+    "l1-perspective",
+    "l2-perspective",
+    "l3-perspective",
+    "l1-paracatadioptric",
+    "l2-paracatadioptric",
+    "l3-paracatadioptric",
+    "l1-hypercatadioptric",
+    "l2-hypercatadioptric",
+    "l3-hypercatadioptric",
+];
+
+fn path(name: &str) -> PathBuf {
+    Path::new(SCENARIOS).join(format!("{name}.toml"))
+}
+
+fn load(name: &str) -> Scenario {
+    Scenario::load(&path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// A minimal valid scenario: L2 with the hypercatadioptric camera, everything else default.
+const MINIMAL: &str = r#"
+start = [4, -9, 40]
+
+[camera]
+model = "unified"
+zeta = 0.9
+f_px = 178.13692828863557
+cx = 400
+cy = 300
+width = 800
+height = 600
+"#;
+
+fn sets(args: &[&str]) -> Vec<String> {
+    args.iter().map(|s| s.to_string()).collect()
+}
+
+fn with(args: &[&str]) -> Result<Scenario, ScenarioError> {
+    Scenario::from_toml_str_with_overrides(MINIMAL, "l2.toml", &sets(args))
+}
+
+/// The error of `text`, checking that its message names the file and `key`.
+fn err_of(text: &str, key: &str) -> ScenarioError {
+    let e = Scenario::from_toml_str(text, "l2.toml").expect_err("must be rejected");
+    let msg = e.to_string();
+    assert!(msg.starts_with("l2.toml: "), "{msg}");
+    assert!(msg.contains(key), "{msg} should name {key}");
+    assert_eq!(e.key(), Some(key), "{msg}");
+    e
+}
+
+/// The error of MINIMAL with `args`, checking that it names the file, the key and the `--set`.
+fn set_err(args: &[&str], key: &str) -> ScenarioError {
+    let e = with(args).expect_err("must be rejected");
+    let msg = e.to_string();
+    assert!(msg.starts_with("l2.toml: --set "), "{msg}");
+    assert!(msg.contains(key), "{msg} should name {key}");
+    e
+}
+
+/// MINIMAL with `line` added at the top level (before the tables).
+fn top(line: &str) -> String {
+    format!("{line}\n{MINIMAL}")
+}
+
+/// MINIMAL with `lines` appended (after `[camera]`, so starting with a table header).
+fn tail(lines: &str) -> String {
+    format!("{MINIMAL}\n{lines}\n")
+}
+
+// ---------------------------------------------------------------------------------------------
+// The shipped files
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn all_nine_files_load_and_match_the_paper() {
+    for name in NAMES {
+        let s = load(name);
+        let start = match &name[..2] {
+            "l1" => [0.0, -11.0, 0.0],
+            "l2" => [4.0, -9.0, 40.0],
+            "l3" => [-5.0, -13.0, 0.0],
+            other => panic!("{other}"),
+        };
+        assert_eq!(s.start, start, "{name}");
+        let (camera, layout) = match &name[3..] {
+            "perspective" => (Calibration::paper_perspective(), LayoutKind::Band),
+            "paracatadioptric" => (Calibration::paper_paracatadioptric(), LayoutKind::Ring),
+            "hypercatadioptric" => (Calibration::paper_hypercatadioptric(), LayoutKind::Ring),
+            other => panic!("{other}"),
+        };
+        assert_eq!(s.camera, camera, "{name}");
+        assert_eq!(s.points.layout, layout, "{name}");
+        let expected_layout = match layout {
+            LayoutKind::Ring => Layout::PAPER_RING,
+            LayoutKind::Band => Layout::PAPER_BAND,
+        };
+        assert_eq!(s.layout(), expected_layout, "{name}");
+        assert_eq!(s.heights(), (-0.5, 3.0), "{name}");
+        assert_eq!(s.points.count, 60, "{name}");
+        assert_eq!(s.noise_px, 0.5, "{name}");
+        assert_eq!(s.seed, 1, "{name}");
+        assert_eq!(s.timing.period_s, 0.3, "{name}");
+        assert_eq!(s.control.tau_s, 90.0, "{name}");
+        assert_eq!(s.t_end_s, 100.0, "{name}");
+        assert_eq!(s.virtual_target.source, SourceKind::InitialTarget, "{name}");
+        assert!(!s.description.is_empty(), "{name}");
+        assert_eq!(s.domain_warning(), None, "{name}");
+        s.camera_model().unwrap();
+    }
+}
+
+#[test]
+fn the_default_scenario_exists() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let s = Scenario::load(&root.join(DEFAULT_SCENARIO)).unwrap();
+    assert_eq!(s, load("l2-hypercatadioptric"));
+}
+
+#[test]
+fn the_directory_holds_exactly_the_nine_files() {
+    let mut found: Vec<String> = std::fs::read_dir(SCENARIOS)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    found.sort();
+    let mut expected: Vec<String> = NAMES.iter().map(|n| format!("{n}.toml")).collect();
+    expected.sort();
+    assert_eq!(found, expected);
+}
+
+#[test]
+fn files_round_trip_through_to_toml_string() {
+    for name in NAMES {
+        let s = load(name);
+        let text = s.to_toml_string().unwrap();
+        let back = Scenario::from_toml_str(&text, "round-trip.toml")
+            .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+        assert_eq!(back, s, "{name}");
+    }
+}
+
+#[test]
+fn defaults_are_the_documented_ones() {
+    let s = Scenario::from_toml_str(MINIMAL, "l2.toml").unwrap();
+    assert_eq!(s.seed, 1);
+    assert_eq!(s.noise_px, 0.5);
+    assert_eq!(s.t_end_s, 100.0);
+    assert_eq!(s.points.count, 60);
+    assert_eq!(s.points.layout, LayoutKind::Ring);
+    assert_eq!(s.virtual_target.source, SourceKind::InitialTarget);
+    assert_eq!(s.transfer_source(), TransferSource::InitialTarget);
+    assert_eq!(s.timing.period_s, 0.3);
+    // The scenario's defaults are the controller's.
+    assert_eq!(s.controller_config(), ControllerConfig::default());
+}
+
+// ---------------------------------------------------------------------------------------------
+// Conversions
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn controller_config_maps_degrees_to_radians() {
+    let s = with(&[
+        "control.psi0_min_deg=10",
+        "control.min_rotation_deg=5",
+        "limits.w_max_dps=45",
+        "limits.alpha_max_dps2=90",
+        "limits.v_max_mps=0.4",
+        "limits.a_max_mps2=0.25",
+        "timing.period_s=0.1",
+        "control.tau_s=60",
+        "control.tau1_s=12",
+        "control.k_star=3",
+        "control.k0_min=1.5",
+        "control.k0_max=8",
+        "control.k1=[0.04, 0.06]",
+        "control.k2=[0.002, 0.003]",
+        "control.psi_filter_s=2",
+        "control.fade_lo=0.01",
+        "control.fade_hi=0.02",
+    ])
+    .unwrap();
+    let c = s.controller_config();
+    let close = |a: f64, b: f64| assert!((a - b).abs() < 1e-15, "{a} != {b}");
+    close(c.plan.psi0_min, 10f64.to_radians());
+    close(c.plan.min_rotation, 5f64.to_radians());
+    close(c.limits.w_max, std::f64::consts::FRAC_PI_4);
+    close(c.limits.alpha_max, std::f64::consts::FRAC_PI_2);
+    assert_eq!(c.limits.v_max, 0.4);
+    assert_eq!(c.limits.a_max, 0.25);
+    assert_eq!(c.ts, 0.1);
+    assert_eq!(c.tau, 60.0);
+    assert_eq!(c.plan.tau1, 12.0);
+    assert_eq!(c.plan.k_star, 3.0);
+    assert_eq!((c.plan.k0_min, c.plan.k0_max), (1.5, 8.0));
+    assert_eq!(c.gains.k1, [0.04, 0.06]);
+    assert_eq!(c.gains.k2, [0.002, 0.003]);
+    assert_eq!(c.psi_tc, 2.0);
+    assert_eq!((c.fade_lo, c.fade_hi), (0.01, 0.02));
+    assert_eq!(c.min_cos2_phi, ControllerConfig::default().min_cos2_phi);
+}
+
+#[test]
+fn start_pose_is_in_radians_and_sources_map() {
+    let s = load("l2-perspective");
+    let p = s.start_pose();
+    assert_eq!((p.x, p.y), (4.0, -9.0));
+    assert!((p.phi - 40f64.to_radians()).abs() < 1e-15);
+    assert!((s.psi0_deg() - (4.0f64 / -9.0).atan().to_degrees()).abs() < 1e-12);
+
+    let s = with(&[
+        "virtual_target.source=initial-current",
+        "virtual_target.tz_norm=-2",
+    ])
+    .unwrap();
+    assert_eq!(s.transfer_source(), TransferSource::InitialCurrent);
+    let vt = s.virtual_target_config();
+    assert_eq!(vt.source, TransferSource::InitialCurrent);
+    assert_eq!(vt.tz_norm, -2.0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Overrides
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn overrides_of_every_kind() {
+    let s = Scenario::load_with_overrides(
+        &path("l2-hypercatadioptric"),
+        &sets(&[
+            "start=[4,-9,-40]",                            // array of integers for numbers
+            "camera.zeta=0.8",                             // nested float
+            "virtual_target.source=initial-current",       // bare word as a string
+            "noise_px=0",                                  // integer for a float
+            "points.layout=\"band\"",                      // quoted string
+            "seed = 7",                                    // spaces around '='
+            "tracking={ dropout = 0.1, robust = \"on\" }", // inline table
+            "description=a run with spaces",
+        ]),
+    )
+    .unwrap();
+    assert_eq!(s.start, [4.0, -9.0, -40.0]);
+    assert_eq!(s.camera.zeta, Some(0.8));
+    assert_eq!(s.virtual_target.source, SourceKind::InitialCurrent);
+    assert_eq!(s.noise_px, 0.0);
+    assert_eq!(s.points.layout, LayoutKind::Band);
+    assert_eq!(s.seed, 7);
+    assert_eq!(s.tracking.dropout, 0.1);
+    assert_eq!(s.description, "a run with spaces");
+    // Keys of the file not overridden are kept.
+    assert_eq!(s.points.count, 60);
+    assert_eq!(s.camera.f_px, 178.13692828863557);
+}
+
+#[test]
+fn overrides_create_missing_tables_and_apply_in_order() {
+    // MINIMAL has no [points] or [timing] table.
+    let s = with(&["points.count=80", "timing.period_s=0.2", "points.count=100"]).unwrap();
+    assert_eq!(s.points.count, 100);
+    assert_eq!(s.points.r_max_m, 22.0); // the rest of [points] keeps its defaults
+    assert_eq!(s.timing.period_s, 0.2);
+}
+
+#[test]
+fn override_with_a_perspective_camera_table() {
+    let s = with(&[
+        "camera={ model = \"perspective\", f_px = 400, cx = 400, cy = 300, width = 800, \
+         height = 600 }",
+        "points.layout=band",
+    ])
+    .unwrap();
+    assert_eq!(s.camera, Calibration::paper_perspective());
+    assert_eq!(s.camera.model, ModelKind::Perspective);
+}
+
+#[test]
+fn bad_override_syntax() {
+    let e = set_err(&["noise_px"], "noise_px");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::BadOverride { .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("KEY=VALUE"), "{e}");
+
+    let e = set_err(&["=1"], "=1");
+    assert!(e.to_string().contains("KEY"), "{e}");
+
+    let e = set_err(&["noise_px="], "noise_px");
+    assert!(e.to_string().contains("empty"), "{e}");
+
+    let e = set_err(&["points..count=3"], "points..count");
+    assert!(e.to_string().contains("dotted key"), "{e}");
+
+    let e = set_err(&["start=[4, -9"], "start");
+    assert!(e.to_string().contains("not a valid TOML value"), "{e}");
+
+    // A path through a value that is not a table.
+    let e = set_err(&["start.x=1"], "start");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::BadOverride { .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("not a table"), "{e}");
+    // ... and a table where the schema has a number (MINIMAL has no noise_px: it is created).
+    let e = set_err(&["noise_px.x=1"], "noise_px");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::WrongType { .. }),
+        "{e}"
+    );
+}
+
+#[test]
+fn override_of_an_unknown_key() {
+    let e = set_err(&["points.cuont=5"], "points.cuont");
+    let msg = e.to_string();
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::UnknownKey { .. }),
+        "{msg}"
+    );
+    assert!(msg.contains("--set points.cuont=5"), "{msg}");
+    assert!(msg.contains("did you mean \"points.count\""), "{msg}");
+    assert_eq!(e.set_arg(), Some("points.cuont=5"));
+
+    let e = set_err(&["frobnicate=1"], "frobnicate");
+    assert!(e.to_string().contains("valid top-level keys"), "{e}");
+
+    // A new table under an unknown name.
+    let e = set_err(&["camra.zeta=1"], "camra");
+    assert!(e.to_string().contains("did you mean \"camera\""), "{e}");
+}
+
+#[test]
+fn override_of_a_wrong_type_or_range_names_the_set() {
+    let e = set_err(&["noise_px=abc"], "noise_px");
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("l2.toml: --set noise_px=abc: noise_px: expected a number"),
+        "{msg}"
+    );
+
+    let e = set_err(&["camera.zeta=1.5"], "camera.zeta");
+    assert_eq!(
+        e.to_string(),
+        "l2.toml: --set camera.zeta=1.5: camera.zeta = 1.5 is outside [0, 1]"
+    );
+
+    // A cross-field check is blamed on the override that set either key.
+    let e = set_err(&["points.r_max_m=3"], "points.r_max_m");
+    assert!(e.to_string().contains("--set points.r_max_m=3"), "{e}");
+
+    // An unknown enum variant.
+    let e = set_err(&["points.layout=square"], "points.layout");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::BadValue { .. }),
+        "{e}"
+    );
+
+    // Replacing the camera table with an incomplete one.
+    let e = set_err(&["camera={ model = \"unified\" }"], "camera.");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::MissingKey { .. }),
+        "{e}"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Bad files: every class names the file and the key
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn unknown_keys_top_level_and_nested() {
+    let e = err_of(&top("nosie_px = 1"), "nosie_px");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::UnknownKey { .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("did you mean \"noise_px\""), "{e}");
+    assert!(e.to_string().contains("(line 1)"), "{e}");
+
+    let e = err_of(&tail("[points]\ncuont = 60"), "points.cuont");
+    assert!(
+        e.to_string()
+            .starts_with("l2.toml: unknown key \"points.cuont\""),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("did you mean \"points.count\""),
+        "{e}"
+    );
+    let line = tail("[points]\ncuont = 60")
+        .lines()
+        .position(|l| l.starts_with("cuont"))
+        .unwrap()
+        + 1;
+    assert!(e.to_string().contains(&format!("(line {line})")), "{e}");
+
+    // A key in the wrong table.
+    let e = err_of(&top("zeta = 0.9"), "zeta");
+    assert!(
+        e.to_string().contains("did you mean \"camera.zeta\""),
+        "{e}"
+    );
+
+    // An unknown key in the camera table and an unknown table.
+    err_of(
+        &MINIMAL.replace("width = 800", "widht = 800"),
+        "camera.widht",
+    );
+    let e = err_of(&tail("[robot]\nwheel_m = 0.1"), "robot");
+    assert!(e.to_string().contains("valid top-level keys"), "{e}");
+}
+
+#[test]
+fn missing_keys() {
+    let e = err_of(&MINIMAL.replace("start = [4, -9, 40]", ""), "start");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::MissingKey { .. }),
+        "{e}"
+    );
+    assert!(
+        e.to_string().starts_with("l2.toml: missing key \"start\""),
+        "{e}"
+    );
+
+    err_of("start = [4, -9, 40]\n", "camera");
+    err_of(
+        &MINIMAL.replace("f_px = 178.13692828863557", ""),
+        "camera.f_px",
+    );
+    // zeta is required for the unified model (a validation error keyed camera.zeta).
+    err_of(&MINIMAL.replace("zeta = 0.9", ""), "camera.zeta");
+}
+
+#[test]
+fn wrong_types() {
+    let e = err_of(&tail("[points]\ncount = \"many\""), "points.count");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::WrongType { .. }),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .contains("points.count: expected an integer, found a string"),
+        "{e}"
+    );
+    err_of(&tail("[points]\ncount = -3"), "points.count");
+    err_of(&tail("[points]\ncount = 60.0"), "points.count");
+    err_of(&top("noise_px = \"low\""), "noise_px");
+    err_of(&top("seed = 1.5"), "seed");
+    let e = err_of(&MINIMAL.replace("[4, -9, 40]", "[4, -9]"), "start");
+    assert!(e.to_string().contains("an array of 3 numbers"), "{e}");
+    err_of(&MINIMAL.replace("[4, -9, 40]", "[4, -9, \"40\"]"), "start");
+    err_of(&MINIMAL.replace("[4, -9, 40]", "4"), "start");
+    err_of(&top("points = 3"), "points");
+    err_of(&tail("[control]\nk1 = [0.03]"), "control.k1");
+    err_of(
+        &MINIMAL.replace("width = 800", "width = -800"),
+        "camera.width",
+    );
+    // Right type, wrong value: serde's message, with the key.
+    let e = err_of(&tail("[points]\nlayout = \"square\""), "points.layout");
+    assert!(e.to_string().contains("square"), "{e}");
+    err_of(&tail("[tracking]\nrobust = \"maybe\""), "tracking.robust");
+    err_of(
+        &tail("[virtual_target]\nsource = \"target\""),
+        "virtual_target.source",
+    );
+    err_of(
+        &MINIMAL.replace("\"unified\"", "\"fisheye\""),
+        "camera.model",
+    );
+}
+
+#[test]
+fn syntax_errors_name_the_file_and_line() {
+    let e = Scenario::from_toml_str("start = [4, -9, 40\n", "l2.toml").unwrap_err();
+    assert!(matches!(e.kind(), ScenarioErrorKind::Syntax { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(msg.starts_with("l2.toml: invalid TOML"), "{msg}");
+    assert!(msg.contains("line 1"), "{msg}");
+}
+
+#[test]
+fn unreadable_file() {
+    let e = Scenario::load(Path::new("/nonexistent/l9.toml")).unwrap_err();
+    assert!(matches!(e.kind(), ScenarioErrorKind::Io { .. }), "{e}");
+    assert!(e.to_string().contains("/nonexistent/l9.toml"), "{e}");
+}
+
+#[test]
+fn start_checks() {
+    let e = err_of(&MINIMAL.replace("[4, -9, 40]", "[0, 0, 10]"), "start");
+    assert!(
+        e.to_string().contains("is at the target: nothing to do"),
+        "{e}"
+    );
+    let e = err_of(&MINIMAL.replace("[4, -9, 40]", "[4, -9, 95]"), "start");
+    assert!(e.to_string().contains("(-90, 90)"), "{e}");
+    err_of(&MINIMAL.replace("[4, -9, 40]", "[4, nan, 0]"), "start");
+    // Tiny but non-zero offsets are fine.
+    Scenario::from_toml_str(&MINIMAL.replace("[4, -9, 40]", "[0, -0.01, 0]"), "l2.toml").unwrap();
+}
+
+#[test]
+fn range_checks_of_every_section() {
+    let cases: &[(&str, &str)] = &[
+        // top level
+        ("noise_px=11", "noise_px"),
+        ("noise_px=-0.1", "noise_px"),
+        ("t_end_s=0", "t_end_s"),
+        ("t_end_s=4000", "t_end_s"),
+        ("t_end_s=inf", "t_end_s"),
+        // camera
+        ("camera.zeta=1.5", "camera.zeta"),
+        ("camera.f_px=0", "camera.f_px"),
+        ("camera.cx=nan", "camera.cx"),
+        ("camera.height=0", "camera.height"),
+        // points
+        ("points.count=11", "points.count"),
+        ("points.count=257", "points.count"),
+        ("points.r_min_m=0", "points.r_min_m"),
+        ("points.r_min_m=30", "points.r_min_m"),
+        ("points.y_min_m=40", "points.y_min_m"),
+        ("points.half_width_m=0", "points.half_width_m"),
+        ("points.z_min_m=3", "points.z_min_m"),
+        // tracking
+        ("tracking.dropout=0.6", "tracking.dropout"),
+        (
+            "tracking.wrong_match_rate=-0.1",
+            "tracking.wrong_match_rate",
+        ),
+        (
+            "tracking.robust_threshold_sigma=0",
+            "tracking.robust_threshold_sigma",
+        ),
+        // initial move
+        ("initial_move.d0_m=0", "initial_move.d0_m"),
+        ("initial_move.d0_m=11", "initial_move.d0_m"),
+        ("initial_move.speed_mps=3", "initial_move.speed_mps"),
+        // virtual target
+        ("virtual_target.tz_norm=0", "virtual_target.tz_norm"),
+        ("virtual_target.tz_norm=nan", "virtual_target.tz_norm"),
+        // control
+        ("control.tau_s=10", "control.tau1_s"),
+        ("control.tau1_s=-1", "control.tau1_s"),
+        ("control.k_star=0", "control.k_star"),
+        ("control.k0_min=0", "control.k0_min"),
+        ("control.k0_max=0.5", "control.k0_min"),
+        ("control.psi0_min_deg=-1", "control.psi0_min_deg"),
+        ("control.min_rotation_deg=90", "control.min_rotation_deg"),
+        ("control.k1=[0.03, -0.05]", "control.k1"),
+        ("control.k2=[nan, 0.002]", "control.k2"),
+        ("control.psi_filter_s=0", "control.psi_filter_s"),
+        ("control.fade_lo=0.06", "control.fade_lo"),
+        ("control.fade_lo=-0.01", "control.fade_lo"),
+        ("control.fade_hi=1.5", "control.fade_hi"),
+        // limits
+        ("limits.v_max_mps=0", "limits.v_max_mps"),
+        ("limits.w_max_dps=-30", "limits.w_max_dps"),
+        ("limits.a_max_mps2=0", "limits.a_max_mps2"),
+        ("limits.alpha_max_dps2=0", "limits.alpha_max_dps2"),
+        // timing
+        ("timing.period_s=0", "timing.period_s"),
+        ("timing.period_s=11", "timing.period_s"),
+        // tolerance
+        ("tolerance.position_m=0", "tolerance.position_m"),
+        ("tolerance.orientation_deg=-1", "tolerance.orientation_deg"),
+    ];
+    for (arg, key) in cases {
+        let e = set_err(&[arg], key);
+        assert!(
+            matches!(e.kind(), ScenarioErrorKind::Invalid { .. }),
+            "{arg}: {e}"
+        );
+        assert_eq!(e.key(), Some(*key), "{arg}: {e}");
+        assert_eq!(e.set_arg(), Some(*arg), "{e}");
+    }
+    // The edges of the ranges are accepted.
+    with(&[
+        "noise_px=10",
+        "t_end_s=3600",
+        "points.count=12",
+        "tracking.dropout=0.5",
+        "initial_move.d0_m=10",
+        "initial_move.speed_mps=2",
+        "control.tau1_s=0",
+        "control.k0_max=1",
+        "control.fade_lo=0",
+        "control.fade_hi=1",
+        "control.k1=[0, 0]",
+        "timing.period_s=10",
+        "virtual_target.tz_norm=-1",
+    ])
+    .unwrap();
+    with(&["points.count=256", "camera.zeta=0", "seed=0"]).unwrap();
+}
+
+#[test]
+fn range_errors_from_the_file_give_the_line() {
+    let text = MINIMAL.replace("zeta = 0.9", "zeta = 1.5");
+    let e = err_of(&text, "camera.zeta");
+    let line = text.lines().position(|l| l.starts_with("zeta")).unwrap() + 1;
+    assert_eq!(
+        e.to_string(),
+        format!("l2.toml: camera.zeta = 1.5 is outside [0, 1] (line {line})")
+    );
+    // A perspective camera with a zeta.
+    let text = MINIMAL.replace("\"unified\"", "\"perspective\"");
+    err_of(&text, "camera.zeta");
+}
+
+#[test]
+fn load_names_the_path() {
+    let dir = std::env::temp_dir().join(format!("scenario-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("bad-l2.toml");
+    std::fs::write(&file, tail("[points]\ncuont = 60")).unwrap();
+    let e = Scenario::load(&file).unwrap_err();
+    assert!(e.to_string().contains("bad-l2.toml"), "{e}");
+    assert!(e.to_string().contains("points.cuont"), "{e}");
+    let e = Scenario::load_with_overrides(&path("l1-perspective"), &sets(&["noise_px=abc"]))
+        .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("l1-perspective.toml: --set noise_px=abc"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Domain warning
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn domain_warning_beside_the_target() {
+    let s = with(&["start=[8, -1, 0]"]).unwrap();
+    let w = s
+        .domain_warning()
+        .expect("a start beside the target must be warned about");
+    assert!(w.contains("beside the target"), "{w}");
+    assert!(w.contains("verified domain"), "{w}");
+    assert!(w.contains("may fail"), "{w}");
+
+    for start in ["[5, 0, 0]", "[-9, 4, 0]", "[12, -9, 0]"] {
+        let arg = format!("start={start}");
+        let s = with(&[&arg]).unwrap();
+        assert!(s.domain_warning().is_some(), "{start}");
+    }
+    // In front of the target, and just inside the domain.
+    for start in ["[2, 8, 0]", "[-10, -9, 0]"] {
+        let arg = format!("start={start}");
+        let s = with(&[&arg]).unwrap();
+        assert_eq!(s.domain_warning(), None, "{start}");
+    }
+}
+
+#[test]
+fn domain_warning_for_a_perspective_camera_facing_away() {
+    let s = Scenario::load_with_overrides(&path("l2-perspective"), &sets(&["start=[4,-9,70]"]))
+        .unwrap();
+    let w = s.domain_warning().unwrap();
+    assert!(w.contains("facing away"), "{w}");
+    // The same start with an omnidirectional camera is fine.
+    let s =
+        Scenario::load_with_overrides(&path("l2-paracatadioptric"), &sets(&["start=[4,-9,70]"]))
+            .unwrap();
+    assert_eq!(s.domain_warning(), None);
+    // A perspective camera with the ring scene.
+    let s = Scenario::load_with_overrides(&path("l1-perspective"), &sets(&["points.layout=ring"]))
+        .unwrap();
+    assert!(s.domain_warning().unwrap().contains("ring"));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Round trip of random valid values
+// ---------------------------------------------------------------------------------------------
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn keys_round_trip(
+        x in -20.0f64..20.0,
+        y in -20.0f64..-0.5,
+        phi in -89.0f64..89.0,
+        seed in 0u64..u64::MAX / 2,
+        noise in 0.0f64..10.0,
+        zeta in 0.0f64..=1.0,
+        count in 12usize..=256,
+        band in any::<bool>(),
+        current in any::<bool>(),
+        period in 0.01f64..10.0,
+        k1 in prop::array::uniform2(0.0f64..1.0),
+    ) {
+        let s = with(&[
+            &format!("start=[{x:?}, {y:?}, {phi:?}]"),
+            &format!("seed={seed}"),
+            &format!("noise_px={noise:?}"),
+            &format!("camera.zeta={zeta:?}"),
+            &format!("points.count={count}"),
+            &format!("points.layout={}", if band { "band" } else { "ring" }),
+            &format!(
+                "virtual_target.source={}",
+                if current { "initial-current" } else { "initial-target" }
+            ),
+            &format!("timing.period_s={period:?}"),
+            &format!("control.k1=[{:?}, {:?}]", k1[0], k1[1]),
+        ])
+        .unwrap();
+        prop_assert_eq!(s.start, [x, y, phi]);
+        prop_assert_eq!(s.seed, seed);
+        prop_assert_eq!(s.noise_px, noise);
+        prop_assert_eq!(s.camera.zeta, Some(zeta));
+        prop_assert_eq!(s.points.count, count);
+        prop_assert_eq!(s.timing.period_s, period);
+        prop_assert_eq!(s.control.k1, k1);
+        let text = s.to_toml_string().unwrap();
+        let back = Scenario::from_toml_str(&text, "round-trip.toml").unwrap();
+        prop_assert_eq!(back, s);
+    }
+}

@@ -1,0 +1,355 @@
+//! `trifocal-servo`: the launcher. `trifocal-servo run SCENARIO.toml --in-process` runs the whole
+//! method in one process and writes the run directory (summary.json, steps.csv, plots).
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+mod plots;
+
+use clap::{Parser, Subcommand};
+use trifocal_pipeline::output::{Summary, write_steps_csv};
+use trifocal_pipeline::runner::{run_in_process, run_in_process_with_progress};
+use trifocal_pipeline::scenario::Scenario;
+use trifocal_pipeline::sweep::{self, StartDistribution};
+
+/// Exit status of a run that finished but did not converge (or failed on the way).
+const EXIT_NOT_CONVERGED: u8 = 3;
+/// Exit status of an error: bad scenario, impossible scenario, I/O.
+const EXIT_ERROR: u8 = 2;
+
+#[derive(Parser)]
+#[command(
+    name = "trifocal-servo",
+    version,
+    about = "Image-based pose regulation of a wheeled robot with the trifocal tensor and a virtual target"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one scenario and write its run directory.
+    Run {
+        /// The scenario file (see docs/SCENARIOS.md; the paper's cases are in launch/scenarios/).
+        scenario: PathBuf,
+        /// Run the stages in this process (lockstep, simulated time).
+        #[arg(long)]
+        in_process: bool,
+        /// Override a scenario key with a TOML value, e.g. --set noise_px=0 --set start=[4,-9,40].
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Run directory (default: runs/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run many random starts around the target (in-process, on all cores) and measure the
+    /// success rate: one steps CSV per start, sweep.csv and sweep.json.
+    Sweep {
+        /// The scenario every start shares (scene, camera, noise, control); only `start` varies.
+        scenario: PathBuf,
+        /// Number of starts.
+        #[arg(long, default_value_t = 100)]
+        starts: usize,
+        /// Seed of the start distribution (start i depends only on this seed and i).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Distance from the target, m: MIN,MAX.
+        #[arg(long, default_value = "5,15", value_parser = parse_range)]
+        distance: (f64, f64),
+        /// Bearing around the target, deg (0 = behind it, towards +x positive): MIN,MAX.
+        #[arg(long, default_value = "-180,180", value_parser = parse_range, allow_hyphen_values = true)]
+        bearing: (f64, f64),
+        /// Start heading, deg (0 = facing the target's forward axis): MIN,MAX.
+        #[arg(long, default_value = "-80,80", value_parser = parse_range, allow_hyphen_values = true)]
+        heading: (f64, f64),
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Output directory (default: runs/sweep-<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Final errors of the paper's cases: L1-L3 x cameras x {0, 0.5 px} x {robust,
+    /// paper-literal} virtual target, in-process, as a Markdown table.
+    Table {
+        /// Folder of the scenario files `l{1,2,3}-{perspective,paracatadioptric,hypercatadioptric}.toml`.
+        #[arg(long, default_value = "launch/scenarios")]
+        scenarios: PathBuf,
+        /// Seed of every run.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            scenario,
+            in_process,
+            overrides,
+            out,
+        } => match run(&scenario, in_process, &overrides, out) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(EXIT_NOT_CONVERGED),
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(EXIT_ERROR)
+            }
+        },
+        Command::Sweep {
+            scenario,
+            starts,
+            seed,
+            distance,
+            bearing,
+            heading,
+            threads,
+            overrides,
+            out,
+        } => {
+            let dist = StartDistribution {
+                distance_m: distance,
+                bearing_deg: bearing,
+                heading_deg: heading,
+            };
+            match sweep(&scenario, &overrides, &dist, starts, seed, threads, out) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(EXIT_ERROR)
+                }
+            }
+        }
+        Command::Table { scenarios, seed } => match table(&scenarios, seed) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(EXIT_ERROR)
+            }
+        },
+    }
+}
+
+fn parse_range(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected MIN,MAX, got {s:?}"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .map_err(|e| format!("{v:?} is not a number: {e}"))
+    };
+    Ok((parse(a)?, parse(b)?))
+}
+
+fn scenario_name(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scenario".into())
+}
+
+fn sweep(
+    path: &Path,
+    overrides: &[String],
+    dist: &StartDistribution,
+    n: usize,
+    seed: u64,
+    threads: Option<usize>,
+    out: Option<PathBuf>,
+) -> Result<(), String> {
+    let base = Scenario::load_with_overrides(path, overrides).map_err(|e| e.to_string())?;
+    dist.validate()?;
+    let name = scenario_name(path);
+    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{name}")));
+    let starts_dir = out.join("starts");
+    std::fs::create_dir_all(&starts_dir)
+        .map_err(|e| format!("cannot create {}: {e}", starts_dir.display()))?;
+    let threads = threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let starts = sweep::starts(dist, n, seed);
+    let terminal = std::io::stderr().is_terminal();
+    eprintln!("sweeping {n} starts of {name} on {threads} threads ...");
+    let outcomes = sweep::run_sweep(&base, &starts, threads, |done, total| {
+        if terminal {
+            eprint!("\r  {done}/{total} starts");
+        }
+    });
+    if terminal {
+        eprintln!();
+    }
+    let write = |p: PathBuf, bytes: &[u8]| {
+        std::fs::write(&p, bytes).map_err(|e| format!("cannot write {}: {e}", p.display()))
+    };
+    for o in &outcomes {
+        if !o.steps_csv.is_empty() {
+            write(
+                starts_dir.join(format!("start-{:04}.csv", o.index)),
+                &o.steps_csv,
+            )?;
+        }
+    }
+    write(
+        out.join("sweep.csv"),
+        sweep::sweep_csv(&outcomes).as_bytes(),
+    )?;
+    let report = sweep::report(&outcomes);
+    let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+    write(out.join("sweep.json"), json.as_bytes())?;
+    println!(
+        "{name}: {} of {} starts converged ({:.0}%); inside the verified domain (|psi0| < 50 deg) {} of {}, outside {} of {}",
+        report.converged,
+        report.total,
+        100.0 * report.success_rate,
+        report.inside_domain.converged,
+        report.inside_domain.total,
+        report.outside_domain.converged,
+        report.outside_domain.total,
+    );
+    println!("  results: {}", out.display());
+    Ok(())
+}
+
+/// The README's table of final errors.
+fn table(dir: &Path, seed: u64) -> Result<(), String> {
+    println!(
+        "| start | camera | noise | virtual target | position error | heading error | max abs v | result |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+    for case in ["l1", "l2", "l3"] {
+        for camera in ["perspective", "paracatadioptric", "hypercatadioptric"] {
+            let path = dir.join(format!("{case}-{camera}.toml"));
+            for noise in ["0", "0.5"] {
+                for (label, source) in [
+                    ("robust", "initial-target"),
+                    ("paper-literal", "initial-current"),
+                ] {
+                    let overrides = [
+                        format!("noise_px={noise}"),
+                        format!("seed={seed}"),
+                        format!("virtual_target.source=\"{source}\""),
+                    ];
+                    let scenario = Scenario::load_with_overrides(&path, &overrides)
+                        .map_err(|e| e.to_string())?;
+                    let name = format!("{case}-{camera}");
+                    let cells = match run_in_process(&scenario) {
+                        Ok(record) => {
+                            let s = Summary::new(&name, &scenario, "in-process", &record);
+                            let result = match (&s.failure, s.converged) {
+                                // Pipes would split the Markdown cell.
+                                (Some(f), _) => f.replace('|', "\\|"),
+                                (None, true) => "converged".into(),
+                                (None, false) => "not converged".into(),
+                            };
+                            format!(
+                                "{:.1} cm | {:.3} deg | {:.2} m/s | {result}",
+                                100.0 * s.final_error.position_m,
+                                s.final_error.orientation_deg,
+                                s.max_abs_v_mps
+                            )
+                        }
+                        Err(e) => format!("- | - | - | {e}"),
+                    };
+                    println!(
+                        "| {} | {camera} | {noise} px | {label} | {cells} |",
+                        case.to_uppercase()
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Runs a scenario; `Ok(converged)`.
+fn run(
+    path: &Path,
+    in_process: bool,
+    overrides: &[String],
+    out: Option<PathBuf>,
+) -> Result<bool, String> {
+    let scenario = Scenario::load_with_overrides(path, overrides).map_err(|e| e.to_string())?;
+    if !in_process {
+        return Err("the multi-process pipeline is not built yet: add --in-process".into());
+    }
+    let name = scenario_name(path);
+    if let Some(w) = scenario.domain_warning() {
+        eprintln!("warning: {w}");
+    }
+    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&name));
+    std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+
+    eprintln!("running {name} in-process ...");
+    let terminal = std::io::stderr().is_terminal();
+    let t_end = scenario.t_end_s;
+    let mut shown = f64::NEG_INFINITY;
+    let record = run_in_process_with_progress(&scenario, |t| {
+        // A progress line on a terminal, redrawn every simulated 10 s.
+        if terminal && t - shown >= 10.0 {
+            shown = t;
+            eprint!("\r  t = {t:5.1} s of {t_end} s");
+        }
+    })
+    .map_err(|e| format!("{}: {e}", path.display()))?;
+    if terminal {
+        eprintln!();
+    }
+    let summary = Summary::new(&name, &scenario, "in-process", &record);
+
+    let write = |file: &str, bytes: &[u8]| {
+        let p = out.join(file);
+        std::fs::write(&p, bytes).map_err(|e| format!("cannot write {}: {e}", p.display()))
+    };
+    let mut csv = Vec::new();
+    write_steps_csv(&mut csv, &record.steps).map_err(|e| e.to_string())?;
+    write("steps.csv", &csv)?;
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    write("summary.json", json.as_bytes())?;
+    let camera = scenario.camera_model().map_err(|e| e.to_string())?;
+    plots::write_plots(&out, &record, &camera, &name)?;
+
+    print_summary(&summary, &out);
+    Ok(summary.converged)
+}
+
+fn print_summary(s: &Summary, out: &Path) {
+    println!(
+        "{} ({}, {} px, seed {}): {} steps, final pose ({:.4} m, {:.4} m, {:.3} deg)",
+        s.scenario,
+        s.camera,
+        s.noise_px,
+        s.seed,
+        s.steps,
+        s.final_pose.x_m,
+        s.final_pose.y_m,
+        s.final_pose.phi_deg
+    );
+    println!(
+        "  final error {:.4} m, {:.3} deg: {}",
+        s.final_error.position_m,
+        s.final_error.orientation_deg,
+        if s.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        }
+    );
+    if let Some(f) = &s.failure {
+        println!("  failure: {f}");
+    }
+    println!(
+        "  max |v| {:.3} m/s, max |w| {:.2} deg/s; end-to-end compute p50 {:.1} us, max {:.1} us (budget {} s)",
+        s.max_abs_v_mps,
+        s.max_abs_w_dps,
+        s.latency_us.end_to_end.p50,
+        s.latency_us.end_to_end.max,
+        s.budget_s
+    );
+    println!("  run directory: {}", out.display());
+}

@@ -1,0 +1,178 @@
+//! The `trifocal-servo` command as a user runs it: exit statuses, the run directory, and clear
+//! errors for bad scenarios.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_trifocal-servo"))
+}
+
+fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("launch/scenarios")
+        .join(format!("{name}.toml"))
+}
+
+/// A fresh directory under the system's temp dir, removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("trifocal-cli-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("the binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn a_converged_run_writes_its_directory_and_exits_0() {
+    let tmp = TempDir::new("ok");
+    let out = tmp.0.join("run");
+    let o = run(&[
+        "run",
+        scenario("l2-hypercatadioptric").to_str().unwrap(),
+        "--in-process",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    assert!(text(&o.stdout).contains("converged"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "scenario",
+        "mode",
+        "camera",
+        "steps",
+        "final_pose",
+        "final_error",
+        "converged",
+        "failure",
+        "max_abs_v_mps",
+        "max_abs_w_dps",
+        "latency_us",
+        "budget_s",
+        "within_budget",
+    ] {
+        assert!(summary.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(summary["mode"], "in-process");
+    assert_eq!(summary["converged"], true);
+    assert!(summary["final_error"]["position_m"].as_f64().unwrap() < 0.03);
+    for stage in ["end_to_end", "camera", "tensor", "control", "plant"] {
+        let p = &summary["latency_us"][stage];
+        assert!(p["count"].as_u64().unwrap() > 300, "{stage}: {p}");
+        assert!(p["p50"].as_f64().unwrap() <= p["max"].as_f64().unwrap());
+    }
+    for plot in ["path", "pose", "velocities", "outputs", "image"] {
+        for ext in ["png", "svg"] {
+            let f = out.join(format!("{plot}.{ext}"));
+            assert!(
+                std::fs::metadata(&f)
+                    .map(|m| m.len() > 1000)
+                    .unwrap_or(false),
+                "{f:?}"
+            );
+        }
+    }
+    let csv = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert!(
+        lines
+            .next()
+            .unwrap()
+            .starts_with("seq,t_s,x_m,y_m,phi_deg,v_mps,w_dps")
+    );
+    assert_eq!(lines.count(), summary["steps"].as_u64().unwrap() as usize);
+}
+
+#[test]
+fn a_run_that_does_not_converge_exits_3() {
+    let tmp = TempDir::new("fail");
+    let o = run(&[
+        "run",
+        scenario("l2-hypercatadioptric").to_str().unwrap(),
+        "--in-process",
+        "--set",
+        "start=[8, -4, 0]",
+        "--out",
+        tmp.0.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    assert!(text(&o.stderr).contains("warning"), "{}", text(&o.stderr));
+    assert!(text(&o.stdout).contains("NOT converged"));
+}
+
+#[test]
+fn bad_scenarios_exit_2_naming_the_key() {
+    let tmp = TempDir::new("bad");
+    let file = scenario("l1-perspective");
+    for (set, needle) in [
+        ("camera.zeta=1.5", "camera.zeta"),
+        ("points.cuont=3", "points.cuont"),
+        ("noise_px=abc", "noise_px"),
+        ("start=[0, 0, 0]", "start"),
+    ] {
+        let o = run(&[
+            "run",
+            file.to_str().unwrap(),
+            "--in-process",
+            "--set",
+            set,
+            "--out",
+            tmp.0.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "--set {set}");
+        let err = text(&o.stderr);
+        assert!(
+            err.contains(needle) && err.contains("error"),
+            "--set {set}: {err}"
+        );
+    }
+    let missing = run(&["run", "no/such/file.toml", "--in-process"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(text(&missing.stderr).contains("no/such/file.toml"));
+}
+
+#[test]
+fn the_table_command_covers_every_case() {
+    let o = bin()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["table"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    let rows = text(&o.stdout)
+        .lines()
+        .filter(|l| l.starts_with("| L"))
+        .count();
+    assert_eq!(rows, 3 * 3 * 2 * 2);
+}
