@@ -169,7 +169,6 @@ pub fn run_in_process_with_progress(
     let mut plant = Plant::new(scenario.start_pose());
 
     let mut latency = Latency::new();
-    let mut steps = Vec::new();
     let mut images = Images {
         target: target_frame.features().to_vec(),
         ..Images::default()
@@ -180,6 +179,7 @@ pub fn run_in_process_with_progress(
     let move_steps =
         (scenario.initial_move.d0_m / scenario.initial_move.speed_mps / ts).ceil() as u64 + 2;
     let mut t0_seq = None;
+    let mut steps = Vec::with_capacity((law_steps + move_steps + 1) as usize);
 
     for seq in 0.. {
         let capture = Instant::now();
