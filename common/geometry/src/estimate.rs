@@ -659,3 +659,50 @@ pub fn estimate_by_svd(
         count: triplets.len(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{Layout, SeededRng, ThreeViews};
+    use crate::tensor::PlanarPose;
+
+    /// The AVX2 + FMA copy and the portable code give bit-identical estimates: every sum has
+    /// its order fixed in the source (no fused multiply-add is introduced without fast-math),
+    /// so a run means the same thing on every x86-64 CPU.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn simd_and_portable_paths_agree_bit_for_bit() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            return; // nothing to compare on this CPU
+        }
+        let camera =
+            crate::camera::Camera::new(&crate::camera::Calibration::paper_hypercatadioptric())
+                .unwrap();
+        let views = ThreeViews {
+            tz: -9.5,
+            exact_target: true,
+            ..ThreeViews::new(
+                camera,
+                PlanarPose::new(4.0, -9.0, 0.7),
+                PlanarPose::new(3.0, -6.0, 0.4),
+                0.5,
+            )
+        };
+        let mut est = TensorEstimator::new();
+        for seed in 0..20 {
+            let triplets = views.scene(&mut SeededRng::new(seed), 100, Layout::PAPER_RING);
+            let _ = est.estimate(&triplets, UnknownSet::Virtual20).unwrap();
+            let w = &*est.work;
+            let portable = w.solve_portable(&VIRTUAL20).unwrap();
+            // SAFETY: the features were detected above.
+            let simd = unsafe { w.solve_avx2(&VIRTUAL20) }.unwrap();
+            assert_eq!(
+                portable.tensor.to_flat().map(f64::to_bits),
+                simd.tensor.to_flat().map(f64::to_bits)
+            );
+            assert_eq!(portable.residual_sq.to_bits(), simd.residual_sq.to_bits());
+        }
+    }
+}
