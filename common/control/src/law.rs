@@ -339,14 +339,14 @@ impl Controller {
         let tr = t - init.t0;
         let ts = self.cfg.ts;
 
-        if let Plan::RotateThenTrack { k_star, tau1 } = plan {
-            if tr < tau1 {
-                let (xi2d, xi2d_dot) = cosine_blend(tr, tau1, init.xi2, k_star * init.psi);
-                self.st[0].set_frozen(true);
-                let v2 = self.st[1].update(m.xi2 - xi2d, ts);
-                let w = -cos2 * (xi2d_dot + v2);
-                return self.output(0.0, w, Phase::Rotate, m.xi1, xi2d);
-            }
+        if let Plan::RotateThenTrack { k_star, tau1 } = plan
+            && tr < tau1
+        {
+            let (xi2d, xi2d_dot) = cosine_blend(tr, tau1, init.xi2, k_star * init.psi);
+            self.st[0].set_frozen(true);
+            let v2 = self.st[1].update(m.xi2 - xi2d, ts);
+            let w = -cos2 * (xi2d_dot + v2);
+            return self.output(0.0, w, Phase::Rotate, m.xi1, xi2d);
         }
         self.st[0].set_frozen(false);
         let (ts0, xi1s) = *self.track_start.get_or_insert((tr, m.xi1));

@@ -72,11 +72,11 @@ fn run(start: Pose, tz_norm: f64) -> Outcome {
         let t = k as f64 * ts;
         let cmd = ctl.step(t, measure(c1, pose, tz_norm));
         assert_ne!(cmd.phase, Phase::Fault, "fault at t = {t}");
-        if let Plan::RotateThenTrack { .. } = ctl.plan().unwrap() {
-            if t < 18.0 - 1e-9 {
-                assert_eq!(cmd.phase, Phase::Rotate);
-                assert_eq!(cmd.v, 0.0);
-            }
+        if let Plan::RotateThenTrack { .. } = ctl.plan().unwrap()
+            && t < 18.0 - 1e-9
+        {
+            assert_eq!(cmd.phase, Phase::Rotate);
+            assert_eq!(cmd.v, 0.0);
         }
         v_max = v_max.max(cmd.v.abs());
         w_max = w_max.max(cmd.w.abs());
