@@ -94,9 +94,20 @@ impl ViewSet {
         Self::from_pairs(frame.features().iter().map(|f| (f.track_id, f.bearing)))
     }
 
-    /// From (track id, bearing) pairs; non-finite or zero bearings and repeated ids are dropped,
-    /// and at most [`MAX_FEATURES`] are kept.
+    /// From (track id, bearing) pairs, normalised; non-finite or zero bearings and repeated ids
+    /// are dropped, and at most [`MAX_FEATURES`] are kept.
     pub fn from_pairs(pairs: impl IntoIterator<Item = (u32, DVec3)>) -> Self {
+        Self::collect(pairs, true)
+    }
+
+    /// As [`ViewSet::from_pairs`] for bearings that are unit already (read back from a
+    /// message): stored bit for bit, since normalising again can change the last bit and the
+    /// multi-process run must reproduce the in-process one exactly.
+    pub fn from_unit_pairs(pairs: impl IntoIterator<Item = (u32, DVec3)>) -> Self {
+        Self::collect(pairs, false)
+    }
+
+    fn collect(pairs: impl IntoIterator<Item = (u32, DVec3)>, normalise: bool) -> Self {
         let mut v = Self::default();
         for (id, b) in pairs {
             if v.len == MAX_FEATURES {
@@ -110,7 +121,7 @@ impl ViewSet {
             v.ids.copy_within(at..v.len, at + 1);
             v.bearings.copy_within(at..v.len, at + 1);
             v.ids[at] = id;
-            v.bearings[at] = b.normalize();
+            v.bearings[at] = if normalise { b.normalize() } else { b };
             v.len += 1;
         }
         v
