@@ -97,6 +97,13 @@ fn a_converged_run_writes_its_directory_and_exits_0() {
             );
         }
     }
+    for stage in ["camera", "tensor", "control", "plant", "end_to_end"] {
+        let hgrm = std::fs::read_to_string(out.join(format!("latency_{stage}.hgrm"))).unwrap();
+        assert!(
+            hgrm.contains("Percentile") && hgrm.contains("#[Max"),
+            "{stage}"
+        );
+    }
     let csv = std::fs::read_to_string(out.join("steps.csv")).unwrap();
     let mut lines = csv.lines();
     assert!(

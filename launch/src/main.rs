@@ -8,7 +8,7 @@ use std::process::ExitCode;
 mod plots;
 
 use clap::{Parser, Subcommand};
-use trifocal_pipeline::output::{Summary, write_steps_csv};
+use trifocal_pipeline::output::{Summary, write_hgrm, write_steps_csv};
 use trifocal_pipeline::runner::{run_in_process, run_in_process_with_progress};
 use trifocal_pipeline::scenario::Scenario;
 use trifocal_pipeline::sweep::{self, StartDistribution};
@@ -311,6 +311,16 @@ fn run(
     write("steps.csv", &csv)?;
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     write("summary.json", json.as_bytes())?;
+    let l = &record.latency;
+    for (stage, h) in l
+        .stages()
+        .into_iter()
+        .chain([("end_to_end", &l.end_to_end)])
+    {
+        let mut text = Vec::new();
+        write_hgrm(&mut text, h).map_err(|e| e.to_string())?;
+        write(&format!("latency_{stage}.hgrm"), &text)?;
+    }
     let camera = scenario.camera_model().map_err(|e| e.to_string())?;
     plots::write_plots(&out, &record, &camera, &name)?;
 

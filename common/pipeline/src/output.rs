@@ -52,6 +52,54 @@ fn cell(v: f64) -> String {
     }
 }
 
+/// Writes a latency histogram (recorded in nanoseconds) as HdrHistogram's percentile
+/// distribution text (`.hgrm`), values in microseconds, so HdrHistogram's plotter reads it.
+pub fn write_hgrm(mut out: impl Write, h: &Histogram<u64>) -> io::Result<()> {
+    const US: f64 = 1e3;
+    writeln!(
+        out,
+        "{:>12} {:>14} {:>10} {:>14}\n",
+        "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+    )?;
+    let mut total = 0u64;
+    for v in h.iter_quantiles(5) {
+        total += v.count_since_last_iteration();
+        let q = v.quantile_iterated_to();
+        let inverse = if q < 1.0 {
+            format!("{:14.2}", 1.0 / (1.0 - q))
+        } else {
+            String::new()
+        };
+        writeln!(
+            out,
+            "{:12.3} {:2.12} {:10} {inverse}",
+            v.value_iterated_to() as f64 / US,
+            q,
+            total
+        )?;
+    }
+    writeln!(
+        out,
+        "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]",
+        h.mean() / US,
+        h.stdev() / US
+    )?;
+    writeln!(
+        out,
+        "#[Max     = {:12.3}, Total count    = {:12}]",
+        h.max() as f64 / US,
+        h.len()
+    )?;
+    // HdrHistogram's sub-bucket count: the power of two covering 2 * 10^significant digits.
+    let sub_buckets = (2.0 * 10f64.powi(h.sigfig() as i32)).log2().ceil().exp2() as u64;
+    writeln!(
+        out,
+        "#[Buckets = {:12}, SubBuckets     = {:12}]",
+        h.buckets(),
+        sub_buckets
+    )
+}
+
 /// Percentiles of one latency histogram, microseconds.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Percentiles {
@@ -207,5 +255,44 @@ impl Summary {
             within_budget,
             simulation_wall_s: run.wall_s,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hgrm_lists_rising_percentiles_up_to_the_total() {
+        let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).unwrap();
+        for ns in 1..=1000u64 {
+            h.record(ns * 1000).unwrap(); // 1 us .. 1 ms
+        }
+        let mut text = Vec::new();
+        write_hgrm(&mut text, &h).unwrap();
+        let text = String::from_utf8(text).unwrap();
+        let rows: Vec<(f64, f64, u64)> = text
+            .lines()
+            .skip(2)
+            .take_while(|l| !l.starts_with('#'))
+            .map(|l| {
+                let c: Vec<&str> = l.split_whitespace().collect();
+                (
+                    c[0].parse().unwrap(),
+                    c[1].parse().unwrap(),
+                    c[2].parse().unwrap(),
+                )
+            })
+            .collect();
+        assert!(rows.len() > 20);
+        assert!(
+            rows.windows(2)
+                .all(|w| w[0].0 <= w[1].0 && w[0].1 <= w[1].1 && w[0].2 <= w[1].2)
+        );
+        let last = rows.last().unwrap();
+        assert_eq!((last.1, last.2), (1.0, 1000));
+        assert!((last.0 - 1000.0).abs() < 1.0, "max {} us", last.0);
+        assert!(text.contains("Total count    =         1000"));
+        assert!(text.contains("SubBuckets     =         2048"));
     }
 }
