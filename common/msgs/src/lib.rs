@@ -337,6 +337,14 @@ pub struct ReferenceViews {
     pub normaliser: u32,
     /// Value of the tz-elements in the normalised virtual tensor (virtual only; 0 for real).
     pub tz_norm: f64,
+    /// What the virtual target recovered from T(0) (virtual only; 0 for real): `1 / T_N`, 1/m
+    /// (T_N the metric value of the normaliser element; the virtual camera's height is
+    /// `tz_norm / alpha`).
+    pub alpha: f64,
+    /// Heading of the placement C1, rad (virtual only).
+    pub phi1_rad: f64,
+    /// Heading at the end of the initial move, C2(0), rad (virtual only).
+    pub phi2_0_rad: f64,
     pub target_len: u32,
     pub initial_len: u32,
     /// p'' (real) or pbar'' (virtual), `[..target_len]`.
@@ -492,13 +500,18 @@ pub struct Odometry {
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
 #[type_name("trifocal_servo/GroundTruthPose/v1")]
 pub struct GroundTruthPose {
-    /// `seq` as for [`Odometry`]: the frame to be rendered at this pose.
+    /// `seq` as for [`Odometry`]: the frame to be rendered at this pose; `capture_ns` = the
+    /// CLOCK_MONOTONIC instant at which the robot is at this pose.
     pub header: Header,
     /// Position in the world frame (= target pose C3), m.
     pub x_m: f64,
     pub y_m: f64,
     /// Heading: the robot's +y is world (-sin phi, cos phi), rad.
     pub phi_rad: f64,
+    /// The command the plant applies from `header.capture_ns` on: with it a subscriber
+    /// extrapolates the pose to a later instant (the realtime camera, to its exposure time).
+    pub v_mps: f64,
+    pub w_radps: f64,
 }
 
 /// Values of [`Telemetry::phase`] (`steps.csv`'s `phase` column).
@@ -508,6 +521,8 @@ pub mod phase {
     pub const ROTATE: u32 = 2;
     pub const TRACK: u32 = 3;
     pub const HOLD: u32 = 4;
+    /// The frame was invalid (NaN, empty): skipped, the previous command is held.
+    pub const SKIPPED: u32 = 5;
 
     /// The `steps.csv` label of a phase code.
     pub const fn label(code: u32) -> Option<&'static str> {
@@ -517,6 +532,7 @@ pub mod phase {
             ROTATE => Some("rotate"),
             TRACK => Some("track"),
             HOLD => Some("hold"),
+            SKIPPED => Some("skipped"),
             _ => None,
         }
     }
@@ -543,6 +559,81 @@ pub struct Telemetry {
     pub features_used: u32,
     /// [`phase`].
     pub phase: u32,
+}
+
+
+/// Values of [`RunControl::command`].
+pub mod run_command {
+    /// Every participant is connected: the plant publishes the state of frame 0.
+    pub const START: u32 = 1;
+}
+
+/// The launcher's orders to the plant. Topic [`topic::RUN_CONTROL`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
+#[type_name("trifocal_servo/RunControl/v1")]
+pub struct RunControl {
+    pub header: Header,
+    /// [`run_command`].
+    pub command: u32,
+    pub _pad: u32,
+}
+
+/// Values of [`RunFailure::kind`].
+pub mod failure_kind {
+    /// The frame had fewer usable triplets than the estimate needs (`got`, `need`).
+    pub const FEATURES_LOST: u32 = 1;
+    /// |phi| reached 90 deg, the singularity of the outputs (`value` = phi, deg).
+    pub const HEADING_LIMIT: u32 = 2;
+    /// Another estimation failure (`text`).
+    pub const ESTIMATION: u32 = 3;
+    /// A control failure (`text`).
+    pub const CONTROL: u32 = 4;
+    /// Too few scene points seen both in the target view and from the start (`got`, `need`):
+    /// the scenario is impossible.
+    pub const TOO_FEW_VISIBLE: u32 = 5;
+    /// No command reached the plant in time (lockstep watchdog, `value` = the timeout, s).
+    pub const STALLED: u32 = 6;
+}
+
+/// Capacity of [`RunFailure::text`], bytes of UTF-8.
+pub const FAILURE_TEXT_CAPACITY: usize = 256;
+
+/// A stage ends the run: why, at which frame. Topic [`topic::RUN_FAILURE`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
+#[type_name("trifocal_servo/RunFailure/v1")]
+pub struct RunFailure {
+    /// `seq` = the frame at which the run ended; `source` = the stage that ended it.
+    pub header: Header,
+    /// [`failure_kind`].
+    pub kind: u32,
+    pub got: u32,
+    pub need: u32,
+    /// Bytes of `text` in use.
+    pub text_len: u32,
+    pub value: f64,
+    /// The failure as a sentence (UTF-8, `[..text_len]`).
+    pub text: [u8; FAILURE_TEXT_CAPACITY],
+}
+
+impl RunFailure {
+    /// `text`, cut at a character boundary to the capacity.
+    pub fn set_text(&mut self, text: &str) {
+        let mut n = text.len().min(FAILURE_TEXT_CAPACITY);
+        while !text.is_char_boundary(n) {
+            n -= 1;
+        }
+        self.text = [0; FAILURE_TEXT_CAPACITY];
+        self.text[..n].copy_from_slice(&text.as_bytes()[..n]);
+        self.text_len = n as u32;
+    }
+
+    /// The text (invalid UTF-8 from a foreign publisher is replaced, not trusted).
+    pub fn text(&self) -> String {
+        let n = (self.text_len as usize).min(FAILURE_TEXT_CAPACITY);
+        String::from_utf8_lossy(&self.text[..n]).into_owned()
+    }
 }
 
 /// An iceoryx2 service of the contract: its names and the settings every participant must use
@@ -573,6 +664,8 @@ pub mod topic {
     pub const ODOMETRY: &str = "trifocal_servo/odometry";
     pub const GROUND_TRUTH_POSE: &str = "trifocal_servo/ground_truth_pose";
     pub const TELEMETRY: &str = "trifocal_servo/telemetry";
+    pub const RUN_CONTROL: &str = "trifocal_servo/run_control";
+    pub const RUN_FAILURE: &str = "trifocal_servo/run_failure";
 }
 
 /// Event service names (wake-ups), one per topic: the publisher notifies with
@@ -586,6 +679,8 @@ pub mod event {
     pub const ODOMETRY: &str = "trifocal_servo/odometry/event";
     pub const GROUND_TRUTH_POSE: &str = "trifocal_servo/ground_truth_pose/event";
     pub const TELEMETRY: &str = "trifocal_servo/telemetry/event";
+    pub const RUN_CONTROL: &str = "trifocal_servo/run_control/event";
+    pub const RUN_FAILURE: &str = "trifocal_servo/run_failure/event";
 }
 
 /// Event ids (`EventId::new(..)`) on the [`event`] services.
@@ -660,9 +755,14 @@ macro_rules! message {
         }
         const _: () = assert!(size_of::<$ty>() == $size);
         const _: () = assert!(align_of::<$ty>() == 8);
-        const _: () = assert!($h <= $b);
+        const _: () = assert!(($h as i64) <= ($b as i64));
     };
 }
+
+/// Largest buffer of the topics the launcher records (commands, poses, telemetry: small
+/// messages): a recorder that is descheduled for a while loses nothing, however fast a lockstep
+/// run goes. Consumers on the control path ask for a few samples only (`buffer_size`).
+pub const RECORDER_BUFFER: usize = 1024;
 
 // Max subscribers leave room for tools (a recorder, `iox2` probes, a second camera test).
 message!(FeatureFrame, "trifocal_servo/FeatureFrame/v1", topic::FEATURE_FRAME, event::FEATURE_FRAME,
@@ -670,24 +770,30 @@ message!(FeatureFrame, "trifocal_servo/FeatureFrame/v1", topic::FEATURE_FRAME, e
 message!(TargetView, "trifocal_servo/TargetView/v1", topic::TARGET_VIEW, event::TARGET_VIEW,
     history: 1, buffer: 1, publishers: 1, subscribers: 8, size: 12_328);
 message!(ReferenceViews, "trifocal_servo/ReferenceViews/v1", topic::REFERENCE_VIEWS,
-    event::REFERENCE_VIEWS, history: 1, buffer: 4, publishers: 1, subscribers: 8, size: 16_448);
+    event::REFERENCE_VIEWS, history: 1, buffer: 4, publishers: 1, subscribers: 8, size: 16_472);
 message!(TensorEstimate, "trifocal_servo/TensorEstimate/v1", topic::TENSOR_ESTIMATE,
     event::TENSOR_ESTIMATE, history: 0, buffer: 4, publishers: 1, subscribers: 8, size: 296);
 message!(VelocityCommand, "trifocal_servo/VelocityCommand/v1", topic::VELOCITY_COMMAND,
-    event::VELOCITY_COMMAND, history: 0, buffer: 4, publishers: 1, subscribers: 8, size: 48);
+    event::VELOCITY_COMMAND, history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8,
+    size: 48);
 message!(Odometry, "trifocal_servo/Odometry/v1", topic::ODOMETRY, event::ODOMETRY,
     history: 0, buffer: 4, publishers: 1, subscribers: 8, size: 56);
 message!(GroundTruthPose, "trifocal_servo/GroundTruthPose/v1", topic::GROUND_TRUTH_POSE,
-    event::GROUND_TRUTH_POSE, history: 0, buffer: 4, publishers: 1, subscribers: 8, size: 56);
+    event::GROUND_TRUTH_POSE, history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8,
+    size: 72);
 message!(Telemetry, "trifocal_servo/Telemetry/v1", topic::TELEMETRY, event::TELEMETRY,
-    history: 0, buffer: 4, publishers: 1, subscribers: 8, size: 88);
+    history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 88);
+message!(RunControl, "trifocal_servo/RunControl/v1", topic::RUN_CONTROL, event::RUN_CONTROL,
+    history: 1, buffer: 1, publishers: 1, subscribers: 8, size: 40);
+message!(RunFailure, "trifocal_servo/RunFailure/v1", topic::RUN_FAILURE, event::RUN_FAILURE,
+    history: 0, buffer: 8, publishers: 8, subscribers: 8, size: 312);
 
 const _: () = assert!(size_of::<Header>() == 32 && align_of::<Header>() == 8);
 const _: () = assert!(size_of::<Feature>() == 48 && align_of::<Feature>() == 8);
 const _: () = assert!(size_of::<IdBearing>() == 32 && align_of::<IdBearing>() == 8);
 
 /// Every topic of the contract, for tools (cleanup, listing, waiting for connections).
-pub const ALL_TOPICS: [Topic; 8] = [
+pub const ALL_TOPICS: [Topic; 10] = [
     FeatureFrame::TOPIC,
     TargetView::TOPIC,
     ReferenceViews::TOPIC,
@@ -696,6 +802,8 @@ pub const ALL_TOPICS: [Topic; 8] = [
     Odometry::TOPIC,
     GroundTruthPose::TOPIC,
     Telemetry::TOPIC,
+    RunControl::TOPIC,
+    RunFailure::TOPIC,
 ];
 
 #[cfg(test)]

@@ -15,12 +15,14 @@ fn sizes_and_alignment() {
     assert_eq!(size_of::<IdBearing>(), 32);
     assert_eq!(size_of::<FeatureFrame>(), 12_336);
     assert_eq!(size_of::<TargetView>(), 12_328);
-    assert_eq!(size_of::<ReferenceViews>(), 16_448);
+    assert_eq!(size_of::<ReferenceViews>(), 16_472);
     assert_eq!(size_of::<TensorEstimate>(), 296);
     assert_eq!(size_of::<VelocityCommand>(), 48);
     assert_eq!(size_of::<Odometry>(), 56);
-    assert_eq!(size_of::<GroundTruthPose>(), 56);
+    assert_eq!(size_of::<GroundTruthPose>(), 72);
     assert_eq!(size_of::<Telemetry>(), 88);
+    assert_eq!(size_of::<RunControl>(), 40);
+    assert_eq!(size_of::<RunFailure>(), 312);
     assert_eq!(align_of::<FeatureFrame>(), 8);
     assert_eq!(align_of::<ReferenceViews>(), 8);
 }
@@ -51,6 +53,8 @@ fn zeroed_values_are_valid_and_named() {
     check_message::<Odometry>();
     check_message::<GroundTruthPose>();
     check_message::<Telemetry>();
+    check_message::<RunControl>();
+    check_message::<RunFailure>();
 
     // The zero value means "nothing": empty views, no estimate.
     assert!(FeatureFrame::zeroed().features().is_empty());
@@ -84,7 +88,16 @@ fn helpers() {
     assert_eq!(normaliser::index(normaliser::T323), Some(23));
     assert_eq!(normaliser::index(normaliser::NONE), None);
     assert_eq!(phase::label(phase::HOLD), Some("hold"));
+    assert_eq!(phase::label(phase::SKIPPED), Some("skipped"));
     assert_eq!(phase::label(9), None);
+
+    let mut failure = RunFailure::zeroed();
+    failure.set_text("é".repeat(200).as_str()); // 400 bytes: cut at a char boundary
+    assert_eq!(failure.text_len, 256);
+    assert_eq!(failure.text(), "é".repeat(128));
+    failure.set_text("short");
+    assert_eq!(failure.text(), "short");
+    assert!(failure.text[5..].iter().all(|&b| b == 0));
     assert_eq!(
         tensor_status::name(tensor_status::NO_CONSENSUS),
         "no-consensus"
@@ -339,10 +352,13 @@ fn offsets_match_the_contract() {
     assert_eq!(offset_of!(ReferenceViews, kind), 40);
     assert_eq!(offset_of!(ReferenceViews, normaliser), 44);
     assert_eq!(offset_of!(ReferenceViews, tz_norm), 48);
-    assert_eq!(offset_of!(ReferenceViews, target_len), 56);
-    assert_eq!(offset_of!(ReferenceViews, initial_len), 60);
-    assert_eq!(offset_of!(ReferenceViews, target), 64);
-    assert_eq!(offset_of!(ReferenceViews, initial), 8256);
+    assert_eq!(offset_of!(ReferenceViews, alpha), 56);
+    assert_eq!(offset_of!(ReferenceViews, phi1_rad), 64);
+    assert_eq!(offset_of!(ReferenceViews, phi2_0_rad), 72);
+    assert_eq!(offset_of!(ReferenceViews, target_len), 80);
+    assert_eq!(offset_of!(ReferenceViews, initial_len), 84);
+    assert_eq!(offset_of!(ReferenceViews, target), 88);
+    assert_eq!(offset_of!(ReferenceViews, initial), 8280);
     assert_eq!(offset_of!(TensorEstimate, refs_seq), 32);
     assert_eq!(offset_of!(TensorEstimate, status), 44);
     assert_eq!(offset_of!(TensorEstimate, tensor), 48);
@@ -352,6 +368,13 @@ fn offsets_match_the_contract() {
     assert_eq!(offset_of!(VelocityCommand, v_mps), 32);
     assert_eq!(offset_of!(Odometry, distance_m), 32);
     assert_eq!(offset_of!(GroundTruthPose, x_m), 32);
+    assert_eq!(offset_of!(GroundTruthPose, v_mps), 56);
+    assert_eq!(offset_of!(GroundTruthPose, w_radps), 64);
+    assert_eq!(offset_of!(RunControl, command), 32);
+    assert_eq!(offset_of!(RunFailure, kind), 32);
+    assert_eq!(offset_of!(RunFailure, text_len), 44);
+    assert_eq!(offset_of!(RunFailure, value), 48);
+    assert_eq!(offset_of!(RunFailure, text), 56);
     assert_eq!(offset_of!(Telemetry, t_s), 32);
     assert_eq!(offset_of!(Telemetry, psi_rad), 72);
     assert_eq!(offset_of!(Telemetry, features_used), 80);

@@ -8,7 +8,7 @@ use trifocal_geometry::synthetic::{SeededRng, observe_pixel, random_points};
 use trifocal_geometry::tensor::PlanarPose;
 
 use crate::frame::{Feature, FeatureFrame, MAX_FEATURES};
-use crate::scenario::Scenario;
+use crate::scenario::{Faults, Scenario};
 
 /// Height of the real cameras above the plane the scene's heights are measured from.
 const CAMERA_HEIGHT: f64 = 0.0;
@@ -20,6 +20,7 @@ pub struct SyntheticCamera {
     noise_px: f64,
     dropout: f64,
     wrong_match_rate: f64,
+    faults: Faults,
     /// Noise and fault draws, separate from the scene's stream so that changing the noise
     /// leaves the scene as it was.
     rng: SeededRng,
@@ -42,6 +43,7 @@ impl SyntheticCamera {
             noise_px: scenario.noise_px,
             dropout: scenario.tracking.dropout,
             wrong_match_rate: scenario.tracking.wrong_match_rate,
+            faults: scenario.faults.clone(),
             rng: SeededRng::new(scenario.seed ^ 0x6e6f_6973_6521_5eed),
         }
     }
@@ -55,8 +57,23 @@ impl SyntheticCamera {
         &self.points
     }
 
-    /// Renders the view from `pose` into `frame` (reset to `seq`, `time_s`).
+    /// Renders the teach image p'' at the target pose C3 (no injected faults).
+    pub fn render_target(&mut self, frame: &mut FeatureFrame) {
+        self.render_clean(PlanarPose::default(), 0, 0.0, frame);
+    }
+
+    /// Renders the view from `pose` into `frame` (reset to `seq`, `time_s`), with the
+    /// scenario's injected faults for that frame number.
     pub fn render(&mut self, pose: PlanarPose, seq: u64, time_s: f64, frame: &mut FeatureFrame) {
+        self.render_clean(pose, seq, time_s, frame);
+        if self.faults.empty_frames.contains(&seq) {
+            frame.reset(seq, time_s);
+        } else if self.faults.nan_frames.contains(&seq) {
+            frame.corrupt_bearings();
+        }
+    }
+
+    fn render_clean(&mut self, pose: PlanarPose, seq: u64, time_s: f64, frame: &mut FeatureFrame) {
         frame.reset(seq, time_s);
         for (id, &point) in self.points.iter().enumerate() {
             let Some((pixel, bearing)) = observe_pixel(

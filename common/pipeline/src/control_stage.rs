@@ -8,8 +8,13 @@ use trifocal_geometry::virtual_target::{
 };
 
 use crate::frame::{
-    FeatureFrame, ReferenceKind, ReferenceViews, TensorOutput, VelocityCommand, ViewSet,
+    FeatureFrame, FrameFault, Recovered, ReferenceKind, ReferenceViews, TensorOutput, VelocityCommand,
+    ViewSet,
 };
+
+/// Fewest points the start and target views must share: T(0) has 12 unknowns... and needs 3
+/// triplets at the very least, but a usable estimate under noise needs far more.
+pub const MIN_VISIBLE_POINTS: usize = 12;
 
 /// Transfers less determined than this (the ratio of the two smallest singular values of the
 /// 4x3 line system) are left out of the virtual target: the point is nearly degenerate.
@@ -26,6 +31,8 @@ pub enum StepPhase {
     Rotate,
     Track,
     Hold,
+    /// The frame was invalid ([`FeatureFrame::fault`]): skipped, the previous command held.
+    Skipped,
 }
 
 impl StepPhase {
@@ -36,6 +43,7 @@ impl StepPhase {
             StepPhase::Rotate => "rotate",
             StepPhase::Track => "track",
             StepPhase::Hold => "hold",
+            StepPhase::Skipped => "skipped",
         }
     }
 }
@@ -84,6 +92,11 @@ pub enum ControlStageError {
     VirtualTarget(#[from] VirtualTargetError),
     #[error("only {got} points could be transferred into the virtual target, {need} are needed")]
     TooFewVirtualPoints { got: usize, need: usize },
+    #[error(
+        "impossible scenario: only {got} of the scene's points are visible in both the target \
+         view and from the start, at least {need} are needed"
+    )]
+    TooFewVisible { got: usize, need: usize },
     #[error("the controller could not be set up: {0}")]
     Controller(#[from] trifocal_control::ControlError),
     #[error(
@@ -132,6 +145,8 @@ pub struct ControlStage {
     next_refs_seq: u64,
     vt: Option<VirtualTarget>,
     controller: Option<Controller>,
+    /// The last command sent, held over a skipped frame (none yet: stand still).
+    last: (f64, f64),
 }
 
 impl ControlStage {
@@ -145,6 +160,7 @@ impl ControlStage {
             next_refs_seq: 1,
             vt: None,
             controller: None,
+            last: (0.0, 0.0),
         }
     }
 
@@ -154,8 +170,40 @@ impl ControlStage {
     }
 
     /// One step: `frame` is the current image, `odometry_m` the distance driven since the
-    /// placement, `estimate` the tensor stage's output for this frame, if any.
+    /// placement, `estimate` the tensor stage's output for this frame, if any. An invalid
+    /// frame ([`FeatureFrame::fault`]) is skipped: the previous command is held.
     pub fn step(
+        &mut self,
+        frame: &FeatureFrame,
+        odometry_m: f64,
+        estimate: Option<&TensorOutput>,
+    ) -> Result<ControlOutput, ControlStageError> {
+        if let Some(fault) = frame.fault() {
+            // Seeing nothing at the placement is no broken frame: the scenario is impossible.
+            if self.initial.is_none() && fault == FrameFault::Empty {
+                return Err(ControlStageError::TooFewVisible {
+                    got: 0,
+                    need: MIN_VISIBLE_POINTS,
+                });
+            }
+            let (v, w) = self.last;
+            return Ok(ControlOutput {
+                command: VelocityCommand {
+                    frame_seq: frame.seq,
+                    v,
+                    w,
+                },
+                phase: StepPhase::Skipped,
+                references: None,
+                telemetry: Telemetry::NONE,
+            });
+        }
+        let out = self.step_valid(frame, odometry_m, estimate)?;
+        self.last = (out.command.v, out.command.w);
+        Ok(out)
+    }
+
+    fn step_valid(
         &mut self,
         frame: &FeatureFrame,
         odometry_m: f64,
@@ -169,9 +217,19 @@ impl ControlStage {
         };
         match self.state {
             State::InitialMove => {
-                let initial = self
-                    .initial
-                    .get_or_insert_with(|| ViewSet::from_frame(frame));
+                if self.initial.is_none() {
+                    let view = ViewSet::from_frame(frame);
+                    let shared = view.iter().filter(|(id, _)| self.target.get(*id).is_some());
+                    let got = shared.count();
+                    if got < MIN_VISIBLE_POINTS {
+                        return Err(ControlStageError::TooFewVisible {
+                            got,
+                            need: MIN_VISIBLE_POINTS,
+                        });
+                    }
+                    self.initial = Some(view);
+                }
+                let initial = self.initial.as_ref().expect("stored just above");
                 let remaining = self.settings.d0_m - odometry_m;
                 // Odometry is exact to rounding in simulation; a real robot stops within its
                 // own resolution, which the tolerance of a micrometre ignores.
@@ -191,6 +249,7 @@ impl ControlStage {
                     initial: initial.clone(),
                     normaliser: None,
                     tz_norm: self.settings.virtual_target.tz_norm,
+                    recovered: None,
                 };
                 self.next_refs_seq += 1;
                 self.state = State::AwaitT0 { refs_seq: refs.seq };
@@ -254,6 +313,11 @@ impl ControlStage {
             initial,
             normaliser: Some(vt.normaliser),
             tz_norm: cfg.tz_norm,
+            recovered: Some(Recovered {
+                alpha: vt.alpha,
+                phi1: vt.phi1,
+                phi2_0: vt.phi2_0,
+            }),
         };
         self.next_refs_seq += 1;
         self.controller = Some(Controller::new(self.settings.controller, vt.alpha)?);

@@ -68,6 +68,34 @@ impl FeatureFrame {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
+
+    /// Fault injection: every bearing becomes NaN (a tracker that broke for this frame).
+    pub fn corrupt_bearings(&mut self) {
+        for f in &mut self.features[..self.len] {
+            f.bearing = DVec3::NAN;
+        }
+    }
+
+    /// Why the frame must be skipped as a whole, if it must: no feature with a usable (finite,
+    /// non-zero) bearing. Single unusable features are only skipped (and counted) by the
+    /// tensor stage.
+    pub fn fault(&self) -> Option<FrameFault> {
+        let usable = |f: &Feature| f.bearing.is_finite() && f.bearing.length_squared() > 0.0;
+        match self.features() {
+            [] => Some(FrameFault::Empty),
+            all if !all.iter().any(usable) => Some(FrameFault::NoUsableFeature { len: all.len() }),
+            _ => None,
+        }
+    }
+}
+
+/// Why a frame is skipped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FrameFault {
+    #[error("the frame has no features")]
+    Empty,
+    #[error("none of the frame's {len} features has a finite, non-zero bearing")]
+    NoUsableFeature { len: usize },
 }
 
 /// Bearings of one view by track id (sorted, for lookup by binary search).
@@ -171,6 +199,20 @@ pub struct ReferenceViews {
     pub normaliser: Option<Element>,
     /// Value of the tz-elements of the normalised virtual tensor.
     pub tz_norm: f64,
+    /// What the virtual target recovered from T(0) (virtual views only).
+    pub recovered: Option<Recovered>,
+}
+
+/// The quantities the virtual target recovered from T(0), published with the virtual views so
+/// that a recorder can report them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Recovered {
+    /// `1 / T_N`, 1/m (signed).
+    pub alpha: f64,
+    /// Heading of C1, rad.
+    pub phi1: f64,
+    /// Heading of C2(0), rad.
+    pub phi2_0: f64,
 }
 
 impl ReferenceKind {
@@ -212,6 +254,8 @@ pub enum TensorStageError {
     },
     #[error("frame {frame_seq}: the estimate cannot be normalised by {element}")]
     Normalisation { frame_seq: u64, element: Element },
+    #[error("frame {frame_seq} skipped: {fault}")]
+    InvalidFrame { frame_seq: u64, fault: FrameFault },
 }
 
 /// A velocity command for the plant.

@@ -242,7 +242,7 @@ impl Summary {
                 phi2_0_deg: vt.phi2_0.to_degrees(),
                 alpha: vt.alpha,
                 virtual_height_m: vt.virtual_height_m,
-                points: run.images.virtual_target.len(),
+                points: vt.points,
             }),
             latency_us: LatencyOut {
                 end_to_end: Percentiles::of(&run.latency.end_to_end),

@@ -7,20 +7,20 @@ use hdrhistogram::Histogram;
 use trifocal_geometry::camera::{CalibrationError, Camera};
 use trifocal_geometry::estimate::EstimationError;
 use trifocal_geometry::robust::RobustConfig;
-use trifocal_geometry::tensor::PlanarPose;
+use trifocal_geometry::tensor::{Element, PlanarPose};
 
 use crate::camera::SyntheticCamera;
 use crate::control_stage::{
     ControlSettings, ControlStage, ControlStageError, StepPhase, Telemetry,
 };
-use crate::frame::{Feature, FeatureFrame, TensorStageError, VelocityCommand, ViewSet};
+use crate::frame::{
+    Feature, FeatureFrame, ReferenceViews, TensorStageError, VelocityCommand, ViewSet,
+};
 use crate::plant::Plant;
 use crate::scenario::{RobustMode, Scenario};
 use crate::tensor_stage::TensorStage;
 
-/// Fewest points the start and target views must share: T(0) has 12 unknowns... and needs 3
-/// triplets at the very least, but a usable estimate under noise needs far more.
-pub const MIN_VISIBLE_POINTS: usize = 12;
+pub use crate::control_stage::MIN_VISIBLE_POINTS;
 
 /// One row of `steps.csv`: the pose at the frame's capture and what control did with it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -76,7 +76,7 @@ pub struct Latency {
 }
 
 impl Latency {
-    fn new() -> Self {
+    pub fn new() -> Self {
         let h = || Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
         Self {
             camera: h(),
@@ -108,6 +108,19 @@ pub struct Images {
     pub virtual_target: Vec<(u32, glam::DVec3)>,
 }
 
+/// What the virtual target recovered at t = 0, for the summary.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VirtualTargetSummary {
+    pub normaliser: Element,
+    pub phi1: f64,
+    pub phi2_0: f64,
+    pub alpha: f64,
+    /// Metric height of C3bar above the real cameras, `tz_norm / alpha`.
+    pub virtual_height_m: f64,
+    /// Points of the virtual target view.
+    pub points: usize,
+}
+
 /// Everything a finished run produced.
 #[derive(Clone, Debug)]
 pub struct RunRecord {
@@ -118,9 +131,158 @@ pub struct RunRecord {
     pub images: Images,
     pub latency: Latency,
     /// Recovered quantities at t = 0, when the run got that far.
-    pub virtual_target: Option<trifocal_geometry::virtual_target::VirtualTarget>,
+    pub virtual_target: Option<VirtualTargetSummary>,
     /// Wall time of the simulation itself, s.
     pub wall_s: f64,
+}
+
+/// The tensor stage a scenario asks for: robust when wrong matches are expected (or forced).
+pub fn tensor_stage(scenario: &Scenario, camera: &Camera) -> TensorStage {
+    let robust = match scenario.tracking.robust {
+        RobustMode::On => true,
+        RobustMode::Off => false,
+        RobustMode::Auto => scenario.tracking.wrong_match_rate > 0.0,
+    };
+    let robust = robust.then(|| {
+        let sigma = camera.angular_sigma(scenario.noise_px.max(0.05));
+        RobustConfig {
+            threshold_rad: scenario.tracking.robust_threshold_sigma * sigma,
+            seed: scenario.seed,
+            ..RobustConfig::default()
+        }
+    });
+    TensorStage::new(robust)
+}
+
+/// The control stage of a scenario, given the target view p''.
+pub fn control_stage(scenario: &Scenario, target_view: ViewSet) -> ControlStage {
+    ControlStage::new(
+        ControlSettings {
+            controller: scenario.controller_config(),
+            virtual_target: scenario.virtual_target_config(),
+            d0_m: scenario.initial_move.d0_m,
+            move_speed_mps: scenario.initial_move.speed_mps,
+        },
+        target_view,
+    )
+}
+
+/// When a run ends: `t_end_s / Ts` law steps after t = 0; an initial move that does not end
+/// within its expected number of steps (+2) is a failure. Shared by the in-process runner and
+/// the multi-process launcher, which watch the same sequence of steps.
+#[derive(Clone, Copy, Debug)]
+pub struct RunLength {
+    law_steps: u64,
+    move_steps: u64,
+    t0_seq: Option<u64>,
+}
+
+/// What [`RunLength::after_step`] decided.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StepVerdict {
+    Continue,
+    /// The step just recorded was the last one.
+    Last,
+    Failed(Failure),
+}
+
+impl RunLength {
+    pub fn new(scenario: &Scenario) -> Self {
+        let ts = scenario.timing.period_s;
+        Self {
+            law_steps: (scenario.t_end_s / ts).round() as u64,
+            move_steps: (scenario.initial_move.d0_m / scenario.initial_move.speed_mps / ts).ceil()
+                as u64
+                + 2,
+            t0_seq: None,
+        }
+    }
+
+    /// Steps a whole run takes, at most.
+    pub fn max_steps(&self) -> u64 {
+        self.law_steps + self.move_steps + 1
+    }
+
+    /// The frame at which the law started (t = 0), once it has.
+    pub fn t0_seq(&self) -> Option<u64> {
+        self.t0_seq
+    }
+
+    /// Call after recording step `seq` with its telemetry time `t_s` (NaN before t = 0) and
+    /// the plant's pose after applying its command.
+    pub fn after_step(&mut self, seq: u64, t_s: f64, pose_after: PlanarPose) -> StepVerdict {
+        if self.t0_seq.is_none() && t_s == 0.0 {
+            self.t0_seq = Some(seq);
+        }
+        if pose_after.phi.abs() >= std::f64::consts::FRAC_PI_2 {
+            return StepVerdict::Failed(Failure::HeadingLimit {
+                frame_seq: seq,
+                phi_deg: pose_after.phi.to_degrees(),
+            });
+        }
+        match self.t0_seq {
+            Some(t0) if seq + 1 - t0 >= self.law_steps => StepVerdict::Last,
+            None if seq > self.move_steps => StepVerdict::Failed(Failure::Control(format!(
+                "the initial move did not end after {seq} steps"
+            ))),
+            _ => StepVerdict::Continue,
+        }
+    }
+}
+
+impl Failure {
+    /// The failure a tensor stage error ends the run with (`None` for a skipped frame, which
+    /// does not end it).
+    pub fn from_tensor(e: TensorStageError) -> Option<Failure> {
+        match e {
+            TensorStageError::InvalidFrame { .. } => None,
+            TensorStageError::Estimation {
+                frame_seq,
+                source: EstimationError::TooFewTriplets { got, need, .. },
+            } => Some(Failure::FeaturesLost {
+                frame_seq,
+                got,
+                need,
+            }),
+            other => Some(Failure::Estimation(other.to_string())),
+        }
+    }
+
+    /// The failure a control stage error ends the run with, or the error that means the run
+    /// could not start (too few points shared with the target view).
+    pub fn from_control(e: ControlStageError) -> Result<Failure, RunError> {
+        match e {
+            ControlStageError::TooFewVisible { got, need } => {
+                Err(RunError::TooFewVisible { got, need })
+            }
+            // The law refuses to act in the band where xi2 = -tan(phi) is singular.
+            ControlStageError::Fault {
+                frame_seq,
+                measured_phi_deg,
+            } if measured_phi_deg.is_finite() => Ok(Failure::HeadingLimit {
+                frame_seq,
+                phi_deg: measured_phi_deg,
+            }),
+            other => Ok(Failure::Control(other.to_string())),
+        }
+    }
+}
+
+impl VirtualTargetSummary {
+    /// From the virtual reference views control announced at t = 0 (`None` for real ones).
+    pub fn from_references(refs: &ReferenceViews) -> Option<Self> {
+        let (Some(normaliser), Some(r)) = (refs.normaliser, refs.recovered) else {
+            return None;
+        };
+        Some(Self {
+            normaliser,
+            phi1: r.phi1,
+            phi2_0: r.phi2_0,
+            alpha: r.alpha,
+            virtual_height_m: refs.tz_norm / r.alpha,
+            points: refs.target.len(),
+        })
+    }
 }
 
 /// Runs a validated scenario in one process, lockstep.
@@ -140,33 +302,13 @@ pub fn run_in_process_with_progress(
 
     // Teach: the target image p'' at C3.
     let mut target_frame = FeatureFrame::new(0, 0.0);
-    synthetic.render(PlanarPose::default(), 0, 0.0, &mut target_frame);
+    synthetic.render_target(&mut target_frame);
     let target_view = ViewSet::from_frame(&target_frame);
 
-    let robust = match scenario.tracking.robust {
-        RobustMode::On => true,
-        RobustMode::Off => false,
-        RobustMode::Auto => scenario.tracking.wrong_match_rate > 0.0,
-    };
-    let robust = robust.then(|| {
-        let sigma = camera.angular_sigma(scenario.noise_px.max(0.05));
-        RobustConfig {
-            threshold_rad: scenario.tracking.robust_threshold_sigma * sigma,
-            seed: scenario.seed,
-            ..RobustConfig::default()
-        }
-    });
-    let mut tensor = TensorStage::new(robust);
-    let mut control = ControlStage::new(
-        ControlSettings {
-            controller: scenario.controller_config(),
-            virtual_target: scenario.virtual_target_config(),
-            d0_m: scenario.initial_move.d0_m,
-            move_speed_mps: scenario.initial_move.speed_mps,
-        },
-        target_view.clone(),
-    );
+    let mut tensor = tensor_stage(scenario, &camera);
+    let mut control = control_stage(scenario, target_view);
     let mut plant = Plant::new(scenario.start_pose());
+    let mut length = RunLength::new(scenario);
 
     let mut latency = Latency::new();
     let mut images = Images {
@@ -175,11 +317,8 @@ pub fn run_in_process_with_progress(
     };
     let mut frame = FeatureFrame::new(0, 0.0);
     let mut failure = None;
-    let law_steps = (scenario.t_end_s / ts).round() as u64;
-    let move_steps =
-        (scenario.initial_move.d0_m / scenario.initial_move.speed_mps / ts).ceil() as u64 + 2;
-    let mut t0_seq = None;
-    let mut steps = Vec::with_capacity((law_steps + move_steps + 1) as usize);
+    let mut virtual_target = None;
+    let mut steps = Vec::with_capacity(length.max_steps() as usize);
 
     for seq in 0.. {
         let capture = Instant::now();
@@ -188,54 +327,32 @@ pub fn run_in_process_with_progress(
         let rendered = Instant::now();
         if seq == 0 {
             images.initial = frame.features().to_vec();
-            let shared = frame
-                .features()
-                .iter()
-                .filter(|f| target_view.get(f.track_id).is_some())
-                .count();
-            if shared < MIN_VISIBLE_POINTS {
-                return Err(RunError::TooFewVisible {
-                    got: shared,
-                    need: MIN_VISIBLE_POINTS,
-                });
-            }
         }
         let estimate = match tensor.step(&frame) {
             Ok(e) => e,
-            Err(e) => {
-                failure = Some(estimation_failure(e));
-                break;
-            }
+            Err(e) => match Failure::from_tensor(e) {
+                None => None,
+                Some(f) => {
+                    failure = Some(f);
+                    break;
+                }
+            },
         };
         let estimated = Instant::now();
         let out = match control.step(&frame, plant.odometry_m(), estimate.as_ref()) {
             Ok(o) => o,
-            // The law refuses to act in the band where xi2 = -tan(phi) is singular.
-            Err(ControlStageError::Fault {
-                frame_seq,
-                measured_phi_deg,
-            }) if measured_phi_deg.is_finite() => {
-                failure = Some(Failure::HeadingLimit {
-                    frame_seq,
-                    phi_deg: measured_phi_deg,
-                });
-                break;
-            }
             Err(e) => {
-                failure = Some(Failure::Control(e.to_string()));
+                failure = Some(Failure::from_control(e)?);
                 break;
             }
         };
         let controlled = Instant::now();
         if let Some(refs) = &out.references {
             tensor.set_references(refs.clone());
-        }
-        if t0_seq.is_none() && out.telemetry.t_s == 0.0 {
-            t0_seq = Some(seq);
-            images.virtual_target = tensor
-                .references()
-                .map(|r| r.target.iter().collect())
-                .unwrap_or_default();
+            if let Some(vt) = VirtualTargetSummary::from_references(refs) {
+                images.virtual_target = refs.target.iter().collect();
+                virtual_target = Some(vt);
+            }
         }
         steps.push(StepRecord {
             seq,
@@ -246,7 +363,7 @@ pub fn run_in_process_with_progress(
         });
         images.last.clear();
         images.last.extend_from_slice(frame.features());
-        if t0_seq.is_some() {
+        if !out.telemetry.t_s.is_nan() {
             progress(out.telemetry.t_s);
         }
         plant.step(&out.command, ts);
@@ -257,23 +374,13 @@ pub fn run_in_process_with_progress(
         record(&mut latency.plant, moved - controlled);
         record(&mut latency.end_to_end, controlled - capture);
 
-        let phi = plant.pose().phi;
-        if phi.abs() >= std::f64::consts::FRAC_PI_2 {
-            failure = Some(Failure::HeadingLimit {
-                frame_seq: seq,
-                phi_deg: phi.to_degrees(),
-            });
-            break;
-        }
-        match t0_seq {
-            Some(t0) if seq + 1 - t0 >= law_steps => break,
-            None if seq > move_steps => {
-                failure = Some(Failure::Control(format!(
-                    "the initial move did not end after {seq} steps"
-                )));
+        match length.after_step(seq, out.telemetry.t_s, plant.pose()) {
+            StepVerdict::Continue => {}
+            StepVerdict::Last => break,
+            StepVerdict::Failed(f) => {
+                failure = Some(f);
                 break;
             }
-            _ => {}
         }
     }
     Ok(RunRecord {
@@ -282,7 +389,7 @@ pub fn run_in_process_with_progress(
         failure,
         images,
         latency,
-        virtual_target: control.virtual_target().cloned(),
+        virtual_target,
         wall_s: wall.elapsed().as_secs_f64(),
     })
 }
@@ -290,18 +397,4 @@ pub fn run_in_process_with_progress(
 fn record(h: &mut Histogram<u64>, d: std::time::Duration) {
     // Saturating: a stall longer than the histogram's range is still counted, at its top.
     h.saturating_record(d.as_nanos().max(1) as u64);
-}
-
-fn estimation_failure(e: TensorStageError) -> Failure {
-    match e {
-        TensorStageError::Estimation {
-            frame_seq,
-            source: EstimationError::TooFewTriplets { got, need, .. },
-        } => Failure::FeaturesLost {
-            frame_seq,
-            got,
-            need,
-        },
-        other => Failure::Estimation(other.to_string()),
-    }
 }

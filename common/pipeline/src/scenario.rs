@@ -113,6 +113,12 @@ pub struct Scenario {
     /// When a run counts as converged.
     #[serde(default)]
     pub tolerance: Tolerance,
+    /// The processes of a multi-process run.
+    #[serde(default)]
+    pub services: Services,
+    /// Injected bad frames (tests of fault handling).
+    #[serde(default)]
+    pub faults: Faults,
 }
 
 /// The synthetic scene.
@@ -261,6 +267,65 @@ pub struct LimitSettings {
 pub struct Timing {
     /// Loop period Ts, s.
     pub period_s: f64,
+    /// `lockstep` (simulated time, as fast as the stages go, deterministic) or `realtime`
+    /// (the camera ticks every `period_s` of wall-clock time, the plant integrates in real
+    /// time). Multi-process runs only: the in-process runner is always lockstep.
+    pub mode: TimingMode,
+    /// Lockstep: the plant ends the run with an error when no command arrives for this long, s.
+    pub command_timeout_s: f64,
+}
+
+/// See [`Timing::mode`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TimingMode {
+    Lockstep,
+    Realtime,
+}
+
+/// The processes of a multi-process run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Services {
+    /// The camera process: a binary name (looked up next to the launcher, then on PATH) or a
+    /// path. Swap in a real camera here (docs/CONTRACT.md, "Write your own camera process").
+    pub camera: String,
+    /// Optional CPU (0-based) each service is pinned to.
+    pub affinity: Affinity,
+}
+
+/// CPU pinning per service (absent: the scheduler decides).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Affinity {
+    pub camera: Option<usize>,
+    pub tensor: Option<usize>,
+    pub control: Option<usize>,
+    pub plant: Option<usize>,
+}
+
+impl Affinity {
+    /// (service, cpu) for the pinned ones.
+    pub fn pinned(&self) -> impl Iterator<Item = (&'static str, usize)> {
+        [
+            ("camera", self.camera),
+            ("tensor", self.tensor),
+            ("control", self.control),
+            ("plant", self.plant),
+        ]
+        .into_iter()
+        .filter_map(|(name, cpu)| cpu.map(|c| (name, c)))
+    }
+}
+
+/// Faults the synthetic camera injects, to exercise the pipeline's handling of bad frames.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Faults {
+    /// Frames (by seq) sent with every bearing set to NaN.
+    pub nan_frames: Vec<u64>,
+    /// Frames (by seq) sent with no features.
+    pub empty_frames: Vec<u64>,
 }
 
 /// When a run counts as converged.
@@ -362,7 +427,23 @@ impl Default for LimitSettings {
 
 impl Default for Timing {
     fn default() -> Self {
-        Self { period_s: 0.3 }
+        Self {
+            period_s: 0.3,
+            mode: TimingMode::Lockstep,
+            command_timeout_s: 10.0,
+        }
+    }
+}
+
+/// The synthetic camera's binary.
+pub const SYNTHETIC_CAMERA: &str = "trifocal-camera";
+
+impl Default for Services {
+    fn default() -> Self {
+        Self {
+            camera: SYNTHETIC_CAMERA.to_string(),
+            affinity: Affinity::default(),
+        }
     }
 }
 
@@ -901,6 +982,17 @@ fn schema() -> Table {
         limits: LimitSettings::default(),
         timing: Timing::default(),
         tolerance: Tolerance::default(),
+        // Every optional key present, so that the schema knows it.
+        services: Services {
+            affinity: Affinity {
+                camera: Some(0),
+                tensor: Some(0),
+                control: Some(0),
+                plant: Some(0),
+            },
+            ..Services::default()
+        },
+        faults: Faults::default(),
     };
     Table::try_from(&reference).expect("the reference scenario serialises to a table")
 }
@@ -1337,6 +1429,24 @@ impl Scenario {
 
         // Timing and tolerance.
         left_open("timing.period_s", self.timing.period_s, 0.0, 10.0)?;
+        left_open(
+            "timing.command_timeout_s",
+            self.timing.command_timeout_s,
+            0.0,
+            3600.0,
+        )?;
+        if self.services.camera.trim().is_empty() {
+            return Err(InvalidValue::new(
+                "services.camera",
+                "services.camera must name the camera binary".to_string(),
+            ));
+        }
+        if let Some((name, cpu)) = self.services.affinity.pinned().find(|&(_, c)| c >= 1024) {
+            return Err(InvalidValue::new(
+                &format!("services.affinity.{name}"),
+                format!("services.affinity.{name} = {cpu} is not a CPU number"),
+            ));
+        }
         positive("tolerance.position_m", self.tolerance.position_m)?;
         positive("tolerance.orientation_deg", self.tolerance.orientation_deg)?;
         Ok(())

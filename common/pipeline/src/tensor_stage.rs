@@ -40,8 +40,15 @@ impl TensorStage {
     }
 
     /// The estimate for `frame`, or `Ok(None)` while there are no reference views yet (the
-    /// initial move).
+    /// initial move). A frame with a [`FeatureFrame::fault`] is refused whole
+    /// ([`TensorStageError::InvalidFrame`]: skip it, it is not the end of the run).
     pub fn step(&mut self, frame: &FeatureFrame) -> Result<Option<TensorOutput>, TensorStageError> {
+        if let Some(fault) = frame.fault() {
+            return Err(TensorStageError::InvalidFrame {
+                frame_seq: frame.seq,
+                fault,
+            });
+        }
         let Some(refs) = &self.refs else {
             return Ok(None);
         };

@@ -22,9 +22,11 @@ use trifocal_msgs as msgs;
 use trifocal_msgs::{Header, feature_flags, normaliser, phase, reference_kind, tensor_status};
 use trifocal_pipeline::control_stage::{StepPhase, Telemetry};
 use trifocal_pipeline::frame::{
-    self as pipeline, Feature, ReferenceKind, TensorOutput, TensorStageError, VelocityCommand,
-    ViewSet,
+    self as pipeline, Feature, Recovered, ReferenceKind, TensorOutput, TensorStageError,
+    VelocityCommand, ViewSet,
 };
+use trifocal_pipeline::runner::{Failure, RunError};
+use trifocal_msgs::failure_kind;
 
 /// Capacity of every list, in the messages and in the pipeline's types (they agree).
 pub const MAX_FEATURES: usize = msgs::MAX_FEATURES;
@@ -275,6 +277,14 @@ pub fn references_to_msg(
     out.kind = kind_code(refs.kind);
     out.normaliser = code;
     out.tz_norm = refs.tz_norm;
+    let r = refs.recovered.unwrap_or(Recovered {
+        alpha: 0.0,
+        phi1: 0.0,
+        phi2_0: 0.0,
+    });
+    out.alpha = r.alpha;
+    out.phi1_rad = r.phi1;
+    out.phi2_0_rad = r.phi2_0;
     out.target_len = write_view(&refs.target, &mut out.target);
     out.initial_len = write_view(&refs.initial, &mut out.initial);
     Ok(())
@@ -304,6 +314,12 @@ pub fn references_from_msg(
     out.kind = kind;
     out.normaliser = element;
     out.tz_norm = msg.tz_norm;
+    // alpha = 1 / T_N is never 0: 0 marks "nothing recovered" (real views).
+    out.recovered = (kind == ReferenceKind::Virtual && msg.alpha != 0.0).then_some(Recovered {
+        alpha: msg.alpha,
+        phi1: msg.phi1_rad,
+        phi2_0: msg.phi2_0_rad,
+    });
     out.target = pairs(&msg.target[..target_len]);
     out.initial = pairs(&msg.initial[..initial_len]);
     Ok(())
@@ -328,6 +344,7 @@ pub const fn stage_error_status(e: &TensorStageError) -> u32 {
     match e {
         TensorStageError::Estimation { source, .. } => estimation_status(source),
         TensorStageError::Normalisation { .. } => tensor_status::NORMALISATION,
+        TensorStageError::InvalidFrame { .. } => tensor_status::INVALID_FRAME,
     }
 }
 
@@ -457,12 +474,19 @@ pub fn odometry_from_msg(msg: &msgs::Odometry) -> OdometryReading {
     }
 }
 
-/// The plant's true pose into a `GroundTruthPose`.
-pub fn pose_to_msg(pose: &PlanarPose, header: Header, out: &mut msgs::GroundTruthPose) {
+/// The plant's true pose, and the command it applies from then on, into a `GroundTruthPose`.
+pub fn pose_to_msg(
+    pose: &PlanarPose,
+    applied: &VelocityCommand,
+    header: Header,
+    out: &mut msgs::GroundTruthPose,
+) {
     out.header = header;
     out.x_m = pose.x;
     out.y_m = pose.y;
     out.phi_rad = pose.phi;
+    out.v_mps = applied.v;
+    out.w_radps = applied.w;
 }
 
 /// A `GroundTruthPose` back into a pose.
@@ -481,6 +505,7 @@ pub const fn phase_code(p: StepPhase) -> u32 {
         StepPhase::Rotate => phase::ROTATE,
         StepPhase::Track => phase::TRACK,
         StepPhase::Hold => phase::HOLD,
+        StepPhase::Skipped => phase::SKIPPED,
     }
 }
 
@@ -492,6 +517,7 @@ pub const fn phase_from_code(code: u32) -> Result<StepPhase, ConvertError> {
         phase::ROTATE => Ok(StepPhase::Rotate),
         phase::TRACK => Ok(StepPhase::Track),
         phase::HOLD => Ok(StepPhase::Hold),
+        phase::SKIPPED => Ok(StepPhase::Skipped),
         _ => Err(ConvertError::UnknownPhase(code)),
     }
 }
@@ -530,4 +556,118 @@ pub fn telemetry_from_msg(msg: &msgs::Telemetry) -> Result<(Telemetry, StepPhase
         },
         step_phase,
     ))
+}
+
+// ---------------------------------------------------------------------------------------------
+// RunFailure
+
+/// Why a stage ended a multi-process run, as the launcher reads it back from a `RunFailure`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ReportedEnd {
+    /// The run ended early (not converged; in process the same [`Failure`]).
+    Failed(Failure),
+    /// The run could not start (in process the same [`RunError`]).
+    CannotStart(RunError),
+    /// The plant's lockstep watchdog: no command for frame `frame_seq` within `timeout_s`.
+    Stalled { frame_seq: u64, timeout_s: f64 },
+    /// A kind code this version does not know, with the publisher's text.
+    Unknown { kind: u32, text: String },
+}
+
+/// A run failure into a `RunFailure` message (`header.seq` = the failure's frame when it names
+/// one). The text is the failure's sentence (cut to the capacity).
+pub fn failure_to_msg(failure: &Failure, header: Header, out: &mut msgs::RunFailure) {
+    out.header = header;
+    out.got = 0;
+    out.need = 0;
+    out.value = 0.0;
+    match *failure {
+        Failure::FeaturesLost {
+            frame_seq,
+            got,
+            need,
+        } => {
+            out.header.seq = frame_seq;
+            out.kind = failure_kind::FEATURES_LOST;
+            out.got = count_u32(got);
+            out.need = count_u32(need);
+        }
+        Failure::HeadingLimit { frame_seq, phi_deg } => {
+            out.header.seq = frame_seq;
+            out.kind = failure_kind::HEADING_LIMIT;
+            out.value = phi_deg;
+        }
+        Failure::Estimation(_) => out.kind = failure_kind::ESTIMATION,
+        Failure::Control(_) => out.kind = failure_kind::CONTROL,
+    }
+    out.set_text(&failure.to_string());
+}
+
+/// "The scenario is impossible" into a `RunFailure` (kind `TOO_FEW_VISIBLE`).
+pub fn too_few_visible_to_msg(got: usize, need: usize, header: Header, out: &mut msgs::RunFailure) {
+    out.header = header;
+    out.kind = failure_kind::TOO_FEW_VISIBLE;
+    out.got = count_u32(got);
+    out.need = count_u32(need);
+    out.value = 0.0;
+    out.set_text(&RunError::TooFewVisible { got, need }.to_string());
+}
+
+/// The plant's lockstep watchdog into a `RunFailure` (kind `STALLED`).
+pub fn stalled_to_msg(frame_seq: u64, timeout_s: f64, header: Header, out: &mut msgs::RunFailure) {
+    out.header = Header {
+        seq: frame_seq,
+        ..header
+    };
+    out.kind = failure_kind::STALLED;
+    out.got = 0;
+    out.need = 0;
+    out.value = timeout_s;
+    out.set_text(&format!(
+        "no command for frame {frame_seq} reached the plant within {timeout_s} s"
+    ));
+}
+
+/// A `RunFailure` back into what ended the run. Estimation and control failures keep the
+/// publisher's sentence.
+pub fn failure_from_msg(msg: &msgs::RunFailure) -> ReportedEnd {
+    let frame_seq = msg.header.seq;
+    match msg.kind {
+        failure_kind::FEATURES_LOST => ReportedEnd::Failed(Failure::FeaturesLost {
+            frame_seq,
+            got: msg.got as usize,
+            need: msg.need as usize,
+        }),
+        failure_kind::HEADING_LIMIT => ReportedEnd::Failed(Failure::HeadingLimit {
+            frame_seq,
+            phi_deg: msg.value,
+        }),
+        failure_kind::ESTIMATION => {
+            ReportedEnd::Failed(Failure::Estimation(strip(msg.text(), "estimation failed: ")))
+        }
+        failure_kind::CONTROL => {
+            ReportedEnd::Failed(Failure::Control(strip(msg.text(), "control failed: ")))
+        }
+        failure_kind::TOO_FEW_VISIBLE => ReportedEnd::CannotStart(RunError::TooFewVisible {
+            got: msg.got as usize,
+            need: msg.need as usize,
+        }),
+        failure_kind::STALLED => ReportedEnd::Stalled {
+            frame_seq,
+            timeout_s: msg.value,
+        },
+        kind => ReportedEnd::Unknown {
+            kind,
+            text: msg.text(),
+        },
+    }
+}
+
+/// The inner sentence of `Failure::Estimation` / `Failure::Control`, whose `Display` adds a
+/// prefix.
+fn strip(text: String, prefix: &str) -> String {
+    match text.strip_prefix(prefix) {
+        Some(rest) => rest.to_string(),
+        None => text,
+    }
 }

@@ -12,10 +12,11 @@ use trifocal_geometry::tensor::{Element, PlanarPose, TrifocalTensor};
 use trifocal_msgs::{self as msgs, Header, Message, feature_flags, tensor_status};
 use trifocal_pipeline::control_stage::{StepPhase, Telemetry};
 use trifocal_pipeline::frame::{
-    self as pipeline, Feature, ReferenceKind, TensorOutput, TensorStageError, VelocityCommand,
+    self as pipeline, Feature, Recovered, ReferenceKind, TensorOutput, TensorStageError, VelocityCommand,
     ViewSet,
 };
 use trifocal_runtime::convert::*;
+use trifocal_pipeline::runner::{Failure, RunError};
 
 // ---- allocation counting (per thread, so parallel tests do not disturb each other) ----------
 
@@ -317,6 +318,12 @@ fn random_refs(rng: &mut SeededRng, kind: ReferenceKind) -> pipeline::ReferenceV
             ReferenceKind::Virtual => Some(Element::T323),
         },
         tz_norm: any_f64(rng),
+        recovered: (kind == ReferenceKind::Virtual).then(|| Recovered {
+            // Never 0: 0 marks "none" in the message.
+            alpha: 0.01 + rng.uniform(),
+            phi1: any_f64(rng),
+            phi2_0: any_f64(rng),
+        }),
     }
 }
 
@@ -618,8 +625,12 @@ fn small_messages_round_trip_bitwise() {
         );
 
         let pose = PlanarPose::new(x(&mut rng), x(&mut rng), x(&mut rng));
-        pose_to_msg(&pose, HEADER, &mut pose_msg);
+        pose_to_msg(&pose, &cmd, HEADER, &mut pose_msg);
         assert_eq!(pose_msg.header, HEADER);
+        assert_eq!(
+            [pose_msg.v_mps, pose_msg.w_radps].map(f64::to_bits),
+            [cmd.v, cmd.w].map(f64::to_bits)
+        );
         let back = pose_from_msg(&pose_msg);
         assert_eq!(
             [back.x, back.y, back.phi].map(f64::to_bits),
@@ -666,8 +677,8 @@ fn small_messages_round_trip_bitwise() {
 #[test]
 fn unknown_phase_is_an_error() {
     let mut msg = boxed::<msgs::Telemetry>();
-    msg.phase = 5;
-    assert_eq!(telemetry_from_msg(&msg), Err(ConvertError::UnknownPhase(5)));
+    msg.phase = 6;
+    assert_eq!(telemetry_from_msg(&msg), Err(ConvertError::UnknownPhase(6)));
     assert_eq!(
         phase_from_code(u32::MAX),
         Err(ConvertError::UnknownPhase(u32::MAX))
@@ -727,7 +738,7 @@ fn per_frame_conversions_do_not_allocate() {
             std::hint::black_box(command_from_msg(&cmd_msg));
             telemetry_to_msg(&tel, StepPhase::Track, HEADER, &mut tel_msg);
             std::hint::black_box(telemetry_from_msg(&tel_msg).unwrap());
-            pose_to_msg(&pose, HEADER, &mut pose_msg);
+            pose_to_msg(&pose, &cmd, HEADER, &mut pose_msg);
             std::hint::black_box(pose_from_msg(&pose_msg));
             odometry_to_msg(&odo, HEADER, &mut odo_msg);
             std::hint::black_box(odometry_from_msg(&odo_msg));
@@ -743,4 +754,48 @@ fn allocation_counter_sees_allocations() {
         std::hint::black_box(vec![1u8; 16]);
     });
     assert!(n >= 1);
+}
+
+// ---- RunFailure -------------------------------------------------------------------------------
+
+#[test]
+fn failures_round_trip() {
+    let mut msg = boxed::<msgs::RunFailure>();
+    let failures = [
+        Failure::FeaturesLost {
+            frame_seq: 77,
+            got: 4,
+            need: 5,
+        },
+        Failure::HeadingLimit {
+            frame_seq: 12,
+            phi_deg: -90.25,
+        },
+        Failure::Estimation("frame 3: the estimate cannot be normalised by T313".into()),
+        Failure::Control("the initial move did not end after 40 steps".into()),
+    ];
+    for f in failures {
+        failure_to_msg(&f, HEADER, &mut msg);
+        assert_eq!(failure_from_msg(&msg), ReportedEnd::Failed(f.clone()));
+        assert_eq!(msg.text(), f.to_string());
+    }
+    too_few_visible_to_msg(7, 12, HEADER, &mut msg);
+    assert_eq!(
+        failure_from_msg(&msg),
+        ReportedEnd::CannotStart(RunError::TooFewVisible { got: 7, need: 12 })
+    );
+    stalled_to_msg(41, 2.5, HEADER, &mut msg);
+    assert_eq!(
+        failure_from_msg(&msg),
+        ReportedEnd::Stalled {
+            frame_seq: 41,
+            timeout_s: 2.5
+        }
+    );
+    assert!(msg.text().contains("frame 41"), "{}", msg.text());
+    msg.kind = 99;
+    assert!(matches!(
+        failure_from_msg(&msg),
+        ReportedEnd::Unknown { kind: 99, .. }
+    ));
 }
