@@ -1,22 +1,53 @@
-//! `trifocal-servo`: the launcher. `trifocal-servo run SCENARIO.toml --in-process` runs the whole
-//! method in one process and writes the run directory (summary.json, steps.csv, plots).
+//! `trifocal-servo`: the launcher. `trifocal-servo run SCENARIO.toml` runs the pipeline as
+//! separate processes over iceoryx2 (`--in-process`: in this process, lockstep) and writes the
+//! run directory (summary.json, steps.csv, latency histograms, plots).
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod multi;
 mod plots;
 
 use clap::{Parser, Subcommand};
 use trifocal_pipeline::output::{Summary, write_hgrm, write_steps_csv};
-use trifocal_pipeline::runner::{run_in_process, run_in_process_with_progress};
-use trifocal_pipeline::scenario::Scenario;
+use trifocal_pipeline::runner::{RunRecord, run_in_process, run_in_process_with_progress};
+use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_pipeline::sweep::{self, StartDistribution};
 
 /// Exit status of a run that finished but did not converge (or failed on the way).
 const EXIT_NOT_CONVERGED: u8 = 3;
-/// Exit status of an error: bad scenario, impossible scenario, I/O.
+/// Exit status of an error: bad scenario, impossible scenario, I/O, a service that died.
 const EXIT_ERROR: u8 = 2;
+/// Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+const EXIT_INTERRUPTED: u8 = 130;
+
+/// How `run` executes the stages.
+enum Mode {
+    InProcess,
+    MultiProcess { domain: String },
+}
+
+impl Mode {
+    fn label(&self) -> &'static str {
+        match self {
+            Mode::InProcess => "in-process",
+            Mode::MultiProcess { .. } => "multi-process",
+        }
+    }
+}
+
+/// Why `run` produced no summary.
+enum RunFailed {
+    Interrupted,
+    Error(String),
+}
+
+impl From<String> for RunFailed {
+    fn from(e: String) -> Self {
+        RunFailed::Error(e)
+    }
+}
 
 #[derive(Parser)]
 #[command(
@@ -35,9 +66,12 @@ enum Command {
     Run {
         /// The scenario file (see docs/SCENARIOS.md; the paper's cases are in launch/scenarios/).
         scenario: PathBuf,
-        /// Run the stages in this process (lockstep, simulated time).
+        /// Run the stages in this process (lockstep, simulated time) instead of as services.
         #[arg(long)]
         in_process: bool,
+        /// The iceoryx2 domain of a multi-process run (`default`: iceoryx2's default config).
+        #[arg(long, default_value = trifocal_runtime::domain::DEFAULT_DOMAIN)]
+        domain: String,
         /// Override a scenario key with a TOML value, e.g. --set noise_px=0 --set start=[4,-9,40].
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
@@ -92,16 +126,28 @@ fn main() -> ExitCode {
         Command::Run {
             scenario,
             in_process,
+            domain,
             overrides,
             out,
-        } => match run(&scenario, in_process, &overrides, out) {
-            Ok(true) => ExitCode::SUCCESS,
-            Ok(false) => ExitCode::from(EXIT_NOT_CONVERGED),
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(EXIT_ERROR)
+        } => {
+            let mode = if in_process {
+                Mode::InProcess
+            } else {
+                Mode::MultiProcess { domain }
+            };
+            match run(&scenario, &mode, &overrides, out) {
+                Ok(true) => ExitCode::SUCCESS,
+                Ok(false) => ExitCode::from(EXIT_NOT_CONVERGED),
+                Err(RunFailed::Interrupted) => {
+                    eprintln!("interrupted: every service was stopped");
+                    ExitCode::from(EXIT_INTERRUPTED)
+                }
+                Err(RunFailed::Error(e)) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(EXIT_ERROR)
+                }
             }
-        },
+        }
         Command::Sweep {
             scenario,
             starts,
@@ -270,14 +316,11 @@ fn table(dir: &Path, seed: u64) -> Result<(), String> {
 /// Runs a scenario; `Ok(converged)`.
 fn run(
     path: &Path,
-    in_process: bool,
+    mode: &Mode,
     overrides: &[String],
     out: Option<PathBuf>,
-) -> Result<bool, String> {
+) -> Result<bool, RunFailed> {
     let scenario = Scenario::load_with_overrides(path, overrides).map_err(|e| e.to_string())?;
-    if !in_process {
-        return Err("the multi-process pipeline is not built yet: add --in-process".into());
-    }
     let name = scenario_name(path);
     if let Some(w) = scenario.domain_warning() {
         eprintln!("warning: {w}");
@@ -285,23 +328,52 @@ fn run(
     let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&name));
     std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
 
-    eprintln!("running {name} in-process ...");
-    let terminal = std::io::stderr().is_terminal();
-    let t_end = scenario.t_end_s;
-    let mut shown = f64::NEG_INFINITY;
-    let record = run_in_process_with_progress(&scenario, |t| {
-        // A progress line on a terminal, redrawn every simulated 10 s.
-        if terminal && t - shown >= 10.0 {
-            shown = t;
-            eprint!("\r  t = {t:5.1} s of {t_end} s");
+    let record = match mode {
+        Mode::InProcess => {
+            eprintln!("running {name} in-process ...");
+            let terminal = std::io::stderr().is_terminal();
+            let t_end = scenario.t_end_s;
+            let mut shown = f64::NEG_INFINITY;
+            let record = run_in_process_with_progress(&scenario, |t| {
+                // A progress line on a terminal, redrawn every simulated 10 s.
+                if terminal && t - shown >= 10.0 {
+                    shown = t;
+                    eprint!("\r  t = {t:5.1} s of {t_end} s");
+                }
+            })
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+            if terminal {
+                eprintln!();
+            }
+            record
         }
-    })
-    .map_err(|e| format!("{}: {e}", path.display()))?;
-    if terminal {
-        eprintln!();
-    }
-    let summary = Summary::new(&name, &scenario, "in-process", &record);
+        Mode::MultiProcess { domain } => {
+            let timing = match scenario.timing.mode {
+                TimingMode::Lockstep => "lockstep",
+                TimingMode::Realtime => "realtime",
+            };
+            eprintln!("running {name} as services ({timing}, domain `{domain}`) ...");
+            match multi::run_multi_process(&scenario, domain, &out) {
+                Ok(record) => record,
+                Err(multi::LaunchError::Interrupted) => return Err(RunFailed::Interrupted),
+                Err(e) => return Err(format!("{}: {e}", path.display()).into()),
+            }
+        }
+    };
+    let summary = Summary::new(&name, &scenario, mode.label(), &record);
+    write_run_dir(&out, &name, &scenario, &summary, &record)?;
+    print_summary(&summary, &out);
+    Ok(summary.converged)
+}
 
+/// steps.csv, summary.json, one .hgrm per stage and end to end, the plots.
+fn write_run_dir(
+    out: &Path,
+    name: &str,
+    scenario: &Scenario,
+    summary: &Summary,
+    record: &RunRecord,
+) -> Result<(), String> {
     let write = |file: &str, bytes: &[u8]| {
         let p = out.join(file);
         std::fs::write(&p, bytes).map_err(|e| format!("cannot write {}: {e}", p.display()))
@@ -309,7 +381,7 @@ fn run(
     let mut csv = Vec::new();
     write_steps_csv(&mut csv, &record.steps).map_err(|e| e.to_string())?;
     write("steps.csv", &csv)?;
-    let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
     write("summary.json", json.as_bytes())?;
     let l = &record.latency;
     for (stage, h) in l
@@ -322,10 +394,7 @@ fn run(
         write(&format!("latency_{stage}.hgrm"), &text)?;
     }
     let camera = scenario.camera_model().map_err(|e| e.to_string())?;
-    plots::write_plots(&out, &record, &camera, &name)?;
-
-    print_summary(&summary, &out);
-    Ok(summary.converged)
+    plots::write_plots(out, record, &camera, name).map(|_| ())
 }
 
 fn print_summary(s: &Summary, out: &Path) {

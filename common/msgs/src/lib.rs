@@ -561,7 +561,6 @@ pub struct Telemetry {
     pub phase: u32,
 }
 
-
 /// Values of [`RunControl::command`].
 pub mod run_command {
     /// Every participant is connected: the plant publishes the state of frame 0.

@@ -8,8 +8,8 @@ use trifocal_geometry::virtual_target::{
 };
 
 use crate::frame::{
-    FeatureFrame, FrameFault, Recovered, ReferenceKind, ReferenceViews, TensorOutput, VelocityCommand,
-    ViewSet,
+    FeatureFrame, FrameFault, Recovered, ReferenceKind, ReferenceViews, TensorOutput,
+    VelocityCommand, ViewSet,
 };
 
 /// Fewest points the start and target views must share: T(0) has 12 unknowns... and needs 3
@@ -161,6 +161,15 @@ impl ControlStage {
             vt: None,
             controller: None,
             last: (0.0, 0.0),
+        }
+    }
+
+    /// The reference views whose estimates the next step needs (`None` during the initial
+    /// move, which needs none).
+    pub fn expected_refs(&self) -> Option<u64> {
+        match self.state {
+            State::InitialMove => None,
+            State::AwaitT0 { refs_seq } | State::Tracking { refs_seq, .. } => Some(refs_seq),
         }
     }
 

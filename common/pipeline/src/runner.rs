@@ -77,7 +77,7 @@ pub struct Latency {
 
 impl Latency {
     pub fn new() -> Self {
-        let h = || Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
+        let h = latency_histogram;
         Self {
             camera: h(),
             tensor: h(),
@@ -96,6 +96,23 @@ impl Latency {
             ("plant", &self.plant),
         ]
     }
+}
+
+impl Default for Latency {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A latency histogram in nanoseconds (1 ns to 60 s, 3 significant digits), as every stage
+/// records it, in process and in the services.
+pub fn latency_histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds")
+}
+
+/// Records `ns` (at least 1); a stall beyond the range is still counted, at the top.
+pub fn record_ns(h: &mut Histogram<u64>, ns: u64) {
+    h.saturating_record(ns.max(1));
 }
 
 /// The images a run leaves for the image-plane plot.
@@ -395,6 +412,5 @@ pub fn run_in_process_with_progress(
 }
 
 fn record(h: &mut Histogram<u64>, d: std::time::Duration) {
-    // Saturating: a stall longer than the histogram's range is still counted, at its top.
-    h.saturating_record(d.as_nanos().max(1) as u64);
+    record_ns(h, d.as_nanos() as u64);
 }

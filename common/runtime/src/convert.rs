@@ -19,6 +19,7 @@ use glam::{DVec2, DVec3};
 use trifocal_geometry::estimate::EstimationError;
 use trifocal_geometry::tensor::{Element, PlanarPose, TrifocalTensor};
 use trifocal_msgs as msgs;
+use trifocal_msgs::failure_kind;
 use trifocal_msgs::{Header, feature_flags, normaliser, phase, reference_kind, tensor_status};
 use trifocal_pipeline::control_stage::{StepPhase, Telemetry};
 use trifocal_pipeline::frame::{
@@ -26,7 +27,6 @@ use trifocal_pipeline::frame::{
     VelocityCommand, ViewSet,
 };
 use trifocal_pipeline::runner::{Failure, RunError};
-use trifocal_msgs::failure_kind;
 
 /// Capacity of every list, in the messages and in the pipeline's types (they agree).
 pub const MAX_FEATURES: usize = msgs::MAX_FEATURES;
@@ -642,9 +642,10 @@ pub fn failure_from_msg(msg: &msgs::RunFailure) -> ReportedEnd {
             frame_seq,
             phi_deg: msg.value,
         }),
-        failure_kind::ESTIMATION => {
-            ReportedEnd::Failed(Failure::Estimation(strip(msg.text(), "estimation failed: ")))
-        }
+        failure_kind::ESTIMATION => ReportedEnd::Failed(Failure::Estimation(strip(
+            msg.text(),
+            "estimation failed: ",
+        ))),
         failure_kind::CONTROL => {
             ReportedEnd::Failed(Failure::Control(strip(msg.text(), "control failed: ")))
         }
@@ -670,4 +671,12 @@ fn strip(text: String, prefix: &str) -> String {
         Some(rest) => rest.to_string(),
         None => text,
     }
+}
+
+/// Where a `GroundTruthPose` puts the robot at `at_ns` (CLOCK_MONOTONIC): its pose at
+/// `header.capture_ns` moved on with the command it carries (exact for a unicycle whose
+/// command stays constant in between). Earlier instants return the pose itself.
+pub fn pose_at(msg: &msgs::GroundTruthPose, at_ns: u64) -> PlanarPose {
+    let dt = at_ns.saturating_sub(msg.header.capture_ns) as f64 * 1e-9;
+    trifocal_pipeline::plant::integrate(pose_from_msg(msg), msg.v_mps, msg.w_radps, dt)
 }

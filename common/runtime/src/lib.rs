@@ -1,5 +1,11 @@
-//! What the services (camera, tensor, control, plant) share around the pipeline's stages. For
-//! now: [`convert`], the one place where the stages' plain types meet the message contract of
-//! `trifocal_msgs`.
+//! What the services (camera, tensor, control, plant) and the launcher share around the
+//! pipeline's stages:
+//! - [`convert`], the one place where the stages' plain types meet the message contract;
+//! - [`ipc`], the contract's topics as iceoryx2 publishers and subscribers with wake-ups;
+//! - [`domain`], iceoryx2 domains, their registry and the cleanup of stale resources;
+//! - [`service`], a service binary's command line, logging and latency files.
 
 pub mod convert;
+pub mod domain;
+pub mod ipc;
+pub mod service;

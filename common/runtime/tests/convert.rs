@@ -12,11 +12,11 @@ use trifocal_geometry::tensor::{Element, PlanarPose, TrifocalTensor};
 use trifocal_msgs::{self as msgs, Header, Message, feature_flags, tensor_status};
 use trifocal_pipeline::control_stage::{StepPhase, Telemetry};
 use trifocal_pipeline::frame::{
-    self as pipeline, Feature, Recovered, ReferenceKind, TensorOutput, TensorStageError, VelocityCommand,
-    ViewSet,
+    self as pipeline, Feature, Recovered, ReferenceKind, TensorOutput, TensorStageError,
+    VelocityCommand, ViewSet,
 };
-use trifocal_runtime::convert::*;
 use trifocal_pipeline::runner::{Failure, RunError};
+use trifocal_runtime::convert::*;
 
 // ---- allocation counting (per thread, so parallel tests do not disturb each other) ----------
 

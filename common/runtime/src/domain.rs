@@ -1,0 +1,277 @@
+//! Domains: every run lives in one iceoryx2 domain (the config's `global.prefix`), so runs in
+//! different domains never see each other. The `default` domain is iceoryx2's own default
+//! configuration, so `iox2 service list` sees a default run with no configuration at all; a
+//! named domain `NAME` uses the prefix `tfs_NAME_`.
+//!
+//! Dead nodes can only be found per domain, and iceoryx2 leaves one `global_mgmt` file per
+//! prefix in /dev/shm, so the launcher keeps a small registry of the domains it has used (one
+//! lock file each, held while a run is live): at start it cleans every registered domain no run
+//! holds, and at the end it removes what its own run left.
+
+use std::fs::{File, OpenOptions};
+use std::io::{Read, Seek, Write};
+use std::os::fd::AsRawFd;
+use std::path::PathBuf;
+
+use iceoryx2::prelude::*;
+
+use crate::ipc::{IpcError, IpcNode};
+
+/// The domain a run uses unless told otherwise.
+pub const DEFAULT_DOMAIN: &str = "default";
+
+/// Why a domain cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum DomainError {
+    #[error("invalid domain name `{0}`: use 1 to 40 characters among letters, digits, `_` and `-`")]
+    InvalidName(String),
+    #[error(
+        "domain `{name}` is in use by another run (launcher pid {pid}); pass --domain NAME to run beside it"
+    )]
+    InUse { name: String, pid: String },
+    #[error("domain registry {path}: {source}")]
+    Registry {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+/// An iceoryx2 domain: a name and the config every process of the run uses.
+#[derive(Clone, Debug)]
+pub struct Domain {
+    name: String,
+    config: Config,
+}
+
+impl Domain {
+    pub fn new(name: &str) -> Result<Self, DomainError> {
+        let valid = !name.is_empty()
+            && name.len() <= 40
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !valid {
+            return Err(DomainError::InvalidName(name.to_string()));
+        }
+        let mut config = Config::default();
+        if name != DEFAULT_DOMAIN {
+            config.global.prefix = FileName::new(format!("tfs_{name}_").as_bytes())
+                .map_err(|_| DomainError::InvalidName(name.to_string()))?;
+        }
+        Ok(Self {
+            name: name.to_string(),
+            config,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The file prefix of the domain's shared-memory files (`iox2_` for the default one).
+    pub fn prefix(&self) -> String {
+        self.config.global.prefix.to_string()
+    }
+
+    /// A node of this domain. It handles SIGINT and SIGTERM: WaitSets of the process return
+    /// `TerminationRequest` / `Interrupt` instead of the process dying mid-write.
+    pub fn node(&self, name: &str) -> Result<IpcNode, IpcError> {
+        let on = |what| {
+            move |e: &dyn std::fmt::Debug| IpcError {
+                what,
+                service: name.to_string(),
+                reason: format!("{e:?}"),
+            }
+        };
+        let node_name = NodeName::new(name).map_err(|e| on("invalid node name")(&e))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config)
+            .create::<ipc::Service>()
+            .map_err(|e| on("cannot create node")(&e))
+    }
+
+    /// Removes the resources of every dead node of the domain (processes killed without
+    /// cleaning up); returns how many nodes were removed.
+    pub fn remove_dead_nodes(&self) -> Result<usize, IpcError> {
+        let mut removed = 0;
+        let mut failures = Vec::new();
+        Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state {
+                match view.try_remove_stale_resources() {
+                    Ok(_) => removed += 1,
+                    Err(e) => failures.push(format!("{e:?}")),
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| IpcError {
+            what: "cannot list the nodes of domain",
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        if let Some(first) = failures.first() {
+            return Err(IpcError {
+                what: "cannot remove the stale resources of a dead node in domain",
+                service: self.name.clone(),
+                reason: first.clone(),
+            });
+        }
+        Ok(removed)
+    }
+
+    /// Nodes of the domain, alive or not (`iox2 node list`).
+    pub fn node_count(&self) -> usize {
+        let mut n = 0;
+        let _ = Node::<ipc::Service>::list(&self.config, |_| {
+            n += 1;
+            CallbackProgression::Continue
+        });
+        n
+    }
+
+    /// Removes the domain's `global_mgmt` segment when no node uses the domain any more
+    /// (iceoryx2 keeps it in /dev/shm forever otherwise). Returns whether the domain is clean.
+    pub fn release_if_unused(&self) -> bool {
+        if self.node_count() > 0 {
+            return false;
+        }
+        // SAFETY: no node of this domain exists (checked just above); a process that joins it
+        // in this instant recreates the segment.
+        let _ =
+            unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&self.config) };
+        true
+    }
+
+    /// `config/iceoryx2.toml` for a run directory: `iox2` (which has no config flag) loads it
+    /// from its working directory, so `cd RUN_DIR && iox2 service list` sees this domain.
+    pub fn iox2_config(&self) -> String {
+        format!(
+            "# Written by trifocal-servo: iox2 run from this folder sees the run's domain.\n\
+             [global]\nprefix = \"{}\"\n",
+            self.prefix()
+        )
+    }
+}
+
+/// The registry folder: one lock file per domain the launcher has used.
+pub fn registry_dir() -> PathBuf {
+    // SAFETY: getuid has no preconditions.
+    let uid = unsafe { libc::getuid() };
+    std::env::temp_dir()
+        .join(format!("trifocal-servo-{uid}"))
+        .join("domains")
+}
+
+/// A live run's claim on its domain: an exclusive lock on the domain's registry file, released
+/// when dropped (or when the process dies, so a crashed run never blocks the next).
+#[derive(Debug)]
+pub struct DomainLock {
+    file: File,
+    path: PathBuf,
+}
+
+fn registry_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> DomainError + '_ {
+    move |source| DomainError::Registry {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+impl DomainLock {
+    /// Claims `domain` for this process; [`DomainError::InUse`] when a live run holds it.
+    pub fn acquire(domain: &Domain) -> Result<Self, DomainError> {
+        match Self::try_acquire(domain)? {
+            Some(lock) => Ok(lock),
+            None => {
+                let path = registry_dir().join(domain.name());
+                let mut pid = String::new();
+                let _ = File::open(&path).and_then(|mut f| f.read_to_string(&mut pid));
+                Err(DomainError::InUse {
+                    name: domain.name().to_string(),
+                    pid: pid.trim().to_string(),
+                })
+            }
+        }
+    }
+
+    /// The lock, or `None` when another process holds it.
+    pub fn try_acquire(domain: &Domain) -> Result<Option<Self>, DomainError> {
+        let dir = registry_dir();
+        std::fs::create_dir_all(&dir).map_err(registry_err(&dir))?;
+        let path = dir.join(domain.name());
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(registry_err(&path))?;
+        // SAFETY: a valid open descriptor; flock has no other preconditions.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            return Ok(None);
+        }
+        file.set_len(0).map_err(registry_err(&path))?;
+        file.rewind().map_err(registry_err(&path))?;
+        writeln!(file, "{}", std::process::id()).map_err(registry_err(&path))?;
+        Ok(Some(Self { file, path }))
+    }
+
+    /// Ends the claim and forgets the domain (it is clean: nothing to look at next time).
+    pub fn forget(self) {
+        let _ = std::fs::remove_file(&self.path);
+        drop(self.file);
+    }
+}
+
+/// Domains in the registry (names of the lock files).
+pub fn registered_domains() -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(registry_dir()) else {
+        return Vec::new();
+    };
+    let mut names: Vec<String> = entries
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .collect();
+    names.sort();
+    names
+}
+
+/// What [`clean_stale_domains`] did.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Cleanup {
+    /// Dead nodes removed, over all domains.
+    pub dead_nodes: usize,
+    /// Domains left clean and forgotten.
+    pub released: Vec<String>,
+}
+
+/// Cleans every registered domain no live run holds, plus `also` (the domain about to be used,
+/// which a process outside the launcher may have left dirty): dead nodes' resources, then the
+/// `global_mgmt` file of a domain nobody uses any more.
+pub fn clean_stale_domains(also: &Domain) -> Result<Cleanup, DomainError> {
+    let mut cleanup = Cleanup::default();
+    let mut names = registered_domains();
+    if !names.iter().any(|n| n == also.name()) {
+        names.push(also.name().to_string());
+    }
+    for name in names {
+        let Ok(domain) = Domain::new(&name) else {
+            continue; // not ours
+        };
+        let Some(lock) = DomainLock::try_acquire(&domain)? else {
+            continue; // a live run: not stale
+        };
+        cleanup.dead_nodes += domain.remove_dead_nodes()?;
+        if domain.release_if_unused() {
+            cleanup.released.push(name);
+            lock.forget();
+        }
+    }
+    Ok(cleanup)
+}

@@ -1,0 +1,207 @@
+//! The contract's topics as iceoryx2 ports: a [`Publisher`] sends a message and wakes the
+//! topic's event service; a [`Subscriber`] owns the listener a WaitSet waits on and drains the
+//! samples. Both open their services with exactly the settings of `trifocal_msgs::Topic`, so a
+//! process with another payload type or other settings gets a clear error instead of a
+//! misread.
+
+use std::fmt::Debug;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::PortFactory as _;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use trifocal_msgs::{Message, Topic, event_id};
+
+/// The iceoryx2 node type every process of a run uses.
+pub type IpcNode = Node<ipc::Service>;
+
+/// An iceoryx2 call that failed: what we tried, on which service, and iceoryx2's reason.
+#[derive(Debug, thiserror::Error)]
+#[error("{what} `{service}`: {reason}")]
+pub struct IpcError {
+    pub what: &'static str,
+    pub service: String,
+    pub reason: String,
+}
+
+impl IpcError {
+    fn on<'a, E: Debug>(what: &'static str, service: &'a str) -> impl FnOnce(E) -> IpcError + 'a {
+        move |e| IpcError {
+            what,
+            service: service.to_string(),
+            reason: describe(&format!("{e:?}")),
+        }
+    }
+
+    /// True when the topic exists with another payload type (or layout).
+    pub fn is_incompatible_type(&self) -> bool {
+        self.reason.contains("IncompatibleTypes")
+    }
+}
+
+/// iceoryx2's error names are precise but terse; say what the common ones mean.
+fn describe(debug: &str) -> String {
+    if debug.contains("IncompatibleTypes") {
+        format!(
+            "{debug}: the topic exists with another payload type, size or alignment (another \
+             version of the contract, or a foreign process on our topic name)"
+        )
+    } else if debug.contains("ExceedsMax") {
+        format!("{debug}: the topic has no room for another port (another run in this domain?)")
+    } else {
+        debug.to_string()
+    }
+}
+
+type PubSub<M> = PortFactory<ipc::Service, M, ()>;
+
+fn open_topic<M: Message>(node: &IpcNode, topic: &Topic) -> Result<PubSub<M>, IpcError> {
+    let name = ServiceName::new(topic.service).map_err(IpcError::on("name", topic.service))?;
+    node.service_builder(&name)
+        .publish_subscribe::<M>()
+        .history_size(topic.history)
+        .subscriber_max_buffer_size(topic.buffer)
+        .max_publishers(topic.max_publishers)
+        .max_subscribers(topic.max_subscribers)
+        .open_or_create()
+        .map_err(IpcError::on("cannot open topic", topic.service))
+}
+
+fn open_event(
+    node: &IpcNode,
+    topic: &Topic,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    let name = ServiceName::new(topic.event).map_err(IpcError::on("name", topic.event))?;
+    node.service_builder(&name)
+        .event()
+        .open_or_create()
+        .map_err(IpcError::on("cannot open event service", topic.event))
+}
+
+fn connections<M: Message>(service: &PubSub<M>) -> (usize, usize) {
+    let d = service.dynamic_config();
+    (d.number_of_publishers(), d.number_of_subscribers())
+}
+
+/// Publishes one topic and notifies its event service after every send.
+pub struct Publisher<M: Message> {
+    service: PubSub<M>,
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, M, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<M: Message> Publisher<M> {
+    pub fn new(node: &IpcNode) -> Result<Self, IpcError> {
+        let topic = M::TOPIC;
+        let service = open_topic::<M>(node, &topic)?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(IpcError::on("cannot create a publisher on", topic.service))?;
+        let notifier = open_event(node, &topic)?
+            .notifier_builder()
+            .create()
+            .map_err(IpcError::on("cannot create a notifier on", topic.event))?;
+        Ok(Self {
+            service,
+            publisher,
+            notifier,
+        })
+    }
+
+    /// Loans a sample, zeroes it in place, lets `fill` write it, stamps `publish_ns`, sends and
+    /// wakes the subscribers. No copy of the payload, no heap allocation.
+    pub fn send(&self, fill: impl FnOnce(&mut M)) -> Result<(), IpcError> {
+        let topic = M::TOPIC.service;
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(IpcError::on("cannot loan a sample on", topic))?;
+        let message = M::zero_in_place(sample.payload_mut());
+        fill(message);
+        message.header_mut().stamp_publish();
+        // SAFETY: `zero_in_place` initialised the payload.
+        let sample = unsafe { sample.assume_init() };
+        sample
+            .send()
+            .map_err(IpcError::on("cannot send on", topic))?;
+        self.notifier
+            .notify_with_custom_event_id(EventId::new(event_id::SENT))
+            .map_err(IpcError::on("cannot notify", M::TOPIC.event))?;
+        Ok(())
+    }
+
+    /// Delivers the history to subscribers that connected since the last call (iceoryx2 #1641:
+    /// only the publisher can).
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        self.publisher.update_connections().map_err(IpcError::on(
+            "cannot update connections of",
+            M::TOPIC.service,
+        ))
+    }
+
+    /// (publishers, subscribers) connected to the topic now, every process's.
+    pub fn connections(&self) -> (usize, usize) {
+        connections(&self.service)
+    }
+}
+
+/// Subscribes to one topic, with the listener of its event service for a WaitSet.
+pub struct Subscriber<M: Message> {
+    service: PubSub<M>,
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, M, ()>,
+    listener: Listener<ipc::Service>,
+}
+
+impl<M: Message> Subscriber<M> {
+    /// `buffer`: samples kept for this subscriber, at most the topic's buffer (control-path
+    /// consumers need a few; a recorder takes them all).
+    pub fn new(node: &IpcNode, buffer: usize) -> Result<Self, IpcError> {
+        let topic = M::TOPIC;
+        let service = open_topic::<M>(node, &topic)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, topic.buffer))
+            .create()
+            .map_err(IpcError::on("cannot create a subscriber on", topic.service))?;
+        let listener = open_event(node, &topic)?
+            .listener_builder()
+            .create()
+            .map_err(IpcError::on("cannot create a listener on", topic.event))?;
+        Ok(Self {
+            service,
+            subscriber,
+            listener,
+        })
+    }
+
+    /// What a WaitSet attaches to.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes the wake-ups, then hands every queued sample to `f`, oldest first. Returns how
+    /// many there were.
+    pub fn drain(&self, mut f: impl FnMut(&M)) -> Result<usize, IpcError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(IpcError::on("cannot read wake-ups of", M::TOPIC.event))?;
+        let mut n = 0;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(IpcError::on("cannot receive on", M::TOPIC.service))?
+        {
+            f(sample.payload());
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// (publishers, subscribers) connected to the topic now, every process's.
+    pub fn connections(&self) -> (usize, usize) {
+        connections(&self.service)
+    }
+}

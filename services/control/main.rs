@@ -1,0 +1,156 @@
+//! `trifocal-control`: the virtual target and the control law. For every frame it joins the
+//! `FeatureFrame`, its `TensorEstimate` and the plant's `Odometry`, runs the control stage and
+//! publishes the `ReferenceViews` the stage announces, the frame's `Telemetry` and its
+//! `VelocityCommand` (docs/CONTRACT.md, "One lockstep step").
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use trifocal_msgs::{self as msgs, Header, source, tensor_status};
+use trifocal_pipeline::control_stage::ControlStage;
+use trifocal_pipeline::frame::{FeatureFrame, ViewSet};
+use trifocal_pipeline::runner::{Failure, control_stage};
+use trifocal_pipeline::scenario::TimingMode;
+use trifocal_runtime::convert::{
+    command_to_msg, estimate_from_msg, failure_to_msg, frame_from_msg, odometry_from_msg,
+    references_to_msg, target_view_from_msg, telemetry_to_msg, too_few_visible_to_msg,
+};
+use trifocal_runtime::ipc::{Publisher, Subscriber};
+use trifocal_runtime::service::{self, ServiceContext, ServiceError, latency_histogram, record_ns};
+
+fn main() -> ExitCode {
+    service::main("control", run)
+}
+
+fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
+    let scenario = &ctx.scenario;
+    let lockstep = scenario.timing.mode == TimingMode::Lockstep;
+    let node = ctx.domain.node("control")?;
+    let target_views = Subscriber::<msgs::TargetView>::new(&node, 1)?;
+    let frames = Subscriber::<msgs::FeatureFrame>::new(&node, 2)?;
+    let estimates = Subscriber::<msgs::TensorEstimate>::new(&node, 4)?;
+    let odometry = Subscriber::<msgs::Odometry>::new(&node, 4)?;
+    let references = Publisher::<msgs::ReferenceViews>::new(&node)?;
+    let telemetry = Publisher::<msgs::Telemetry>::new(&node)?;
+    let commands = Publisher::<msgs::VelocityCommand>::new(&node)?;
+    let failures = Publisher::<msgs::RunFailure>::new(&node)?;
+
+    let mut stage: Option<ControlStage> = None;
+    let mut frame = FeatureFrame::new(0, 0.0);
+    let mut frame_header: Option<Header> = None;
+    let mut estimate: Option<msgs::TensorEstimate> = None;
+    let mut odo: Option<msgs::Odometry> = None;
+    let mut latency = latency_histogram();
+    let mut ended = false;
+    let mut steps = 0u64;
+    let mut bad_input = None;
+
+    let waitset = service::waitset()?;
+    let guards = [
+        waitset.attach_notification(target_views.listener())?,
+        waitset.attach_notification(frames.listener())?,
+        waitset.attach_notification(estimates.listener())?,
+        waitset.attach_notification(odometry.listener())?,
+    ];
+    service::run_waitset(&waitset, |id| {
+        if !guards.iter().any(|g| id.has_event_from(g)) {
+            return Ok(());
+        }
+        // The target view has history: drain it on every wake-up, whatever woke us.
+        target_views.drain(|m| {
+            if stage.is_some() {
+                return; // one teach per run (contract v1)
+            }
+            let mut view = ViewSet::default();
+            match target_view_from_msg(m, &mut view) {
+                Ok(counts) => {
+                    tracing::info!(
+                        points = view.len(),
+                        skipped = counts.skipped(),
+                        "target view"
+                    );
+                    stage = Some(control_stage(scenario, view));
+                }
+                Err(e) => bad_input = Some(format!("target view: {e}")),
+            }
+        })?;
+        frames.drain(|m| match frame_from_msg(m, &mut frame) {
+            Ok(_) => frame_header = Some(m.header),
+            Err(e) => bad_input = Some(format!("frame {}: {e}", m.header.seq)),
+        })?;
+        estimates.drain(|m| estimate = Some(*m))?;
+        odometry.drain(|m| odo = Some(*m))?;
+        if let Some(e) = bad_input.take() {
+            return Err(e.into());
+        }
+        let (Some(control), Some(header), Some(est), Some(reading)) = (
+            stage.as_mut(),
+            frame_header,
+            estimate.as_ref(),
+            odo.as_ref(),
+        ) else {
+            return Ok(());
+        };
+        let seq = header.seq;
+        if ended || est.header.seq != seq || (lockstep && reading.header.seq != seq) {
+            return Ok(()); // not all of this frame's inputs yet
+        }
+        let start = Instant::now();
+        frame_header = None;
+        let out_header = Header::new(seq, header.capture_ns, source::CONTROL);
+        let tensor = match estimate_from_msg(est, frame.time_s) {
+            Ok(t) => t,
+            Err(code) if code.0 == tensor_status::INVALID_FRAME => None,
+            Err(code) => {
+                // The tensor service has reported what ends the run; nothing to command.
+                tracing::debug!(seq, "no estimate: {code}");
+                return Ok(());
+            }
+        };
+        if !lockstep
+            && control.expected_refs().is_some()
+            && tensor.is_none_or(|t| Some(t.refs_seq) != control.expected_refs())
+        {
+            // Realtime: this frame was estimated before the new reference views reached the
+            // tensor service. Skip it; the plant keeps the last command.
+            tracing::debug!(seq, "estimate from other reference views, frame skipped");
+            return Ok(());
+        }
+        let distance_m = odometry_from_msg(reading).distance_m;
+        match control.step(&frame, distance_m, tensor.as_ref()) {
+            Ok(out) => {
+                if let Some(refs) = &out.references {
+                    let mut converted = Ok(());
+                    references.send(|m| converted = references_to_msg(refs, out_header, m))?;
+                    converted?;
+                    tracing::info!(refs_seq = refs.seq, kind = ?refs.kind, points = refs.target.len(), "reference views published");
+                }
+                telemetry.send(|m| telemetry_to_msg(&out.telemetry, out.phase, out_header, m))?;
+                commands.send(|m| command_to_msg(&out.command, out_header, m))?;
+                steps += 1;
+            }
+            Err(e) => {
+                ended = true;
+                match Failure::from_control(e) {
+                    Ok(failure) => {
+                        tracing::warn!("the run ends: {failure}");
+                        failures.send(|m| failure_to_msg(&failure, out_header, m))?;
+                    }
+                    Err(cannot_start) => {
+                        tracing::error!("{cannot_start}");
+                        let trifocal_pipeline::runner::RunError::TooFewVisible { got, need } =
+                            cannot_start
+                        else {
+                            return Err(cannot_start.into());
+                        };
+                        failures.send(|m| too_few_visible_to_msg(got, need, out_header, m))?;
+                    }
+                }
+            }
+        }
+        record_ns(&mut latency, start.elapsed().as_nanos() as u64);
+        Ok(())
+    })?;
+    tracing::info!(steps, "control stopping");
+    service::save_histogram(ctx.run_dir.as_deref(), "control", &latency)
+}

@@ -1,0 +1,116 @@
+//! `trifocal-tensor`: pairs every `FeatureFrame` with the latest `ReferenceViews` and answers
+//! it with exactly one `TensorEstimate` (docs/CONTRACT.md). A failure of the estimate that ends
+//! the run (too few triplets, no consensus...) is also published as a `RunFailure`; a frame
+//! without a usable feature is answered `INVALID_FRAME`, counted and skipped.
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use trifocal_geometry::camera::Camera;
+use trifocal_msgs::{self as msgs, Header, source};
+use trifocal_pipeline::frame::{FeatureFrame, ReferenceKind, ReferenceViews, ViewSet};
+use trifocal_pipeline::runner::{Failure, tensor_stage};
+use trifocal_runtime::convert::{
+    estimate_to_msg, failure_to_msg, frame_from_msg, references_from_msg,
+};
+use trifocal_runtime::ipc::{Publisher, Subscriber};
+use trifocal_runtime::service::{self, ServiceContext, ServiceError, latency_histogram, record_ns};
+
+fn main() -> ExitCode {
+    service::main("tensor", run)
+}
+
+fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
+    let scenario = &ctx.scenario;
+    let node = ctx.domain.node("tensor")?;
+    let frames = Subscriber::<msgs::FeatureFrame>::new(&node, 2)?;
+    let references = Subscriber::<msgs::ReferenceViews>::new(&node, 4)?;
+    let estimates = Publisher::<msgs::TensorEstimate>::new(&node)?;
+    let failures = Publisher::<msgs::RunFailure>::new(&node)?;
+
+    let mut stage = tensor_stage(scenario, &Camera::new(&scenario.camera)?);
+    let mut refs = ReferenceViews {
+        seq: 0,
+        kind: ReferenceKind::Real,
+        target: ViewSet::default(),
+        initial: ViewSet::default(),
+        normaliser: None,
+        tz_norm: 0.0,
+        recovered: None,
+    };
+    let mut frame = FeatureFrame::new(0, 0.0);
+    let mut latency = latency_histogram();
+    let (mut answered, mut invalid, mut rejected_features) = (0u64, 0u64, 0usize);
+    let mut failed = false;
+
+    let waitset = service::waitset()?;
+    let frame_guard = waitset.attach_notification(frames.listener())?;
+    let refs_guard = waitset.attach_notification(references.listener())?;
+    let mut error = None;
+    service::run_waitset(&waitset, |id| {
+        if !(id.has_event_from(&frame_guard) || id.has_event_from(&refs_guard)) {
+            return Ok(());
+        }
+        // Reference views first: a set control published while handling frame n is already
+        // queued when frame n + 1 arrives.
+        references.drain(|m| match references_from_msg(m, &mut refs) {
+            Ok(()) => stage.set_references(refs.clone()),
+            Err(e) => error = Some(format!("reference views {}: {e}", m.refs_seq)),
+        })?;
+        if let Some(e) = error.take() {
+            return Err(e.into());
+        }
+        frames.drain(|m| {
+            let start = Instant::now();
+            let header = Header::new(m.header.seq, m.header.capture_ns, source::TENSOR);
+            let counts = match frame_from_msg(m, &mut frame) {
+                Ok(c) => c,
+                Err(_) => {
+                    // len beyond the capacity: a broken publisher; answer it as invalid.
+                    frame.reset(m.header.seq, m.time_s);
+                    Default::default()
+                }
+            };
+            rejected_features += counts.skipped();
+            let result = stage.step(&frame);
+            let held = stage.references().map(|r| (r.seq, r.kind));
+            if let Err(e) = &result {
+                match Failure::from_tensor(*e) {
+                    None => {
+                        invalid += 1;
+                        tracing::debug!(seq = m.header.seq, "{e}");
+                    }
+                    Some(failure) if !failed => {
+                        failed = true;
+                        tracing::warn!("the run ends: {failure}");
+                        let sent = failures.send(|f| failure_to_msg(&failure, header, f));
+                        if let Err(e) = sent {
+                            error = Some(e.to_string());
+                        }
+                    }
+                    Some(_) => {}
+                }
+            }
+            let sent = estimates.send(|out| {
+                estimate_to_msg(&result, held, header, out);
+                out.rejected += counts.skipped() as u32;
+            });
+            if let Err(e) = sent {
+                error = Some(e.to_string());
+            }
+            answered += 1;
+            record_ns(&mut latency, start.elapsed().as_nanos() as u64);
+        })?;
+        match error.take() {
+            Some(e) => Err(e.into()),
+            None => Ok(()),
+        }
+    })?;
+    tracing::info!(
+        frames = answered,
+        invalid_frames = invalid,
+        rejected_features,
+        "tensor stopping"
+    );
+    service::save_histogram(ctx.run_dir.as_deref(), "tensor", &latency)
+}
