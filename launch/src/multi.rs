@@ -500,8 +500,12 @@ pub fn run_multi_process(
     run_dir: &Path,
 ) -> Result<RunRecord, LaunchError> {
     let wall = Instant::now();
+    trifocal_runtime::domain::quiet_iceoryx2_logs();
     let domain = Domain::new(domain_name).map_err(setup("domain"))?;
     let cleanup = clean_stale_domains(&domain).map_err(setup("cleaning stale resources"))?;
+    for w in &cleanup.warnings {
+        eprintln!("warning: {w}");
+    }
     if cleanup.dead_nodes > 0 {
         eprintln!(
             "removed the stale resources of {} dead iceoryx2 node(s) left by earlier runs",

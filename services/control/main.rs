@@ -56,6 +56,8 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
         if !guards.iter().any(|g| id.has_event_from(g)) {
             return Ok(());
         }
+        // History (the reference views) for subscribers that connected since the last wake-up.
+        references.update_connections()?;
         // The target view has history: drain it on every wake-up, whatever woke us.
         target_views.drain(|m| {
             if stage.is_some() {

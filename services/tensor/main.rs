@@ -51,56 +51,63 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
         if !(id.has_event_from(&frame_guard) || id.has_event_from(&refs_guard)) {
             return Ok(());
         }
-        // Reference views first: a set control published while handling frame n is already
-        // queued when frame n + 1 arrives.
-        references.drain(|m| match references_from_msg(m, &mut refs) {
-            Ok(()) => stage.set_references(refs.clone()),
-            Err(e) => error = Some(format!("reference views {}: {e}", m.refs_seq)),
-        })?;
-        if let Some(e) = error.take() {
-            return Err(e.into());
-        }
-        frames.drain(|m| {
-            let start = Instant::now();
-            let header = Header::new(m.header.seq, m.header.capture_ns, source::TENSOR);
-            let counts = match frame_from_msg(m, &mut frame) {
-                Ok(c) => c,
-                Err(_) => {
-                    // len beyond the capacity: a broken publisher; answer it as invalid.
-                    frame.reset(m.header.seq, m.time_s);
-                    Default::default()
-                }
-            };
-            rejected_features += counts.skipped();
-            let result = stage.step(&frame);
-            let held = stage.references().map(|r| (r.seq, r.kind));
-            if let Err(e) = &result {
-                match Failure::from_tensor(*e) {
-                    None => {
-                        invalid += 1;
-                        tracing::debug!(seq = m.header.seq, "{e}");
+        // Reference views before every frame: a set control published while handling frame n
+        // is queued before frame n + 1 exists, even when frame n + 1 arrives while this loop
+        // is still running.
+        frames.clear_wakeups()?;
+        loop {
+            references.drain(|m| match references_from_msg(m, &mut refs) {
+                Ok(()) => stage.set_references(refs.clone()),
+                Err(e) => error = Some(format!("reference views {}: {e}", m.refs_seq)),
+            })?;
+            if error.is_some() {
+                break;
+            }
+            let took = frames.take_one(|m| {
+                let start = Instant::now();
+                let header = Header::new(m.header.seq, m.header.capture_ns, source::TENSOR);
+                let counts = match frame_from_msg(m, &mut frame) {
+                    Ok(c) => c,
+                    Err(_) => {
+                        // len beyond the capacity: a broken publisher; answer it as invalid.
+                        frame.reset(m.header.seq, m.time_s);
+                        Default::default()
                     }
-                    Some(failure) if !failed => {
-                        failed = true;
-                        tracing::warn!("the run ends: {failure}");
-                        let sent = failures.send(|f| failure_to_msg(&failure, header, f));
-                        if let Err(e) = sent {
-                            error = Some(e.to_string());
+                };
+                rejected_features += counts.skipped();
+                let result = stage.step(&frame);
+                let held = stage.references().map(|r| (r.seq, r.kind));
+                if let Err(e) = &result {
+                    match Failure::from_tensor(*e) {
+                        None => {
+                            invalid += 1;
+                            tracing::debug!(seq = m.header.seq, "{e}");
                         }
+                        Some(failure) if !failed => {
+                            failed = true;
+                            tracing::warn!("the run ends: {failure}");
+                            let sent = failures.send(|f| failure_to_msg(&failure, header, f));
+                            if let Err(e) = sent {
+                                error = Some(e.to_string());
+                            }
+                        }
+                        Some(_) => {}
                     }
-                    Some(_) => {}
                 }
+                let sent = estimates.send(|out| {
+                    estimate_to_msg(&result, held, header, out);
+                    out.rejected += counts.skipped() as u32;
+                });
+                if let Err(e) = sent {
+                    error = Some(e.to_string());
+                }
+                answered += 1;
+                record_ns(&mut latency, start.elapsed().as_nanos() as u64);
+            })?;
+            if !took || error.is_some() {
+                break;
             }
-            let sent = estimates.send(|out| {
-                estimate_to_msg(&result, held, header, out);
-                out.rejected += counts.skipped() as u32;
-            });
-            if let Err(e) = sent {
-                error = Some(e.to_string());
-            }
-            answered += 1;
-            record_ns(&mut latency, start.elapsed().as_nanos() as u64);
-        })?;
+        }
         match error.take() {
             Some(e) => Err(e.into()),
             None => Ok(()),

@@ -992,7 +992,10 @@ fn schema() -> Table {
             },
             ..Services::default()
         },
-        faults: Faults::default(),
+        faults: Faults {
+            nan_frames: vec![0],
+            empty_frames: vec![0],
+        },
     };
     Table::try_from(&reference).expect("the reference scenario serialises to a table")
 }
@@ -1045,9 +1048,13 @@ fn check_table(user: &Table, schema: &Table, prefix: &str) -> Result<(), SchemaI
 }
 
 /// Whether a (non-table) value can take the place of `reference`: integers for numbers,
-/// non-negative integers for the unsigned fields, arrays of the same length.
+/// non-negative integers for the unsigned fields, arrays of the same length. A reference array
+/// of one element stands for a list of any length (the schema has no fixed-size array of one).
 fn compatible(value: &Value, reference: &Value) -> bool {
     match (reference, value) {
+        (Value::Array(r), Value::Array(u)) if r.len() == 1 => {
+            u.iter().all(|u| compatible(u, &r[0]))
+        }
         (Value::Float(_), Value::Float(_) | Value::Integer(_)) => true,
         (Value::Integer(_), Value::Integer(i)) => *i >= 0,
         (Value::String(_), Value::String(_))
@@ -1075,7 +1082,11 @@ fn expected(reference: &Value) -> String {
                 Some(Value::String(_)) => "strings",
                 _ => "values",
             };
-            format!("an array of {} {what}", a.len())
+            if a.len() == 1 {
+                format!("a list of {what}")
+            } else {
+                format!("an array of {} {what}", a.len())
+            }
         }
     }
 }

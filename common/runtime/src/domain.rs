@@ -13,9 +13,16 @@ use std::io::{Read, Seek, Write};
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 
+use iceoryx2::node::NodeCleanupFailure;
 use iceoryx2::prelude::*;
 
 use crate::ipc::{IpcError, IpcNode};
+
+/// iceoryx2 logs to stderr on its own; keep it to errors unless `IOX2_LOG_LEVEL` says
+/// otherwise (e.g. `IOX2_LOG_LEVEL=Debug`), so a run's output stays ours.
+pub fn quiet_iceoryx2_logs() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
 
 /// The domain a run uses unless told otherwise.
 pub const DEFAULT_DOMAIN: &str = "default";
@@ -106,6 +113,8 @@ impl Domain {
             if let NodeState::Dead(view) = state {
                 match view.try_remove_stale_resources() {
                     Ok(_) => removed += 1,
+                    // Another process cleaned it in the meantime: fine.
+                    Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp) => {}
                     Err(e) => failures.push(format!("{e:?}")),
                 }
             }
@@ -126,26 +135,38 @@ impl Domain {
         Ok(removed)
     }
 
-    /// Nodes of the domain, alive or not (`iox2 node list`).
-    pub fn node_count(&self) -> usize {
-        let mut n = 0;
-        let _ = Node::<ipc::Service>::list(&self.config, |_| {
-            n += 1;
+    /// Nodes of the domain: (alive, all) as `iox2 node list` counts them.
+    pub fn node_count(&self) -> (usize, usize) {
+        let (mut alive, mut all) = (0, 0);
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            all += 1;
+            alive += usize::from(matches!(state, NodeState::Alive(_)));
             CallbackProgression::Continue
         });
-        n
+        (alive, all)
     }
 
-    /// Removes the domain's `global_mgmt` segment when no node uses the domain any more
-    /// (iceoryx2 keeps it in /dev/shm forever otherwise). Returns whether the domain is clean.
+    /// Once no live process uses the domain, removes what is left of it and returns `true`:
+    /// - a named domain (its prefix is ours alone): every file carrying the prefix in /dev/shm
+    ///   and in iceoryx2's directory, which also covers a node whose cleanup was interrupted;
+    /// - the default domain (shared with any iceoryx2 program): only its `global_mgmt` segment,
+    ///   and only when no node at all is left.
     pub fn release_if_unused(&self) -> bool {
-        if self.node_count() > 0 {
+        let (alive, all) = self.node_count();
+        if alive > 0 || (self.name == DEFAULT_DOMAIN && all > 0) {
             return false;
         }
-        // SAFETY: no node of this domain exists (checked just above); a process that joins it
-        // in this instant recreates the segment.
+        // SAFETY: no live node of this domain exists (checked just above); a process that
+        // joins it in this instant recreates the segment.
         let _ =
             unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&self.config) };
+        if self.name != DEFAULT_DOMAIN {
+            let prefix = self.prefix();
+            let root = PathBuf::from(self.config.global.root_path().to_string());
+            for dir in [PathBuf::from("/dev/shm"), root] {
+                remove_prefixed(&dir, &prefix);
+            }
+        }
         true
     }
 
@@ -157,6 +178,21 @@ impl Domain {
              [global]\nprefix = \"{}\"\n",
             self.prefix()
         )
+    }
+}
+
+/// Removes the files under `dir` (recursively) whose names start with `prefix`.
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        if e.file_type().is_ok_and(|t| t.is_dir()) {
+            remove_prefixed(&path, prefix);
+        } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            let _ = std::fs::remove_file(&path);
+        }
     }
 }
 
@@ -249,6 +285,8 @@ pub struct Cleanup {
     pub dead_nodes: usize,
     /// Domains left clean and forgotten.
     pub released: Vec<String>,
+    /// Domains other than the one in use that could not be cleaned (they do not stop a run).
+    pub warnings: Vec<String>,
 }
 
 /// Cleans every registered domain no live run holds, plus `also` (the domain about to be used,
@@ -267,7 +305,14 @@ pub fn clean_stale_domains(also: &Domain) -> Result<Cleanup, DomainError> {
         let Some(lock) = DomainLock::try_acquire(&domain)? else {
             continue; // a live run: not stale
         };
-        cleanup.dead_nodes += domain.remove_dead_nodes()?;
+        match domain.remove_dead_nodes() {
+            Ok(n) => cleanup.dead_nodes += n,
+            Err(e) if name == also.name() => return Err(e.into()),
+            Err(e) => {
+                cleanup.warnings.push(e.to_string());
+                continue;
+            }
+        }
         if domain.release_if_unused() {
             cleanup.released.push(name);
             lock.forget();

@@ -185,19 +185,37 @@ impl<M: Message> Subscriber<M> {
     /// Consumes the wake-ups, then hands every queued sample to `f`, oldest first. Returns how
     /// many there were.
     pub fn drain(&self, mut f: impl FnMut(&M)) -> Result<usize, IpcError> {
-        self.listener
-            .try_wait(|_| {})
-            .map_err(IpcError::on("cannot read wake-ups of", M::TOPIC.event))?;
+        self.clear_wakeups()?;
         let mut n = 0;
-        while let Some(sample) = self
+        while self.take_one(&mut f)? {
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// Hands the oldest queued sample to `f`; `false` when there was none. For a consumer
+    /// that must look at another topic between two samples (the tensor service reads new
+    /// reference views before every frame).
+    pub fn take_one(&self, f: impl FnOnce(&M)) -> Result<bool, IpcError> {
+        match self
             .subscriber
             .receive()
             .map_err(IpcError::on("cannot receive on", M::TOPIC.service))?
         {
-            f(sample.payload());
-            n += 1;
+            Some(sample) => {
+                f(sample.payload());
+                Ok(true)
+            }
+            None => Ok(false),
         }
-        Ok(n)
+    }
+
+    /// Consumes the pending wake-ups only (before [`Subscriber::take_one`] loops).
+    pub fn clear_wakeups(&self) -> Result<(), IpcError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(IpcError::on("cannot read wake-ups of", M::TOPIC.event))?;
+        Ok(())
     }
 
     /// (publishers, subscribers) connected to the topic now, every process's.

@@ -55,6 +55,7 @@ pub fn main(
     body: impl FnOnce(&ServiceContext) -> Result<(), ServiceError>,
 ) -> ExitCode {
     let args = ServiceArgs::parse();
+    crate::domain::quiet_iceoryx2_logs();
     if let Err(e) = init_logging(name, args.run_dir.as_deref()) {
         eprintln!("{name}: cannot set up logging: {e}");
         return ExitCode::FAILURE;

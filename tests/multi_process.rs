@@ -1,0 +1,463 @@
+//! The multi-process pipeline end to end, as a user runs it: `trifocal-servo run` spawning the
+//! four services over iceoryx2. Every test uses a domain of its own (so tests in parallel never
+//! see each other), has a watchdog, and checks that nothing of its domain is left in shared
+//! memory afterwards.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// Longest any launcher of these tests may take (debug build, 2 busy cores).
+const WATCHDOG: Duration = Duration::from_secs(120);
+
+fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("launch/scenarios")
+        .join(format!("{name}.toml"))
+}
+
+/// A test's own domain and scratch directory; on drop, the directory goes and the domain is
+/// checked for leftovers by the test that asks.
+struct Sandbox {
+    domain: String,
+    dir: PathBuf,
+}
+
+impl Sandbox {
+    fn new(tag: &str) -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let domain = format!(
+            "t{}_{}_{tag}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        );
+        let dir = std::env::temp_dir().join(format!("trifocal-e2e-{domain}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self { domain, dir }
+    }
+
+    fn out(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// Files of this domain in /dev/shm and iceoryx2's directory (there should be none once
+    /// its runs are over).
+    fn leftovers(&self) -> Vec<String> {
+        let prefix = format!("tfs_{}_", self.domain);
+        let mut found = Vec::new();
+        for root in ["/dev/shm", "/tmp/iceoryx2"] {
+            walk(Path::new(root), &mut |p| {
+                if p.contains(&prefix) {
+                    found.push(p.to_string());
+                }
+            });
+        }
+        found
+    }
+
+    /// `trifocal-servo run SCENARIO --domain D --out DIR ARGS...`, started.
+    fn launch(&self, scenario_name: &str, out: &str, args: &[&str]) -> Child {
+        Command::new(env!("CARGO_BIN_EXE_trifocal-servo"))
+            .arg("run")
+            .arg(scenario(scenario_name))
+            .args(["--domain", &self.domain, "--out"])
+            .arg(self.out(out))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the launcher starts")
+    }
+
+    /// Runs the launcher to the end (watchdog included): (status, stdout + stderr).
+    fn run(&self, scenario_name: &str, out: &str, args: &[&str]) -> (ExitStatus, String) {
+        finish(self.launch(scenario_name, out, args))
+    }
+}
+
+impl Drop for Sandbox {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn walk(dir: &Path, f: &mut impl FnMut(&str)) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        f(&p.display().to_string());
+        if p.is_dir() {
+            walk(&p, f);
+        }
+    }
+}
+
+/// Waits for `child` under the watchdog (killed and failed beyond it), with its output.
+fn finish(mut child: Child) -> (ExitStatus, String) {
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the launcher did not finish within {WATCHDOG:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut text = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut text)
+        .unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut text)
+        .unwrap();
+    (status, text)
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&read(&dir.join("summary.json"))).unwrap()
+}
+
+/// Pids of the processes whose parent is `parent`, with their command names.
+fn children_of(parent: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid ...
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let comm = stat[open + 1..close].to_string();
+        let ppid = stat[close + 2..].split_whitespace().nth(1);
+        if ppid.and_then(|p| p.parse::<u32>().ok()) == Some(parent) {
+            out.push((pid, comm));
+        }
+    }
+    out
+}
+
+/// Waits until the launcher `pid` has spawned `name` and its run has recorded a step.
+fn wait_for_service(launcher: u32, name: &str) -> u32 {
+    let start = Instant::now();
+    loop {
+        // comm is cut to 15 characters: "trifocal-contro".
+        if let Some((pid, _)) = children_of(launcher)
+            .into_iter()
+            .find(|(_, comm)| name.starts_with(comm.as_str()))
+        {
+            return pid;
+        }
+        assert!(start.elapsed() < WATCHDOG, "service {name} never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+const REALTIME: [&str; 6] = [
+    "--set",
+    "timing.mode=\"realtime\"",
+    "--set",
+    "timing.period_s=0.02",
+    "--set",
+    "t_end_s=30",
+];
+
+#[test]
+fn lockstep_reproduces_the_in_process_run_exactly() {
+    let sandbox = Sandbox::new("repro");
+    // One camera model per start, so all three models cross the process boundary.
+    for name in [
+        "l1-perspective",
+        "l2-hypercatadioptric",
+        "l3-paracatadioptric",
+    ] {
+        let (status, text) = sandbox.run(name, name, &[]);
+        let in_process = format!("{name}-in-process");
+        let (in_status, in_text) = sandbox.run(name, &in_process, &["--in-process"]);
+        assert_eq!(in_status.code(), Some(0), "{name} in process: {in_text}");
+        assert_eq!(status.code(), Some(0), "{name}: {text}");
+        let multi = read(&sandbox.out(name).join("steps.csv"));
+        assert_eq!(
+            multi,
+            read(&sandbox.out(&in_process).join("steps.csv")),
+            "{name}: the multi-process steps.csv differs"
+        );
+        assert!(multi.lines().count() > 300);
+        let s = summary(&sandbox.out(name));
+        assert_eq!(s["mode"], "multi-process");
+        assert_eq!(s["converged"], true);
+        assert_eq!(
+            s["virtual_target"],
+            summary(&sandbox.out(&in_process))["virtual_target"]
+        );
+        // Every frame's end-to-end latency was measured at the plant.
+        let steps = s["steps"].as_u64().unwrap();
+        assert!(s["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= steps);
+        for stage in ["camera", "tensor", "control", "plant"] {
+            assert!(
+                s["latency_us"][stage]["count"].as_u64().unwrap() >= steps,
+                "{stage}"
+            );
+            assert!(
+                sandbox
+                    .out(name)
+                    .join(format!("latency_{stage}.hgrm"))
+                    .is_file()
+            );
+            assert!(
+                sandbox
+                    .out(name)
+                    .join(format!("logs/{stage}.jsonl"))
+                    .is_file()
+            );
+        }
+        assert!(
+            read(&sandbox.out(name).join("config/iceoryx2.toml"))
+                .contains(&format!("prefix = \"tfs_{}_\"", sandbox.domain))
+        );
+    }
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+#[test]
+fn invalid_frames_are_counted_and_skipped_in_both_modes() {
+    let sandbox = Sandbox::new("nan");
+    let faults = [
+        "--set",
+        "faults.nan_frames=[50, 120]",
+        "--set",
+        "faults.empty_frames=[80]",
+    ];
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "multi", &faults);
+    assert_eq!(status.code(), Some(0), "{text}");
+    assert!(
+        text.contains("3 invalid frames were counted and skipped"),
+        "{text}"
+    );
+    let mut in_process = faults.to_vec();
+    in_process.push("--in-process");
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "single", &in_process);
+    assert_eq!(status.code(), Some(0), "{text}");
+    let steps = read(&sandbox.out("multi").join("steps.csv"));
+    assert_eq!(steps, read(&sandbox.out("single").join("steps.csv")));
+    let skipped: Vec<&str> = steps
+        .lines()
+        .filter(|l| l.ends_with(",skipped"))
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(skipped, ["50", "80", "120"]);
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+#[test]
+fn a_killed_service_ends_the_run_with_its_name_and_the_next_run_starts_cleanly() {
+    let sandbox = Sandbox::new("kill");
+    for service in [
+        "trifocal-camera",
+        "trifocal-tensor",
+        "trifocal-control",
+        "trifocal-plant",
+    ] {
+        let child = sandbox.launch("l2-hypercatadioptric", service, &REALTIME);
+        let pid = wait_for_service(child.id(), service);
+        std::thread::sleep(Duration::from_millis(1500)); // mid-run
+        // SAFETY: kill(2) on a process of this test.
+        unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+        let (status, text) = finish(child);
+        let name = service.trim_start_matches("trifocal-");
+        assert_eq!(status.code(), Some(2), "{service}: {text}");
+        assert!(
+            text.contains(&format!("service `{name}` (pid {pid}) died during the run"))
+                && text.contains("signal 9 (SIGKILL)"),
+            "{service}: {text}"
+        );
+        assert_eq!(
+            sandbox.leftovers(),
+            Vec::<String>::new(),
+            "after killing {service}"
+        );
+    }
+    // The same domain works again at once.
+    let (status, text) = sandbox.run("l1-hypercatadioptric", "after", &[]);
+    assert_eq!(status.code(), Some(0), "{text}");
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+#[test]
+fn stale_resources_of_a_dead_process_are_cleaned_at_start() {
+    let sandbox = Sandbox::new("stale");
+    // A service started by hand in the domain, then killed: its node, ports and shared memory
+    // stay behind.
+    let scenario_file = sandbox.out("scenario.toml");
+    std::fs::copy(scenario("l1-hypercatadioptric"), &scenario_file).unwrap();
+    let mut tensor = Command::new(env!("CARGO_BIN_EXE_trifocal-tensor"))
+        .args(["--domain", &sandbox.domain, "--scenario"])
+        .arg(&scenario_file)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while sandbox.leftovers().len() < 3 {
+        assert!(
+            start.elapsed() < WATCHDOG,
+            "the tensor service never came up"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    tensor.kill().unwrap();
+    tensor.wait().unwrap();
+    assert!(!sandbox.leftovers().is_empty());
+
+    let (status, text) = sandbox.run("l1-hypercatadioptric", "run", &[]);
+    assert_eq!(status.code(), Some(0), "{text}");
+    assert!(
+        text.contains("removed the stale resources of 1 dead iceoryx2 node(s)"),
+        "{text}"
+    );
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+#[test]
+fn runs_in_parallel_in_two_domains_both_converge() {
+    let a = Sandbox::new("para");
+    let b = Sandbox::new("parb");
+    let first = a.launch("l2-hypercatadioptric", "a", &[]);
+    let second = b.launch("l3-hypercatadioptric", "b", &[]);
+    let (sa, ta) = finish(first);
+    let (sb, tb) = finish(second);
+    assert_eq!(sa.code(), Some(0), "{ta}");
+    assert_eq!(sb.code(), Some(0), "{tb}");
+    assert_eq!(summary(&a.out("a"))["converged"], true);
+    assert_eq!(summary(&b.out("b"))["converged"], true);
+    assert_eq!(a.leftovers(), Vec::<String>::new());
+    assert_eq!(b.leftovers(), Vec::<String>::new());
+}
+
+#[test]
+fn a_second_run_in_a_live_domain_is_refused_and_ctrl_c_stops_cleanly() {
+    let sandbox = Sandbox::new("busy");
+    let live = sandbox.launch("l2-hypercatadioptric", "live", &REALTIME);
+    wait_for_service(live.id(), "trifocal-camera");
+    let (status, text) = sandbox.run("l1-hypercatadioptric", "second", &[]);
+    assert_eq!(status.code(), Some(2), "{text}");
+    assert!(
+        text.contains(&format!(
+            "domain `{}` is in use by another run",
+            sandbox.domain
+        )),
+        "{text}"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    // Ctrl-C.
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(live.id() as libc::pid_t, libc::SIGINT) };
+    let (status, text) = finish(live);
+    assert_eq!(status.code(), Some(130), "{text}");
+    assert!(
+        text.contains("interrupted: every service was stopped"),
+        "{text}"
+    );
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+#[test]
+fn a_foreign_payload_type_on_a_topic_is_a_clear_error() {
+    use iceoryx2::prelude::*;
+    let sandbox = Sandbox::new("wrong");
+    let domain = trifocal_runtime::domain::Domain::new(&sandbox.domain).unwrap();
+    {
+        // Another program owns `trifocal_servo/feature_frame` with u64 samples.
+        let node = NodeBuilder::new()
+            .config(domain.config())
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
+        let _foreign = node
+            .service_builder(&ServiceName::new(trifocal_msgs::topic::FEATURE_FRAME).unwrap())
+            .publish_subscribe::<u64>()
+            .open_or_create()
+            .unwrap();
+        let (status, text) = sandbox.run("l1-hypercatadioptric", "run", &[]);
+        assert_eq!(status.code(), Some(2), "{text}");
+        assert!(
+            text.contains("trifocal_servo/feature_frame") && text.contains("another payload type"),
+            "{text}"
+        );
+        assert!(!text.contains("panicked"), "{text}");
+    }
+    domain.release_if_unused();
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+#[test]
+fn a_realtime_run_records_every_frame() {
+    let sandbox = Sandbox::new("rt");
+    let args = [
+        "--set",
+        "timing.mode=\"realtime\"",
+        "--set",
+        "timing.period_s=0.02",
+        "--set",
+        "t_end_s=2",
+        "--set",
+        "initial_move.speed_mps=0.5",
+    ];
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
+    // 2 s of law is far too short to converge (tau is 90 s): exit 3, "not converged".
+    assert_eq!(status.code(), Some(3), "{text}");
+    let s = summary(&sandbox.out("rt"));
+    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
+    let steps = s["steps"].as_u64().unwrap();
+    // 2 s at 20 ms after an initial move of 1 m at 0.5 m/s.
+    assert!((200..=215).contains(&steps), "{steps} steps");
+    assert!(s["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= steps);
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+/// Timing, not behaviour: a realtime run at Ts = 10 ms for 20 s stays within its budget.
+/// `cargo test --release --test multi_process -- --ignored --nocapture`.
+#[test]
+#[ignore = "timing figure: run on an idle machine"]
+fn realtime_at_10_ms_stays_within_budget() {
+    let sandbox = Sandbox::new("rt10");
+    let args = [
+        "--set",
+        "timing.mode=\"realtime\"",
+        "--set",
+        "timing.period_s=0.01",
+        "--set",
+        "t_end_s=20",
+    ];
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
+    assert!(
+        status.code() == Some(0) || status.code() == Some(3),
+        "{text}"
+    );
+    let s = summary(&sandbox.out("rt"));
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&s["latency_us"]).unwrap()
+    );
+    assert_eq!(s["within_budget"], true);
+}
