@@ -423,7 +423,7 @@ fn print_summary(s: &Summary, out: &Path) {
         println!("  failure: {f}");
     }
     println!(
-        "  max |v| {:.3} m/s, max |w| {:.2} deg/s; end-to-end compute p50 {:.1} us, max {:.1} us (budget {} s)",
+        "  max |v| {:.3} m/s, max |w| {:.2} deg/s; end-to-end p50 {:.1} us, max {:.1} us (budget {} s)",
         s.max_abs_v_mps,
         s.max_abs_w_dps,
         s.latency_us.end_to_end.p50,

@@ -18,7 +18,7 @@ use trifocal_pipeline::frame::{
     Feature, FeatureFrame, ReferenceKind, ReferenceViews, VelocityCommand, ViewSet,
 };
 use trifocal_pipeline::runner::{
-    Failure, Images, Latency, RunError, RunLength, RunRecord, StepRecord, StepVerdict,
+    CpuUse, Failure, Images, Latency, RunError, RunLength, RunRecord, StepRecord, StepVerdict,
     VirtualTargetSummary,
 };
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
@@ -67,8 +67,33 @@ fn setup<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> LaunchError + '_
 struct Service {
     name: &'static str,
     child: Child,
-    /// Set once it exited (on its own or stopped).
-    status: Option<ExitStatus>,
+    /// Set once it exited (on its own or stopped): its status and CPU time, s.
+    status: Option<(ExitStatus, f64)>,
+}
+
+impl Service {
+    /// Reaps the service if it has exited (`block`: wait for it), with its CPU time from
+    /// wait4's resource usage (microsecond resolution; /proc's ticks are 10 ms).
+    fn reap(&mut self, block: bool) -> Option<(ExitStatus, f64)> {
+        if self.status.is_some() {
+            return self.status;
+        }
+        let mut raw = 0;
+        // SAFETY: rusage is plain data; wait4 on our own child's pid.
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        let flags = if block { 0 } else { libc::WNOHANG };
+        let pid = self.child.id() as libc::pid_t;
+        let got = unsafe { libc::wait4(pid, &mut raw, flags, &mut usage) };
+        if got != pid {
+            return None;
+        }
+        let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+        self.status = Some((
+            ExitStatus::from_raw(raw),
+            secs(usage.ru_utime) + secs(usage.ru_stime),
+        ));
+        self.status
+    }
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -565,7 +590,18 @@ pub fn run_multi_process(
         }
         let result = spawned.and_then(|()| supervise(scenario, &ports, &mut services));
         stop(&mut services);
-        result
+        result.map(|(failure, recorder, wall_s)| {
+            let mut per_process: Vec<(String, f64)> = services
+                .iter()
+                .filter_map(|s| Some((s.name.to_string(), s.status?.1)))
+                .collect();
+            per_process.push(("launcher".to_string(), own_cpu_s()));
+            let cpu = CpuUse {
+                per_process,
+                wall_s,
+            };
+            (failure, recorder, cpu)
+        })
     };
 
     // Every node of the run is gone: remove what the killed ones left, then the domain's
@@ -574,7 +610,7 @@ pub fn run_multi_process(
     if domain.release_if_unused() {
         lock.forget();
     }
-    let (failure, mut recorder) = result?;
+    let (failure, mut recorder, cpu) = result?;
     let latency = read_latency(run_dir);
     if recorder.dropped > 0 {
         eprintln!(
@@ -596,7 +632,17 @@ pub fn run_multi_process(
         latency,
         virtual_target: recorder.virtual_target,
         wall_s: wall.elapsed().as_secs_f64(),
+        cpu: Some(cpu),
     })
+}
+
+/// CPU time of this process so far, s.
+fn own_cpu_s() -> f64 {
+    // SAFETY: rusage is plain data.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    secs(usage.ru_utime) + secs(usage.ru_stime)
 }
 
 fn check_children(services: &mut [Service]) -> Result<(), LaunchError> {
@@ -604,8 +650,7 @@ fn check_children(services: &mut [Service]) -> Result<(), LaunchError> {
         if s.status.is_some() {
             continue;
         }
-        if let Ok(Some(status)) = s.child.try_wait() {
-            s.status = Some(status);
+        if let Some((status, _)) = s.reap(false) {
             return Err(LaunchError::ServiceDied {
                 name: s.name,
                 pid: s.child.id(),
@@ -617,11 +662,12 @@ fn check_children(services: &mut [Service]) -> Result<(), LaunchError> {
 }
 
 /// Connects, starts and records the run until it ends.
+/// Returns how the run ended, its record, and the wall time from the start order to the end.
 fn supervise(
     scenario: &Scenario,
     ports: &Ports,
     services: &mut [Service],
-) -> Result<(Option<Failure>, Recorder), LaunchError> {
+) -> Result<(Option<Failure>, Recorder, f64), LaunchError> {
     let synthetic = scenario.services.camera == trifocal_pipeline::scenario::SYNTHETIC_CAMERA;
     let deadline = Instant::now() + CONNECT_TIMEOUT;
     let mut recorder = Recorder::new(scenario);
@@ -630,7 +676,7 @@ fn supervise(
         // A service that cannot start publishes why before it exits (e.g. too few points).
         recorder.drain(ports)?;
         if let Some(done) = recorder.done.take() {
-            return done.map(|f| (f, recorder));
+            return done.map(|f| (f, recorder, 0.0));
         }
         let missing = ports.missing(synthetic);
         if missing.is_empty() {
@@ -651,6 +697,7 @@ fn supervise(
             m.command = run_command::START;
         })
         .map_err(|e| LaunchError::Setup(e.to_string()))?;
+    let started = Instant::now();
 
     let waitset = service::waitset().map_err(|e| LaunchError::Setup(e.to_string()))?;
     let attach = |l| {
@@ -707,7 +754,7 @@ fn supervise(
         }
     });
     match (outcome, run) {
-        (Some(done), _) => done.map(|f| (f, recorder)),
+        (Some(done), _) => done.map(|f| (f, recorder, started.elapsed().as_secs_f64())),
         (None, Ok(_)) => Err(LaunchError::Interrupted),
         (None, Err(e)) => Err(LaunchError::Setup(format!("waiting for the run: {e:?}"))),
     }
@@ -724,27 +771,26 @@ fn stop(services: &mut [Service]) {
     let deadline = Instant::now() + STOP_GRACE;
     for s in services.iter_mut().filter(|s| s.status.is_none()) {
         loop {
-            match s.child.try_wait() {
-                Ok(Some(status)) => {
-                    if !status.success() {
-                        eprintln!(
-                            "warning: service `{}` ended with {}",
-                            s.name,
-                            describe(status)
-                        );
-                    }
-                    s.status = Some(status);
-                    break;
+            if let Some((status, _)) = s.reap(false) {
+                if !status.success() {
+                    eprintln!(
+                        "warning: service `{}` ended with {}",
+                        s.name,
+                        describe(status)
+                    );
                 }
-                Ok(None) if Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(5))
+                break;
+            }
+            if Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(5));
+            } else {
+                eprintln!("warning: service `{}` ignored SIGTERM: killed", s.name);
+                // SAFETY: kill(2) on our own, not yet reaped, child.
+                unsafe {
+                    libc::kill(s.child.id() as libc::pid_t, libc::SIGKILL);
                 }
-                _ => {
-                    eprintln!("warning: service `{}` ignored SIGTERM: killed", s.name);
-                    let _ = s.child.kill();
-                    s.status = s.child.wait().ok();
-                    break;
-                }
+                s.reap(true);
+                break;
             }
         }
     }

@@ -181,6 +181,21 @@ pub struct Summary {
     pub budget_s: f64,
     pub within_budget: bool,
     pub simulation_wall_s: f64,
+    /// Multi-process runs: CPU time per process, and of the services together.
+    pub cpu: Option<CpuOut>,
+}
+
+/// CPU use of a multi-process run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CpuOut {
+    /// CPU time (user + system) per process, s.
+    pub per_process_s: std::collections::BTreeMap<String, f64>,
+    /// The four services together, s.
+    pub services_s: f64,
+    /// Wall time of the run (start order to end), s.
+    pub wall_s: f64,
+    /// `services_s / wall_s` in percent of one core.
+    pub services_percent_of_one_core: f64,
 }
 
 /// Heading wrapped to (-180, 180] degrees.
@@ -254,6 +269,20 @@ impl Summary {
             budget_s,
             within_budget,
             simulation_wall_s: run.wall_s,
+            cpu: run.cpu.as_ref().map(|c| {
+                let services_s = c
+                    .per_process
+                    .iter()
+                    .filter(|(name, _)| name != "launcher")
+                    .map(|(_, s)| s)
+                    .sum::<f64>();
+                CpuOut {
+                    per_process_s: c.per_process.iter().cloned().collect(),
+                    services_s,
+                    wall_s: c.wall_s,
+                    services_percent_of_one_core: 100.0 * services_s / c.wall_s.max(1e-9),
+                }
+            }),
         }
     }
 }

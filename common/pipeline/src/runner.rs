@@ -151,6 +151,17 @@ pub struct RunRecord {
     pub virtual_target: Option<VirtualTargetSummary>,
     /// Wall time of the simulation itself, s.
     pub wall_s: f64,
+    /// CPU time of each process of a multi-process run (`None` in process).
+    pub cpu: Option<CpuUse>,
+}
+
+/// CPU time of the processes of a multi-process run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CpuUse {
+    /// (process, CPU time in s: user + system), services first, then the launcher.
+    pub per_process: Vec<(String, f64)>,
+    /// Wall time from the start order to the end of the run, s.
+    pub wall_s: f64,
 }
 
 /// The tensor stage a scenario asks for: robust when wrong matches are expected (or forced).
@@ -408,6 +419,7 @@ pub fn run_in_process_with_progress(
         latency,
         virtual_target,
         wall_s: wall.elapsed().as_secs_f64(),
+        cpu: None,
     })
 }
 
