@@ -330,6 +330,11 @@ fn run(
 
     let record = match mode {
         Mode::InProcess => {
+            if scenario.timing.mode == TimingMode::Realtime {
+                eprintln!(
+                    "warning: timing.mode = realtime applies to multi-process runs; in-process runs are lockstep"
+                );
+            }
             eprintln!("running {name} in-process ...");
             let terminal = std::io::stderr().is_terminal();
             let t_end = scenario.t_end_s;
@@ -430,5 +435,11 @@ fn print_summary(s: &Summary, out: &Path) {
         s.latency_us.end_to_end.max,
         s.budget_s
     );
+    if let Some(cpu) = &s.cpu {
+        println!(
+            "  CPU of the services {:.3} s over their {:.3} s of life ({:.2}% of one core)",
+            cpu.services_s, cpu.wall_s, cpu.services_percent_of_one_core
+        );
+    }
     println!("  run directory: {}", out.display());
 }

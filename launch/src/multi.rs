@@ -151,9 +151,15 @@ fn spawn(
         .arg(run_dir)
         .stdin(Stdio::null())
         .stdout(Stdio::null());
-    // SAFETY: only async-signal-safe calls between fork and exec (prctl, sched_setaffinity).
+    // SAFETY: only async-signal-safe calls between fork and exec (setpgid, prctl,
+    // sched_setaffinity).
     unsafe {
         command.pre_exec(move || {
+            // Its own process group: Ctrl-C in the terminal reaches only the launcher, which
+            // stops the services in order (SIGTERM, then SIGKILL after a grace period).
+            if libc::setpgid(0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
             // A launcher that dies (even by SIGKILL) takes its services with it.
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
                 return Err(std::io::Error::last_os_error());
@@ -578,6 +584,7 @@ pub fn run_multi_process(
             ("tensor", "trifocal-tensor", affinity.tensor),
             ("camera", scenario.services.camera.as_str(), affinity.camera),
         ];
+        let spawned_at = Instant::now();
         let mut spawned = Ok(());
         for (name, binary, cpu) in plan {
             match spawn(name, binary, &domain, run_dir, cpu) {
@@ -590,7 +597,8 @@ pub fn run_multi_process(
         }
         let result = spawned.and_then(|()| supervise(scenario, &ports, &mut services));
         stop(&mut services);
-        result.map(|(failure, recorder, wall_s)| {
+        let wall_s = spawned_at.elapsed().as_secs_f64();
+        result.map(|(failure, recorder)| {
             let mut per_process: Vec<(String, f64)> = services
                 .iter()
                 .filter_map(|s| Some((s.name.to_string(), s.status?.1)))
@@ -662,12 +670,12 @@ fn check_children(services: &mut [Service]) -> Result<(), LaunchError> {
 }
 
 /// Connects, starts and records the run until it ends.
-/// Returns how the run ended, its record, and the wall time from the start order to the end.
+/// Returns how the run ended and its record.
 fn supervise(
     scenario: &Scenario,
     ports: &Ports,
     services: &mut [Service],
-) -> Result<(Option<Failure>, Recorder, f64), LaunchError> {
+) -> Result<(Option<Failure>, Recorder), LaunchError> {
     let synthetic = scenario.services.camera == trifocal_pipeline::scenario::SYNTHETIC_CAMERA;
     let deadline = Instant::now() + CONNECT_TIMEOUT;
     let mut recorder = Recorder::new(scenario);
@@ -676,7 +684,7 @@ fn supervise(
         // A service that cannot start publishes why before it exits (e.g. too few points).
         recorder.drain(ports)?;
         if let Some(done) = recorder.done.take() {
-            return done.map(|f| (f, recorder, 0.0));
+            return done.map(|f| (f, recorder));
         }
         let missing = ports.missing(synthetic);
         if missing.is_empty() {
@@ -697,7 +705,6 @@ fn supervise(
             m.command = run_command::START;
         })
         .map_err(|e| LaunchError::Setup(e.to_string()))?;
-    let started = Instant::now();
 
     let waitset = service::waitset().map_err(|e| LaunchError::Setup(e.to_string()))?;
     let attach = |l| {
@@ -754,7 +761,7 @@ fn supervise(
         }
     });
     match (outcome, run) {
-        (Some(done), _) => done.map(|f| (f, recorder, started.elapsed().as_secs_f64())),
+        (Some(done), _) => done.map(|f| (f, recorder)),
         (None, Ok(_)) => Err(LaunchError::Interrupted),
         (None, Err(e)) => Err(LaunchError::Setup(format!("waiting for the run: {e:?}"))),
     }

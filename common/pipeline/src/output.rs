@@ -192,7 +192,7 @@ pub struct CpuOut {
     pub per_process_s: std::collections::BTreeMap<String, f64>,
     /// The four services together, s.
     pub services_s: f64,
-    /// Wall time of the run (start order to end), s.
+    /// Wall time the services lived (first spawn to the last one reaped), s.
     pub wall_s: f64,
     /// `services_s / wall_s` in percent of one core.
     pub services_percent_of_one_core: f64,

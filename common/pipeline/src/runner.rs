@@ -160,7 +160,7 @@ pub struct RunRecord {
 pub struct CpuUse {
     /// (process, CPU time in s: user + system), services first, then the launcher.
     pub per_process: Vec<(String, f64)>,
-    /// Wall time from the start order to the end of the run, s.
+    /// Wall time the services lived (first spawn to the last one reaped), s.
     pub wall_s: f64,
 }
 

@@ -44,8 +44,8 @@ pub struct ServiceContext {
 /// Anything that ends a service with an error.
 pub type ServiceError = Box<dyn std::error::Error + Send + Sync>;
 
-/// Environment variable with a `tracing` filter (e.g. `debug`, `trifocal=trace`); default
-/// `info`.
+/// Environment variable with a `tracing` filter (e.g. `debug`, `trifocal=trace`) for both
+/// outputs; default `info` in the log file, `warn` on stderr.
 pub const LOG_ENV: &str = "TRIFOCAL_LOG";
 
 /// Parses the command line, sets up logging, runs `body` and turns its result into the exit
@@ -95,12 +95,16 @@ fn start(name: &'static str, args: &ServiceArgs) -> Result<ServiceContext, Servi
     })
 }
 
+/// Logging: the JSON-lines file gets `info` and up, stderr (shared with the launcher's terminal)
+/// only warnings and errors; `TRIFOCAL_LOG` sets both.
 fn init_logging(name: &str, run_dir: Option<&Path>) -> Result<(), ServiceError> {
-    let filter = || EnvFilter::try_from_env(LOG_ENV).unwrap_or_else(|_| EnvFilter::new("info"));
+    let filter = |default: &str| {
+        EnvFilter::try_from_env(LOG_ENV).unwrap_or_else(|_| EnvFilter::new(default))
+    };
     let stderr = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_target(false)
-        .with_filter(filter());
+        .with_filter(filter("warn"));
     let file = match run_dir {
         Some(dir) => {
             let logs = dir.join("logs");
@@ -110,7 +114,7 @@ fn init_logging(name: &str, run_dir: Option<&Path>) -> Result<(), ServiceError> 
                 tracing_subscriber::fmt::layer()
                     .json()
                     .with_writer(Mutex::new(file))
-                    .with_filter(filter()),
+                    .with_filter(filter("info")),
             )
         }
         None => None,
