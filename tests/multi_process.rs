@@ -232,6 +232,21 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
                     .is_file()
             );
         }
+        // The steady state (second half of the run) allocates nothing of its own: iceoryx2
+        // 0.10's one block per loaned sample is all; and no service logs per frame.
+        for service in ["camera", "tensor", "control", "plant"] {
+            let steady = &s["steady_state"][service];
+            let frames = steady["frames"].as_u64().unwrap();
+            assert!(frames > 100, "{service}: {steady}");
+            assert_eq!(
+                steady["heap_allocations"], steady["samples_sent"],
+                "{service}"
+            );
+            let sent_per_frame = steady["samples_sent"].as_u64().unwrap() / frames;
+            assert!((1..=2).contains(&sent_per_frame), "{service}: {steady}");
+            let log = read(&sandbox.out(name).join(format!("logs/{service}.jsonl")));
+            assert!(log.lines().count() < 20, "{service} logs per frame:\n{log}");
+        }
         assert!(
             read(&sandbox.out(name).join("config/iceoryx2.toml"))
                 .contains(&format!("prefix = \"tfs_{}_\"", sandbox.domain))

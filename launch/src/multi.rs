@@ -18,7 +18,7 @@ use trifocal_pipeline::frame::{
     Feature, FeatureFrame, ReferenceKind, ReferenceViews, VelocityCommand, ViewSet,
 };
 use trifocal_pipeline::runner::{
-    CpuUse, Failure, Images, Latency, RunError, RunLength, RunRecord, StepRecord, StepVerdict,
+    Failure, Images, Latency, ProcessUse, RunError, RunLength, RunRecord, StepRecord, StepVerdict,
     VirtualTargetSummary,
 };
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
@@ -194,22 +194,38 @@ struct Ports {
     frames: Subscriber<msgs::FeatureFrame>,
     estimates: Subscriber<msgs::TensorEstimate>,
     run_control: Publisher<msgs::RunControl>,
+    evented: bool,
 }
 
 impl Ports {
-    fn new(node: &IpcNode) -> Result<Self, LaunchError> {
+    /// `evented`: wake the launcher for every sample (lockstep, which runs too fast for a
+    /// periodic drain); otherwise (realtime) the per-frame topics are read on the supervision
+    /// tick, so that no service on the loop's critical path spends a wake-up on the recorder.
+    fn new(node: &IpcNode, evented: bool) -> Result<Self, LaunchError> {
         let e = |e: trifocal_runtime::ipc::IpcError| LaunchError::Setup(e.to_string());
         let all = msgs::RECORDER_BUFFER;
+        fn per_frame<M: Message>(
+            node: &IpcNode,
+            buffer: usize,
+            evented: bool,
+        ) -> Result<Subscriber<M>, trifocal_runtime::ipc::IpcError> {
+            if evented {
+                Subscriber::new(node, buffer)
+            } else {
+                Subscriber::polled(node, buffer)
+            }
+        }
         Ok(Self {
-            telemetry: Subscriber::new(node, all).map_err(e)?,
-            commands: Subscriber::new(node, all).map_err(e)?,
-            poses: Subscriber::new(node, all).map_err(e)?,
+            telemetry: per_frame(node, all, evented).map_err(e)?,
+            commands: per_frame(node, all, evented).map_err(e)?,
+            poses: per_frame(node, all, evented).map_err(e)?,
             failures: Subscriber::new(node, msgs::RunFailure::TOPIC.buffer).map_err(e)?,
             references: Subscriber::new(node, msgs::ReferenceViews::TOPIC.buffer).map_err(e)?,
             target_view: Subscriber::new(node, 1).map_err(e)?,
-            frames: Subscriber::new(node, msgs::FeatureFrame::TOPIC.buffer).map_err(e)?,
-            estimates: Subscriber::new(node, msgs::TensorEstimate::TOPIC.buffer).map_err(e)?,
+            frames: per_frame(node, msgs::FeatureFrame::TOPIC.buffer, evented).map_err(e)?,
+            estimates: per_frame(node, msgs::TensorEstimate::TOPIC.buffer, evented).map_err(e)?,
             run_control: Publisher::new(node).map_err(e)?,
+            evented,
         })
     }
 
@@ -569,13 +585,14 @@ pub fn run_multi_process(
         .map_err(setup("cannot write config/iceoryx2.toml"))?;
     for stage in ["camera", "tensor", "control", "plant", "end_to_end"] {
         let _ = std::fs::remove_file(histogram_path(run_dir, stage));
+        let _ = std::fs::remove_file(service::steady_state_path(run_dir, stage));
     }
 
     let result = {
         let node = domain
             .node("launcher")
             .map_err(|e| LaunchError::Setup(e.to_string()))?;
-        let ports = Ports::new(&node)?;
+        let ports = Ports::new(&node, scenario.timing.mode == TimingMode::Lockstep)?;
         let affinity = &scenario.services.affinity;
         let mut services = Vec::new();
         let plan: [(&'static str, &str, Option<usize>); 4] = [
@@ -604,11 +621,19 @@ pub fn run_multi_process(
                 .filter_map(|s| Some((s.name.to_string(), s.status?.1)))
                 .collect();
             per_process.push(("launcher".to_string(), own_cpu_s()));
-            let cpu = CpuUse {
+            let steady_state = services
+                .iter()
+                .filter_map(|s| {
+                    let (frames, allocations, sent) = service::load_steady_state(run_dir, s.name)?;
+                    Some((s.name.to_string(), frames, allocations, sent))
+                })
+                .collect();
+            let processes = ProcessUse {
                 per_process,
+                steady_state,
                 wall_s,
             };
-            (failure, recorder, cpu)
+            (failure, recorder, processes)
         })
     };
 
@@ -618,7 +643,7 @@ pub fn run_multi_process(
     if domain.release_if_unused() {
         lock.forget();
     }
-    let (failure, mut recorder, cpu) = result?;
+    let (failure, mut recorder, processes) = result?;
     let latency = read_latency(run_dir);
     if recorder.dropped > 0 {
         eprintln!(
@@ -640,7 +665,7 @@ pub fn run_multi_process(
         latency,
         virtual_target: recorder.virtual_target,
         wall_s: wall.elapsed().as_secs_f64(),
-        cpu: Some(cpu),
+        processes: Some(processes),
     })
 }
 
@@ -712,16 +737,18 @@ fn supervise(
             .attach_notification(l)
             .map_err(|e| LaunchError::Setup(format!("{e:?}")))
     };
-    let _guards = [
-        attach(ports.telemetry.listener())?,
-        attach(ports.commands.listener())?,
-        attach(ports.poses.listener())?,
+    let mut guards = vec![
         attach(ports.failures.listener())?,
         attach(ports.references.listener())?,
         attach(ports.target_view.listener())?,
-        attach(ports.frames.listener())?,
-        attach(ports.estimates.listener())?,
     ];
+    if ports.evented {
+        guards.push(attach(ports.telemetry.listener())?);
+        guards.push(attach(ports.commands.listener())?);
+        guards.push(attach(ports.poses.listener())?);
+        guards.push(attach(ports.frames.listener())?);
+        guards.push(attach(ports.estimates.listener())?);
+    }
     let _tick = waitset
         .attach_interval(SUPERVISION_PERIOD)
         .map_err(|e| LaunchError::Setup(format!("{e:?}")))?;

@@ -16,7 +16,13 @@ use trifocal_runtime::convert::{
     references_to_msg, target_view_from_msg, telemetry_to_msg, too_few_visible_to_msg,
 };
 use trifocal_runtime::ipc::{Publisher, Subscriber};
-use trifocal_runtime::service::{self, ServiceContext, ServiceError, latency_histogram, record_ns};
+use trifocal_runtime::service::{
+    self, ServiceContext, ServiceError, SteadyState, Wake, latency_histogram, record_ns,
+};
+
+/// Counts heap allocations, to prove the steady state makes none (`steady_<service>.txt`).
+#[global_allocator]
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 fn main() -> ExitCode {
     service::main("control", run)
@@ -41,21 +47,16 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let mut estimate: Option<msgs::TensorEstimate> = None;
     let mut odo: Option<msgs::Odometry> = None;
     let mut latency = latency_histogram();
+    let mut steady = SteadyState::new(scenario);
     let mut ended = false;
     let mut steps = 0u64;
     let mut bad_input = None;
 
-    let waitset = service::waitset()?;
-    let guards = [
-        waitset.attach_notification(target_views.listener())?,
-        waitset.attach_notification(frames.listener())?,
-        waitset.attach_notification(estimates.listener())?,
-        waitset.attach_notification(odometry.listener())?,
-    ];
-    service::run_waitset(&waitset, |id| {
-        if !guards.iter().any(|g| id.has_event_from(g)) {
-            return Ok(());
-        }
+    // Woken by estimates only. Frame n is in our queue before its estimate exists (the tensor
+    // service receives it after the camera's send has delivered it to us); odometry n before
+    // frame n (the plant publishes it before the pose the camera renders frame n from); the
+    // target view before frame 0. So one wake-up per frame, on the loop's critical path.
+    while service::wait_on(estimates.listener(), None)? == Wake::Events {
         // History (the reference views) for subscribers that connected since the last wake-up.
         references.update_connections()?;
         // The target view has history: drain it on every wake-up, whatever woke us.
@@ -91,12 +92,13 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
             estimate.as_ref(),
             odo.as_ref(),
         ) else {
-            return Ok(());
+            continue;
         };
         let seq = header.seq;
         if ended || est.header.seq != seq || (lockstep && reading.header.seq != seq) {
-            return Ok(()); // not all of this frame's inputs yet
+            continue; // not all of this frame's inputs yet
         }
+        steady.frame(seq);
         let start = Instant::now();
         frame_header = None;
         let out_header = Header::new(seq, header.capture_ns, source::CONTROL);
@@ -106,7 +108,7 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
             Err(code) => {
                 // The tensor service has reported what ends the run; nothing to command.
                 tracing::debug!(seq, "no estimate: {code}");
-                return Ok(());
+                continue;
             }
         };
         if !lockstep
@@ -116,7 +118,7 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
             // Realtime: this frame was estimated before the new reference views reached the
             // tensor service. Skip it; the plant keeps the last command.
             tracing::debug!(seq, "estimate from other reference views, frame skipped");
-            return Ok(());
+            continue;
         }
         let distance_m = odometry_from_msg(reading).distance_m;
         match control.step(&frame, distance_m, tensor.as_ref()) {
@@ -151,8 +153,8 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
             }
         }
         record_ns(&mut latency, start.elapsed().as_nanos() as u64);
-        Ok(())
-    })?;
+    }
     tracing::info!(steps, "control stopping");
+    steady.save(ctx.run_dir.as_deref(), "control")?;
     service::save_histogram(ctx.run_dir.as_deref(), "control", &latency)
 }

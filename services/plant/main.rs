@@ -7,7 +7,7 @@
 //! lockstep, none for `timing.command_timeout_s` ends the run (`RunFailure` STALLED).
 
 use std::process::ExitCode;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use trifocal_msgs::{self as msgs, Header, monotonic_ns, run_command, source};
 use trifocal_pipeline::frame::VelocityCommand;
@@ -17,7 +17,13 @@ use trifocal_runtime::convert::{
     OdometryReading, command_from_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
 };
 use trifocal_runtime::ipc::{Publisher, Subscriber};
-use trifocal_runtime::service::{self, ServiceContext, ServiceError, latency_histogram, record_ns};
+use trifocal_runtime::service::{
+    self, ServiceContext, ServiceError, SteadyState, Wake, latency_histogram, record_ns,
+};
+
+/// Counts heap allocations, to prove the steady state makes none (`steady_<service>.txt`).
+#[global_allocator]
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 fn main() -> ExitCode {
     service::main("plant", run)
@@ -48,6 +54,8 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let mut stalled = false;
     let mut stage = latency_histogram();
     let mut end_to_end = latency_histogram();
+    let mut steady = SteadyState::new(scenario);
+    let period_ns = (ts * 1e9) as u64;
 
     // The state of frame `seq`: odometry (stamped with the command's capture) and the pose.
     let publish = |plant: &Plant, applied: &VelocityCommand, seq: u64, cmd_capture_ns, at_ns| {
@@ -69,97 +77,105 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
         })
     };
 
-    let waitset = service::waitset()?;
-    let order_guard = waitset.attach_notification(orders.listener())?;
     let silence = if lockstep {
         Duration::from_secs_f64(scenario.timing.command_timeout_s)
     } else {
         Duration::from_secs_f64(2.0 * ts)
     };
-    let command_guard = waitset.attach_deadline(commands.listener(), silence)?;
-    service::run_waitset(&waitset, |id| {
-        if id.has_event_from(&order_guard) || !started {
-            let mut start = false;
-            orders.drain(|m| start |= m.command == run_command::START)?;
-            if start && !started {
-                started = true;
-                last_ns = monotonic_ns();
-                tracing::info!("start");
-                publish(&plant, &applied, 0, 0, last_ns)?;
-            }
+    // Until the launcher's start order (history 1: it may be there already).
+    let mut start = false;
+    while !start {
+        orders.drain(|m| start |= m.command == run_command::START)?;
+        if !start && service::wait_on(orders.listener(), None)? == Wake::Stop {
+            break;
         }
-        if !started {
-            commands.drain(|_| {})?; // nothing to act on before the start
-            return Ok(());
-        }
-        if id.has_missed_deadline(&command_guard) {
-            if lockstep {
-                if !stalled {
-                    stalled = true;
-                    tracing::error!(
-                        frame = expected,
-                        "no command within {silence:?}: the run is stalled"
-                    );
-                    let header = Header::new(expected, 0, source::PLANT);
-                    failures
-                        .send(|m| stalled_to_msg(expected, silence.as_secs_f64(), header, m))?;
-                }
-            } else if applied != STOP || !stalled {
-                let now = monotonic_ns();
-                plant.step(&applied, (now - last_ns) as f64 * 1e-9);
-                last_ns = now;
-                if applied != STOP {
-                    tracing::warn!("no command for {silence:?}: robot stopped");
-                }
-                applied = STOP;
-                stalled = true;
-                publish(&plant, &applied, expected, 0, now)?;
-            }
-            return Ok(());
-        }
-        if !id.has_event_from(&command_guard) {
-            return Ok(());
-        }
-        let mut pending = [None; 4];
-        let mut n = 0;
-        commands.drain(|m| {
-            if n < pending.len() {
-                pending[n] = Some(*m);
-                n += 1;
-            }
-        })?;
-        for m in pending.iter().flatten() {
-            let received = monotonic_ns();
-            let command = command_from_msg(m);
-            if lockstep {
-                if command.frame_seq != expected {
-                    tracing::warn!(
-                        got = command.frame_seq,
-                        expected,
-                        "unexpected command ignored"
-                    );
+    }
+    if start {
+        started = true;
+        last_ns = monotonic_ns();
+        tracing::info!("start");
+        commands.drain(|_| {})?; // nothing before the start counts
+        publish(&plant, &applied, 0, 0, last_ns)?;
+    }
+    let mut last_command = Instant::now();
+    let mut pending = [None; 4];
+    // Started: commands until SIGTERM.
+    if started {
+        loop {
+            match service::wait_on(commands.listener(), Some(last_command + silence))? {
+                Wake::Stop => break,
+                Wake::Deadline => {
+                    last_command = Instant::now(); // the next warning after another silence
+                    if lockstep {
+                        if !stalled {
+                            stalled = true;
+                            tracing::error!(
+                                frame = expected,
+                                "no command within {silence:?}: the run is stalled"
+                            );
+                            let header = Header::new(expected, 0, source::PLANT);
+                            failures.send(|m| {
+                                stalled_to_msg(expected, silence.as_secs_f64(), header, m)
+                            })?;
+                        }
+                    } else if applied != STOP {
+                        let now = monotonic_ns();
+                        plant.step(&applied, (now - last_ns) as f64 * 1e-9);
+                        last_ns = now;
+                        tracing::warn!("no command for {silence:?}: robot stopped");
+                        applied = STOP;
+                        publish(&plant, &applied, expected, 0, now)?;
+                    }
                     continue;
                 }
-                plant.step(&command, ts);
-                applied = command;
-                expected += 1;
-                publish(&plant, &applied, expected, m.header.capture_ns, received)?;
-            } else {
-                plant.step(&applied, (received - last_ns) as f64 * 1e-9);
-                last_ns = received;
-                applied = command;
-                expected = command.frame_seq + 1;
-                stalled = false;
-                publish(&plant, &applied, expected, m.header.capture_ns, received)?;
+                Wake::Events => {}
             }
-            record_ns(
-                &mut end_to_end,
-                received.saturating_sub(m.header.capture_ns),
-            );
-            record_ns(&mut stage, monotonic_ns() - received);
+            let mut n = 0;
+            commands.drain(|m| {
+                if n < pending.len() {
+                    pending[n] = Some(*m);
+                    n += 1;
+                }
+            })?;
+            for m in pending[..n].iter().flatten() {
+                steady.frame(m.header.seq);
+                let received = monotonic_ns();
+                last_command = Instant::now();
+                let command = command_from_msg(m);
+                if lockstep {
+                    if command.frame_seq != expected {
+                        tracing::warn!(
+                            got = command.frame_seq,
+                            expected,
+                            "unexpected command ignored"
+                        );
+                        continue;
+                    }
+                    plant.step(&command, ts);
+                    applied = command;
+                    expected += 1;
+                    publish(&plant, &applied, expected, m.header.capture_ns, received)?;
+                } else {
+                    plant.step(&applied, (received - last_ns) as f64 * 1e-9);
+                    last_ns = received;
+                    applied = command;
+                    expected = command.frame_seq + 1;
+                    publish(&plant, &applied, expected, m.header.capture_ns, received)?;
+                }
+                let age = received.saturating_sub(m.header.capture_ns).max(1);
+                if lockstep {
+                    record_ns(&mut end_to_end, age);
+                } else {
+                    // Frames come every Ts: a latency beyond Ts delayed the frames behind it too
+                    // (coordinated omission); HdrHistogram's correction adds the samples they
+                    // would have had. Values are bounded by the histogram's 60 s range.
+                    let _ = end_to_end.record_correct(age.min(end_to_end.high()), period_ns);
+                }
+                record_ns(&mut stage, monotonic_ns() - received);
+            }
         }
-        Ok(())
-    })?;
+    }
+
     // Leaving: the robot stops.
     if started && !lockstep {
         let now = monotonic_ns();
@@ -167,6 +183,7 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
         publish(&plant, &STOP, expected, 0, now)?;
     }
     tracing::info!(commands = expected, "robot stopped, plant stopping");
+    steady.save(ctx.run_dir.as_deref(), "plant")?;
     service::save_histogram(ctx.run_dir.as_deref(), "plant", &stage)?;
     service::save_histogram(ctx.run_dir.as_deref(), "end_to_end", &end_to_end)
 }

@@ -14,7 +14,13 @@ use trifocal_runtime::convert::{
     estimate_to_msg, failure_to_msg, frame_from_msg, references_from_msg,
 };
 use trifocal_runtime::ipc::{Publisher, Subscriber};
-use trifocal_runtime::service::{self, ServiceContext, ServiceError, latency_histogram, record_ns};
+use trifocal_runtime::service::{
+    self, ServiceContext, ServiceError, SteadyState, Wake, latency_histogram, record_ns,
+};
+
+/// Counts heap allocations, to prove the steady state makes none (`steady_<service>.txt`).
+#[global_allocator]
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 fn main() -> ExitCode {
     service::main("tensor", run)
@@ -40,17 +46,13 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     };
     let mut frame = FeatureFrame::new(0, 0.0);
     let mut latency = latency_histogram();
+    let mut steady = SteadyState::new(scenario);
     let (mut answered, mut invalid, mut rejected_features) = (0u64, 0u64, 0usize);
     let mut failed = false;
 
-    let waitset = service::waitset()?;
-    let frame_guard = waitset.attach_notification(frames.listener())?;
-    let refs_guard = waitset.attach_notification(references.listener())?;
     let mut error = None;
-    service::run_waitset(&waitset, |id| {
-        if !(id.has_event_from(&frame_guard) || id.has_event_from(&refs_guard)) {
-            return Ok(());
-        }
+    // Woken by frames only: reference views for frame n + 1 are queued before it exists.
+    while service::wait_on(frames.listener(), None)? == Wake::Events {
         // Reference views before every frame: a set control published while handling frame n
         // is queued before frame n + 1 exists, even when frame n + 1 arrives while this loop
         // is still running.
@@ -64,6 +66,7 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                 break;
             }
             let took = frames.take_one(|m| {
+                steady.frame(m.header.seq);
                 let start = Instant::now();
                 let header = Header::new(m.header.seq, m.header.capture_ns, source::TENSOR);
                 let counts = match frame_from_msg(m, &mut frame) {
@@ -108,16 +111,16 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                 break;
             }
         }
-        match error.take() {
-            Some(e) => Err(e.into()),
-            None => Ok(()),
+        if let Some(e) = error.take() {
+            return Err(e.into());
         }
-    })?;
+    }
     tracing::info!(
         frames = answered,
         invalid_frames = invalid,
         rejected_features,
         "tensor stopping"
     );
+    steady.save(ctx.run_dir.as_deref(), "tensor")?;
     service::save_histogram(ctx.run_dir.as_deref(), "tensor", &latency)
 }

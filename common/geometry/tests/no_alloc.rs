@@ -1,39 +1,18 @@
 //! The per-frame calls allocate nothing once their workspaces exist: a counting global
 //! allocator watches estimation (fast path and robust), transfers and the control outputs.
 
-use std::alloc::{GlobalAlloc, Layout as AllocLayout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use trifocal_geometry::estimate::{TensorEstimator, UnknownSet};
 use trifocal_geometry::robust::{RobustConfig, RobustEstimator, transfer_residual};
 use trifocal_geometry::synthetic::{Layout, SeededRng, ThreeViews};
 use trifocal_geometry::tensor::{PlanarPose, TrifocalTensor};
 use trifocal_geometry::virtual_target::outputs;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: AllocLayout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: AllocLayout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 mod support;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
-fn allocations_during(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    f();
-    ALLOCATIONS.load(Ordering::Relaxed) - before
-}
+use alloc_count::allocations_during;
 
 #[test]
 fn steady_state_calls_do_not_allocate() {

@@ -183,6 +183,19 @@ pub struct Summary {
     pub simulation_wall_s: f64,
     /// Multi-process runs: CPU time per process, and of the services together.
     pub cpu: Option<CpuOut>,
+    /// Multi-process runs: heap allocations of each service over the second half of the run
+    /// (the steady state; 0 expected).
+    pub steady_state: Option<std::collections::BTreeMap<String, SteadyOut>>,
+}
+
+/// A service's steady state.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SteadyOut {
+    pub frames: u64,
+    pub heap_allocations: u64,
+    /// Samples it sent meanwhile: iceoryx2 0.10 allocates one block per loan, so
+    /// `heap_allocations == samples_sent` means none of our own.
+    pub samples_sent: u64,
 }
 
 /// CPU use of a multi-process run.
@@ -269,7 +282,20 @@ impl Summary {
             budget_s,
             within_budget,
             simulation_wall_s: run.wall_s,
-            cpu: run.cpu.as_ref().map(|c| {
+            steady_state: run.processes.as_ref().map(|p| {
+                p.steady_state
+                    .iter()
+                    .map(|(name, frames, allocations, sent)| {
+                        let out = SteadyOut {
+                            frames: *frames,
+                            heap_allocations: *allocations,
+                            samples_sent: *sent,
+                        };
+                        (name.clone(), out)
+                    })
+                    .collect()
+            }),
+            cpu: run.processes.as_ref().map(|c| {
                 let services_s = c
                     .per_process
                     .iter()

@@ -151,15 +151,17 @@ pub struct RunRecord {
     pub virtual_target: Option<VirtualTargetSummary>,
     /// Wall time of the simulation itself, s.
     pub wall_s: f64,
-    /// CPU time of each process of a multi-process run (`None` in process).
-    pub cpu: Option<CpuUse>,
+    /// What the processes of a multi-process run used (`None` in process).
+    pub processes: Option<ProcessUse>,
 }
 
-/// CPU time of the processes of a multi-process run.
+/// CPU time and steady-state heap allocations of the processes of a multi-process run.
 #[derive(Clone, Debug, PartialEq)]
-pub struct CpuUse {
+pub struct ProcessUse {
     /// (process, CPU time in s: user + system), services first, then the launcher.
     pub per_process: Vec<(String, f64)>,
+    /// (service, frames, heap allocations, samples sent) over the second half of the run.
+    pub steady_state: Vec<(String, u64, u64, u64)>,
     /// Wall time the services lived (first spawn to the last one reaped), s.
     pub wall_s: f64,
 }
@@ -419,7 +421,7 @@ pub fn run_in_process_with_progress(
         latency,
         virtual_target,
         wall_s: wall.elapsed().as_secs_f64(),
-        cpu: None,
+        processes: None,
     })
 }
 

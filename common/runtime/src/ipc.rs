@@ -57,6 +57,16 @@ fn describe(debug: &str) -> String {
 
 type PubSub<M> = PortFactory<ipc::Service, M, ()>;
 
+/// Samples this process has sent, over every [`Publisher`]: iceoryx2 0.10 allocates one small
+/// block on the heap per loaned sample, so a service's steady state is proven allocation-free
+/// of our own code by its allocations matching this count.
+static SENT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// See [`SENT`].
+pub fn samples_sent() -> u64 {
+    SENT.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 fn open_topic<M: Message>(node: &IpcNode, topic: &Topic) -> Result<PubSub<M>, IpcError> {
     let name = ServiceName::new(topic.service).map_err(IpcError::on("name", topic.service))?;
     node.service_builder(&name)
@@ -127,6 +137,7 @@ impl<M: Message> Publisher<M> {
         sample
             .send()
             .map_err(IpcError::on("cannot send on", topic))?;
+        SENT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.notifier
             .notify_with_custom_event_id(EventId::new(event_id::SENT))
             .map_err(IpcError::on("cannot notify", M::TOPIC.event))?;
@@ -152,13 +163,25 @@ impl<M: Message> Publisher<M> {
 pub struct Subscriber<M: Message> {
     service: PubSub<M>,
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, M, ()>,
-    listener: Listener<ipc::Service>,
+    /// `None` for a polled subscriber: publishers then wake nobody on its behalf.
+    listener: Option<Listener<ipc::Service>>,
 }
 
 impl<M: Message> Subscriber<M> {
     /// `buffer`: samples kept for this subscriber, at most the topic's buffer (control-path
     /// consumers need a few; a recorder takes them all).
     pub fn new(node: &IpcNode, buffer: usize) -> Result<Self, IpcError> {
+        Self::create(node, buffer, true)
+    }
+
+    /// A subscriber without a listener, for a consumer that reads on its own schedule (the
+    /// launcher recording a realtime run on its supervision tick): no publisher spends a
+    /// wake-up on it.
+    pub fn polled(node: &IpcNode, buffer: usize) -> Result<Self, IpcError> {
+        Self::create(node, buffer, false)
+    }
+
+    fn create(node: &IpcNode, buffer: usize, evented: bool) -> Result<Self, IpcError> {
         let topic = M::TOPIC;
         let service = open_topic::<M>(node, &topic)?;
         let subscriber = service
@@ -166,10 +189,15 @@ impl<M: Message> Subscriber<M> {
             .buffer_size(buffer.clamp(1, topic.buffer))
             .create()
             .map_err(IpcError::on("cannot create a subscriber on", topic.service))?;
-        let listener = open_event(node, &topic)?
-            .listener_builder()
-            .create()
-            .map_err(IpcError::on("cannot create a listener on", topic.event))?;
+        let listener = if evented {
+            let listener = open_event(node, &topic)?
+                .listener_builder()
+                .create()
+                .map_err(IpcError::on("cannot create a listener on", topic.event))?;
+            Some(listener)
+        } else {
+            None
+        };
         Ok(Self {
             service,
             subscriber,
@@ -177,9 +205,12 @@ impl<M: Message> Subscriber<M> {
         })
     }
 
-    /// What a WaitSet attaches to.
+    /// What a WaitSet attaches to. Panics for a [`Subscriber::polled`] one (a programming
+    /// error: it has none).
     pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+        self.listener
+            .as_ref()
+            .expect("an evented subscriber (Subscriber::new) has a listener")
     }
 
     /// Consumes the wake-ups, then hands every queued sample to `f`, oldest first. Returns how
@@ -212,9 +243,11 @@ impl<M: Message> Subscriber<M> {
 
     /// Consumes the pending wake-ups only (before [`Subscriber::take_one`] loops).
     pub fn clear_wakeups(&self) -> Result<(), IpcError> {
-        self.listener
-            .try_wait(|_| {})
-            .map_err(IpcError::on("cannot read wake-ups of", M::TOPIC.event))?;
+        if let Some(listener) = &self.listener {
+            listener
+                .try_wait(|_| {})
+                .map_err(IpcError::on("cannot read wake-ups of", M::TOPIC.event))?;
+        }
         Ok(())
     }
 

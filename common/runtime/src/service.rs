@@ -185,35 +185,131 @@ pub fn available_cpus() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Waits on `waitset` and hands every wake-up to `on_event` until SIGTERM or SIGINT (a clean
-/// stop, `Ok`) or until `on_event` fails (that error).
-pub fn run_waitset(
-    waitset: &iceoryx2::waitset::WaitSet<iceoryx2::prelude::ipc::Service>,
-    mut on_event: impl FnMut(
-        iceoryx2::waitset::WaitSetAttachmentId<iceoryx2::prelude::ipc::Service>,
-    ) -> Result<(), ServiceError>,
-) -> Result<(), ServiceError> {
-    use iceoryx2::prelude::CallbackProgression;
-    let mut failure = None;
-    let result = waitset.wait_and_process(|id| match on_event(id) {
-        Ok(()) => CallbackProgression::Continue,
-        Err(e) => {
-            failure = Some(e);
-            CallbackProgression::Stop
-        }
-    });
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    result
-        .map(|_| ())
-        .map_err(|e| format!("waiting for events failed: {e:?}").into())
-}
-
-/// A WaitSet of the run's processes (signals handled: SIGTERM / SIGINT end the wait).
+/// A WaitSet (the launcher's, which waits on several topics and a timer; signals handled:
+/// SIGTERM / SIGINT end the wait).
 pub fn waitset() -> Result<iceoryx2::waitset::WaitSet<iceoryx2::prelude::ipc::Service>, ServiceError>
 {
     iceoryx2::prelude::WaitSetBuilder::new()
         .create::<iceoryx2::prelude::ipc::Service>()
         .map_err(|e| format!("cannot create a WaitSet: {e:?}").into())
+}
+
+/// Heap allocations of a service in its steady state, counted by `alloc_count` (install
+/// `alloc_count::CountingAllocator` as the binary's global allocator): from the frame at half
+/// the run's length (the law has long started) to the end, with the samples the service sent
+/// meanwhile (iceoryx2 allocates once per loan). Saved as `steady_<service>.txt`:
+/// `frames allocations samples_sent`.
+pub struct SteadyState {
+    from_seq: u64,
+    /// (allocations, samples sent) when the window opened.
+    start: Option<(u64, u64)>,
+    /// The counts when the latest frame began: the window ends there, so that the shutdown's
+    /// own allocations (logging, files) are not counted.
+    latest: (u64, u64),
+    frames: u64,
+}
+
+impl SteadyState {
+    pub fn new(scenario: &Scenario) -> Self {
+        Self {
+            from_seq: trifocal_pipeline::runner::RunLength::new(scenario).max_steps() / 2,
+            start: None,
+            latest: (0, 0),
+            frames: 0,
+        }
+    }
+
+    /// Call once per frame handled, before handling it.
+    pub fn frame(&mut self, seq: u64) {
+        let now = (
+            alloc_count::process_allocations(),
+            crate::ipc::samples_sent(),
+        );
+        if self.start.is_none() && seq >= self.from_seq {
+            self.start = Some(now);
+        }
+        if self.start.is_some() {
+            self.latest = now;
+            self.frames += 1;
+        }
+    }
+
+    /// (frames handled in full, heap allocations, samples sent) of the steady state: from the
+    /// start of its first frame to the start of the latest one.
+    pub fn counts(&self) -> (u64, u64, u64) {
+        match self.start {
+            Some((a, s)) => (self.frames - 1, self.latest.0 - a, self.latest.1 - s),
+            None => (0, 0, 0),
+        }
+    }
+
+    /// Writes the counts into the run directory (no-op without one) and logs them.
+    pub fn save(&self, run_dir: Option<&Path>, service: &str) -> Result<(), ServiceError> {
+        let (frames, allocations, sent) = self.counts();
+        tracing::info!(frames, allocations, sent, "steady-state heap allocations");
+        let Some(dir) = run_dir else {
+            return Ok(());
+        };
+        let path = steady_state_path(dir, service);
+        std::fs::write(&path, format!("{frames} {allocations} {sent}\n"))
+            .map_err(|e| format!("cannot write {}: {e}", path.display()).into())
+    }
+}
+
+/// Where [`SteadyState::save`] writes a service's counts.
+pub fn steady_state_path(run_dir: &Path, service: &str) -> PathBuf {
+    run_dir.join(format!("steady_{service}.txt"))
+}
+
+/// Reads what [`SteadyState::save`] wrote: (frames, allocations, samples sent).
+pub fn load_steady_state(run_dir: &Path, service: &str) -> Option<(u64, u64, u64)> {
+    let text = std::fs::read_to_string(steady_state_path(run_dir, service)).ok()?;
+    let mut it = text.split_whitespace().map(|w| w.parse::<u64>().ok());
+    Some((it.next()??, it.next()??, it.next()??))
+}
+
+/// What [`wait_on`] returned for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wake {
+    /// The listener was notified (its wake-ups are consumed: drain the subscriber now).
+    Events,
+    /// The deadline passed first.
+    Deadline,
+    /// SIGTERM or SIGINT: leave the loop.
+    Stop,
+}
+
+/// Longest a wait blocks before it looks at the termination flag again: it only matters when a
+/// signal lands between the flag check and the blocking call.
+const STOP_CHECK: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Waits on one listener until it is notified, `deadline` passes, or SIGTERM / SIGINT arrives.
+/// A service waits this way rather than on an iceoryx2 WaitSet, which allocates on the heap at
+/// every wake-up (0.10): with one wake-up source per service, blocking on the listener itself
+/// is all a WaitSet would do, with no allocation and one syscall less.
+pub fn wait_on(
+    listener: &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+    deadline: Option<std::time::Instant>,
+) -> Result<Wake, ServiceError> {
+    use iceoryx2::port::listener::ListenerWaitError;
+    use iceoryx2_bb_posix::signal::SignalHandler;
+    loop {
+        if SignalHandler::termination_requested() {
+            return Ok(Wake::Stop);
+        }
+        let now = std::time::Instant::now();
+        let slice = match deadline {
+            Some(d) if d <= now => return Ok(Wake::Deadline),
+            Some(d) => (d - now).min(STOP_CHECK),
+            None => STOP_CHECK,
+        };
+        match listener.timed_wait(|_| {}, slice) {
+            Ok(0) => continue,
+            Ok(_) => return Ok(Wake::Events),
+            // A signal interrupted the wait: the flag (checked first thing) says whether it
+            // asks us to stop; any other signal is no reason to.
+            Err(ListenerWaitError::InterruptSignal) => continue,
+            Err(e) => return Err(format!("waiting for a wake-up failed: {e:?}").into()),
+        }
+    }
 }

@@ -2,9 +2,6 @@
 //! errors for unknown codes and over-long lists, and no heap allocation in the per-frame
 //! conversions.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use glam::{DVec2, DVec3};
 use trifocal_geometry::estimate::{EstimationError, View};
 use trifocal_geometry::synthetic::SeededRng;
@@ -20,30 +17,10 @@ use trifocal_runtime::convert::*;
 
 // ---- allocation counting (per thread, so parallel tests do not disturb each other) ----------
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
-fn allocations_during(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.with(Cell::get);
-    f();
-    ALLOCATIONS.with(Cell::get) - before
-}
+use alloc_count::allocations_during;
 
 // ---- helpers ---------------------------------------------------------------------------------
 
