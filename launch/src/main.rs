@@ -6,6 +6,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod bench;
 mod multi;
 mod plots;
 
@@ -108,6 +109,36 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Latency harness: the in-process chain, the multi-process pipeline in realtime under each
+    /// CPU placement, and raw iceoryx2 and Unix-socket hops, in one go (several minutes for the
+    /// default 10,000 frames: each pipeline run takes frames x 10 ms).
+    Bench {
+        /// The scenario (scene, camera) every configuration shares.
+        #[arg(long, default_value = "launch/scenarios/l2-hypercatadioptric.toml")]
+        scenario: PathBuf,
+        /// Output directory (default: runs/bench).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Frames (and hop samples) per configuration.
+        #[arg(long, default_value_t = 10_000)]
+        frames: u64,
+    },
+    /// The receiving end of one bench hop (started by `bench`).
+    #[command(hide = true)]
+    BenchPeer {
+        #[arg(long)]
+        transport: String,
+        #[arg(long)]
+        domain: String,
+        #[arg(long)]
+        socket: PathBuf,
+        #[arg(long)]
+        count: u64,
+        #[arg(long)]
+        cpu: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Final errors of the paper's cases: L1-L3 x cameras x {0, 0.5 px} x {robust,
     /// paper-literal} virtual target, in-process, as a Markdown table.
     Table {
@@ -148,6 +179,33 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Command::Bench {
+            scenario,
+            out,
+            frames,
+        } => match bench::run(&scenario, &out.unwrap_or_else(bench::default_out), frames) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(EXIT_ERROR)
+            }
+        },
+        Command::BenchPeer {
+            transport,
+            domain,
+            socket,
+            count,
+            cpu,
+            out,
+        } => match bench::Transport::from_arg(&transport)
+            .and_then(|t| bench::peer(t, &domain, &socket, count, cpu, &out))
+        {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("bench-peer: {e}");
+                ExitCode::from(EXIT_ERROR)
+            }
+        },
         Command::Sweep {
             scenario,
             starts,

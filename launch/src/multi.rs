@@ -83,7 +83,13 @@ impl Service {
         let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
         let flags = if block { 0 } else { libc::WNOHANG };
         let pid = self.child.id() as libc::pid_t;
-        let got = unsafe { libc::wait4(pid, &mut raw, flags, &mut usage) };
+        let got = loop {
+            let got = unsafe { libc::wait4(pid, &mut raw, flags, &mut usage) };
+            // iceoryx2's signal handlers (installed by the launcher's node) interrupt wait4.
+            if got >= 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::EINTR) {
+                break got;
+            }
+        };
         if got != pid {
             return None;
         }

@@ -1035,6 +1035,93 @@ fn emptiest_corner(pts: &[(f64, f64)], xr: &Range<f64>, yr: &Range<f64>) -> Seri
     .map_or(SeriesLabelPosition::UpperLeft, |c| c.0)
 }
 
+/// `latency.png` / `.svg`: each result's latency percentile distribution, HdrHistogram style
+/// (x: 1 / (1 - percentile), log; y: latency in microseconds, log).
+pub fn write_latency_plot(dir: &Path, curves: &[(String, Vec<(f64, f64)>)]) -> Result<(), String> {
+    register_fonts()?;
+    let points = || curves.iter().flat_map(|(_, c)| c.iter());
+    let x_max = points().map(|p| p.0).fold(10.0f64, f64::max);
+    let (y_min, y_max) = points().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| {
+        (lo.min(p.1), hi.max(p.1))
+    });
+    if !y_min.is_finite() {
+        return Err("no latency to plot".into());
+    }
+    let png = dir.join("latency.png");
+    {
+        let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
+        draw_latency(&root, curves, x_max, (y_min, y_max))
+            .and_then(|()| root.present().map_err(err))
+            .map_err(|e| format!("cannot draw {}: {e}", png.display()))?;
+    }
+    let svg = dir.join("latency.svg");
+    let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
+    draw_latency(&root, curves, x_max, (y_min, y_max))
+        .and_then(|()| root.present().map_err(err))
+        .map_err(|e| format!("cannot draw {}: {e}", svg.display()))
+}
+
+fn draw_latency<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    curves: &[(String, Vec<(f64, f64)>)],
+    x_max: f64,
+    (y_min, y_max): (f64, f64),
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let colors = [
+        BLUE,
+        ORANGE,
+        GREEN,
+        RED,
+        PURPLE,
+        GREY,
+        DARK,
+        RGBColor(23, 190, 207),
+    ];
+
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = ChartBuilder::on(root)
+        .caption("Latency by percentile", (FONT, TITLE_PX))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            (1.0..x_max * 1.5).log_scale(),
+            (y_min * 0.8..y_max * 1.5).log_scale(),
+        )
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("percentile: 1 / (1 - p)   (10 = p90, 100 = p99, 1000 = p99.9)")
+        .y_desc("latency (us)")
+        .label_style((FONT, LABEL_PX))
+        .axis_desc_style((FONT, DESC_PX))
+        .draw()
+        .map_err(err)?;
+    for (i, (name, curve)) in curves.iter().enumerate() {
+        let color = colors[i % colors.len()];
+        chart
+            .draw_series(LineSeries::new(
+                curve.iter().copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font((FONT, LEGEND_PX))
+        .background_style(WHITE.mix(0.85))
+        .border_style(GREY)
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -143,9 +143,13 @@ pub fn save_histogram(
     let Some(dir) = run_dir else {
         return Ok(());
     };
-    let path = histogram_path(dir, stage);
+    write_histogram(&histogram_path(dir, stage), h)
+}
+
+/// Writes a histogram to `path` (HdrHistogram V2 binary).
+pub fn write_histogram(path: &Path, h: &Histogram<u64>) -> Result<(), ServiceError> {
     let mut out = BufWriter::new(
-        File::create(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?,
+        File::create(path).map_err(|e| format!("cannot write {}: {e}", path.display()))?,
     );
     V2Serializer::new()
         .serialize(h, &mut out)
