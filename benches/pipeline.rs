@@ -2,12 +2,19 @@
 //! Ts = 0.3 s (369 frames through camera, tensor, control and plant), plots excluded.
 //!
 //! `cargo bench --bench pipeline` (target: at most 20 ms a run on the 2-core machine).
+//!
+//! Also one control step in the law's tracking phase (`ControlStage::step`: the measurement
+//! from Tbar(t), the IO-linearising law, super-twisting, saturation; target at most 5 us).
 
 use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use trifocal_pipeline::runner::run_in_process;
+use trifocal_geometry::camera::Camera;
+use trifocal_pipeline::camera::SyntheticCamera;
+use trifocal_pipeline::frame::{FeatureFrame, ViewSet};
+use trifocal_pipeline::plant::Plant;
+use trifocal_pipeline::runner::{control_stage, run_in_process, tensor_stage};
 use trifocal_pipeline::scenario::Scenario;
 
 fn scenario(name: &str) -> Scenario {
@@ -27,5 +34,46 @@ fn whole_run(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, whole_run);
+fn control_step(c: &mut Criterion) {
+    let s = scenario("l2-hypercatadioptric");
+    let camera = Camera::new(&s.camera).unwrap();
+    let mut synthetic = SyntheticCamera::new(&s, camera);
+    let mut frame = FeatureFrame::new(0, 0.0);
+    synthetic.render_target(&mut frame);
+    let mut tensor = tensor_stage(&s, &camera);
+    let mut control = control_stage(&s, ViewSet::from_frame(&frame));
+    let mut plant = Plant::new(s.start_pose());
+    let ts = s.timing.period_s;
+    // Drive the run into the law's tracking phase (10 s after t = 0).
+    let mut seq = 0;
+    let estimate = loop {
+        synthetic.render(plant.pose(), seq, seq as f64 * ts, &mut frame);
+        let estimate = tensor.step(&frame).unwrap();
+        let out = control
+            .step(&frame, plant.odometry_m(), estimate.as_ref())
+            .unwrap();
+        if let Some(refs) = &out.references {
+            tensor.set_references(refs.clone());
+        }
+        plant.step(&out.command, ts);
+        seq += 1;
+        if out.telemetry.t_s >= 10.0 {
+            synthetic.render(plant.pose(), seq, seq as f64 * ts, &mut frame);
+            break tensor.step(&frame).unwrap().unwrap();
+        }
+    };
+    let odometry = plant.odometry_m();
+    let mut estimate = estimate;
+    c.bench_function("control_stage_step_tracking", |b| {
+        b.iter(|| {
+            // The same measurement at the next instant: the law's state moves on as in a run.
+            frame.seq += 1;
+            frame.time_s += ts;
+            estimate.frame_seq = frame.seq;
+            black_box(control.step(&frame, odometry, Some(&estimate)).unwrap())
+        })
+    });
+}
+
+criterion_group!(benches, whole_run, control_step);
 criterion_main!(benches);

@@ -183,3 +183,53 @@ fn the_table_command_covers_every_case() {
         .count();
     assert_eq!(rows, 3 * 3 * 2 * 2);
 }
+
+/// The latency harness runs every configuration and writes its report (timings are measured,
+/// never asserted: this checks that each configuration ran and recorded every frame).
+#[test]
+fn bench_measures_every_configuration() {
+    let tmp = TempDir::new("bench");
+    let out = tmp.0.join("bench");
+    let o = run(&["bench", "--frames", "100", "--out", out.to_str().unwrap()]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
+    let results = report["results"].as_array().unwrap();
+    let kinds: Vec<(&str, &str)> = results
+        .iter()
+        .map(|r| {
+            (
+                r["kind"].as_str().unwrap(),
+                r["placement"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    assert!(kinds.contains(&("in-process", "none")), "{kinds:?}");
+    for placement in ["none", "one-core"] {
+        assert!(kinds.contains(&("pipeline", placement)), "{kinds:?}");
+    }
+    assert!(kinds.contains(&("hop", "same-core")), "{kinds:?}");
+    for r in results {
+        let name = r["name"].as_str().unwrap();
+        // Every frame recorded (HdrHistogram may add coordinated-omission corrections on
+        // top); a hop sender that wakes late skips grid points instead of bursting, which a
+        // loaded debug build does often.
+        let least = if r["kind"] == "hop" { 50 } else { 100 };
+        assert!(r["count"].as_u64().unwrap() >= least, "{name}: {r}");
+        let p = ["p50_us", "p90_us", "p99_us", "p999_us", "max_us"].map(|k| r[k].as_f64().unwrap());
+        assert!(
+            p[0] > 0.0 && p.windows(2).all(|w| w[0] <= w[1]),
+            "{name}: {p:?}"
+        );
+        assert!(out.join(format!("{name}.hgrm")).is_file(), "{name}");
+    }
+    assert!(report["derived"]["hops_implied"].as_f64().is_some());
+    assert!(out.join("latency.png").is_file() && out.join("latency.svg").is_file());
+    assert!(text(&o.stdout).contains("| pipeline-one-core | iceoryx2 | one-core |"));
+}

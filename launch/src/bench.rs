@@ -10,7 +10,6 @@
 //! hops it amounts to, and the margin to the 0.3 s loop budget. Output: a table on stdout, and
 //! in the output directory `latency.json`, one `.hgrm` per result and `latency.png` / `.svg`.
 
-use std::io::Read;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -32,8 +31,19 @@ use crate::multi;
 const BUDGET_S: f64 = 0.3;
 /// Period of the pipeline runs, s.
 const PIPELINE_PERIOD_S: f64 = 0.01;
-/// Period of the raw hops (shorter than the pipeline's: the hop is the thing measured).
-const HOP_PERIOD: Duration = Duration::from_millis(1);
+/// Default period of the raw hops (shorter than the pipeline's: the hop is the thing measured).
+pub const HOP_PERIOD_US: u64 = 1000;
+
+/// What `bench` measures.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    pub scenario: PathBuf,
+    pub out: PathBuf,
+    pub frames: u64,
+    pub hop_period: Duration,
+    /// Only one part: `in-process`, `pipeline` or `hops` (all by default).
+    pub only: Option<String>,
+}
 
 /// One measured configuration, as `latency.json` lists it.
 #[derive(Clone, Debug, Serialize)]
@@ -135,17 +145,30 @@ struct Report {
 }
 
 /// `trifocal-servo bench`.
-pub fn run(scenario_path: &Path, out: &Path, frames: u64) -> Result<(), String> {
+pub fn run(opts: &BenchOptions) -> Result<(), String> {
+    let (out, frames) = (opts.out.as_path(), opts.frames);
     if frames < 100 {
         return Err(format!("--frames {frames}: at least 100 frames are needed"));
     }
+    if let Some(only) = &opts.only
+        && !["in-process", "pipeline", "hops"].contains(&only.as_str())
+    {
+        return Err(format!("--only {only}: one of in-process, pipeline, hops"));
+    }
+    if opts.hop_period.is_zero() {
+        return Err("--hop-period-us must be positive".into());
+    }
+    let part = |name: &str| opts.only.as_deref().is_none_or(|o| o == name);
+    let scenario_path = opts.scenario.as_path();
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let base = bench_scenario(scenario_path, frames)?;
     let cpus = service::available_cpus();
     let mut results = Vec::new();
 
-    eprintln!("[1/4] in-process chain, {frames} frames ...");
-    results.push(in_process(&base)?);
+    if part("in-process") {
+        eprintln!("[1/4] in-process chain, {frames} frames ...");
+        results.push(in_process(&base)?);
+    }
 
     let placements: Vec<(&'static str, Affinity)> = {
         let pin = |c, t, k, p| Affinity {
@@ -159,6 +182,11 @@ pub fn run(scenario_path: &Path, out: &Path, frames: u64) -> Result<(), String> 
             v.push(("spread", pin(0, 1, 0, 1)));
         }
         v
+    };
+    let placements = if part("pipeline") {
+        placements
+    } else {
+        Vec::new()
     };
     for (i, (placement, affinity)) in placements.into_iter().enumerate() {
         eprintln!(
@@ -175,28 +203,32 @@ pub fn run(scenario_path: &Path, out: &Path, frames: u64) -> Result<(), String> 
         results.push(pipeline(&scenario, &domain, &dir, placement)?);
     }
 
-    let hop_placements: &[(&'static str, usize)] = if cpus > 1 {
-        &[("same-core", 0), ("cross-core", 1)]
-    } else {
-        &[("same-core", 0)]
+    let hop_placements: &[(&'static str, usize)] = match (part("hops"), cpus > 1) {
+        (false, _) => &[],
+        (true, true) => &[("same-core", 0), ("cross-core", 1)],
+        (true, false) => &[("same-core", 0)],
     };
     for &(placement, receiver_cpu) in hop_placements {
         eprintln!("[3/4] iceoryx2 hop, {placement}, {frames} samples ...");
+        let period = opts.hop_period;
         results.push(hop(
             Transport::Iceoryx2,
             placement,
             receiver_cpu,
             frames,
+            period,
             out,
         )?);
     }
     for &(placement, receiver_cpu) in hop_placements {
         eprintln!("[4/4] unix socket hop, {placement}, {frames} samples ...");
+        let period = opts.hop_period;
         results.push(hop(
             Transport::UnixSocket,
             placement,
             receiver_cpu,
             frames,
+            period,
             out,
         )?);
     }
@@ -213,7 +245,7 @@ pub fn run(scenario_path: &Path, out: &Path, frames: u64) -> Result<(), String> 
         machine: machine(),
         frames,
         pipeline_period_s: PIPELINE_PERIOD_S,
-        hop_period_s: HOP_PERIOD.as_secs_f64(),
+        hop_period_s: opts.hop_period.as_secs_f64(),
         budget_s: BUDGET_S,
         results,
         derived,
@@ -276,6 +308,13 @@ fn pipeline(
     placement: &'static str,
 ) -> Result<BenchResult, String> {
     let record = multi::run_multi_process(scenario, domain, dir).map_err(|e| e.to_string())?;
+    let summary = trifocal_pipeline::output::Summary::new(
+        &format!("bench-pipeline-{placement}"),
+        scenario,
+        "multi-process",
+        &record,
+    );
+    crate::write_run_dir(dir, &summary.scenario, scenario, &summary, &record)?;
     let cpu = record.processes.as_ref().map_or(0.0, |p| {
         p.per_process
             .iter()
@@ -333,6 +372,7 @@ fn hop(
     placement: &'static str,
     receiver_cpu: usize,
     count: u64,
+    period: Duration,
     out: &Path,
 ) -> Result<BenchResult, String> {
     let tag = format!("hop-{}-{placement}", transport.arg());
@@ -356,6 +396,8 @@ fn hop(
             &count.to_string(),
             "--cpu",
             &receiver_cpu.to_string(),
+            "--period-us",
+            &period.as_micros().to_string(),
         ])
         .arg("--out")
         .arg(&file)
@@ -369,8 +411,8 @@ fn hop(
             service::pin_to_cpu(0).map_err(|e| e.to_string())?;
             let started = thread_cpu_s();
             match transport {
-                Transport::Iceoryx2 => send_iceoryx2(&domain, count)?,
-                Transport::UnixSocket => send_uds(&socket, count)?,
+                Transport::Iceoryx2 => send_iceoryx2(&domain, count, period)?,
+                Transport::UnixSocket => send_uds(&socket, count, period)?,
             }
             Ok(thread_cpu_s() - started)
         }
@@ -425,7 +467,7 @@ fn reap(child: &mut std::process::Child) -> (std::process::ExitStatus, f64) {
     )
 }
 
-fn send_iceoryx2(domain: &str, count: u64) -> Result<(), String> {
+fn send_iceoryx2(domain: &str, count: u64, period: Duration) -> Result<(), String> {
     let domain = Domain::new(domain).map_err(|e| e.to_string())?;
     let node = domain.node("hop-sender").map_err(|e| e.to_string())?;
     let publisher = Publisher::<msgs::FeatureFrame>::new(&node).map_err(|e| e.to_string())?;
@@ -434,7 +476,7 @@ fn send_iceoryx2(domain: &str, count: u64) -> Result<(), String> {
         "the iceoryx2 hop receiver",
     )?;
     let payload = sample_frame();
-    paced(count, |seq| {
+    paced(count, period, |seq| {
         let stamp = monotonic_ns();
         publisher
             .send(|m| {
@@ -446,12 +488,12 @@ fn send_iceoryx2(domain: &str, count: u64) -> Result<(), String> {
     })
 }
 
-fn send_uds(path: &Path, count: u64) -> Result<(), String> {
+fn send_uds(path: &Path, count: u64, period: Duration) -> Result<(), String> {
     let socket = UnixDatagram::unbound().map_err(|e| e.to_string())?;
     wait_until(|| socket.connect(path).is_ok(), "the socket hop receiver")?;
     let payload = sample_frame();
     let mut bytes = payload.as_bytes().to_vec();
-    paced(count, |seq| {
+    paced(count, period, |seq| {
         let stamp = monotonic_ns();
         bytes[0..8].copy_from_slice(&seq.to_le_bytes());
         bytes[8..16].copy_from_slice(&stamp.to_le_bytes());
@@ -459,17 +501,28 @@ fn send_uds(path: &Path, count: u64) -> Result<(), String> {
     })
 }
 
-/// Calls `send(seq)` for seq in 0..count on a fixed grid of [`HOP_PERIOD`] (no drift, no
-/// burst after a late wake-up), sleeping in between.
-fn paced(count: u64, mut send: impl FnMut(u64) -> Result<(), String>) -> Result<(), String> {
-    let start = Instant::now() + HOP_PERIOD;
-    for seq in 0..count {
-        let at = start + HOP_PERIOD * seq as u32;
+/// Calls `send(seq)` for seq in 0..count on a fixed grid of `period`, sleeping in
+/// between: no drift, and grid points a late wake-up has passed are skipped rather than sent in
+/// a burst (which would overflow the receiver's queue). The last sample always goes out: it
+/// tells the receiver to stop.
+fn paced(
+    count: u64,
+    period: Duration,
+    mut send: impl FnMut(u64) -> Result<(), String>,
+) -> Result<(), String> {
+    let start = Instant::now() + period;
+    let mut seq = 0;
+    while seq < count {
+        let at = start + period * seq as u32;
         let now = Instant::now();
         if at > now {
             std::thread::sleep(at - now);
+        } else if now - at > period && seq + 1 < count {
+            seq += 1; // late by more than a period: skip this point
+            continue;
         }
         send(seq)?;
+        seq += 1;
     }
     Ok(())
 }
@@ -506,11 +559,12 @@ pub fn peer(
     socket: &Path,
     count: u64,
     cpu: usize,
+    period: Duration,
     out: &Path,
 ) -> Result<(), String> {
     trifocal_runtime::domain::quiet_iceoryx2_logs();
     service::pin_to_cpu(cpu).map_err(|e| format!("cannot pin to CPU {cpu}: {e}"))?;
-    let period_ns = HOP_PERIOD.as_nanos() as u64;
+    let period_ns = period.as_nanos() as u64;
     let mut h = latency_histogram();
     let mut record = |stamp: u64| {
         let age = monotonic_ns().saturating_sub(stamp).max(1);
@@ -523,13 +577,17 @@ pub fn peer(
             let domain = Domain::new(domain).map_err(|e| e.to_string())?;
             let node = domain.node("hop-receiver").map_err(|e| e.to_string())?;
             let sub = Subscriber::<msgs::FeatureFrame>::new(&node, 2).map_err(|e| e.to_string())?;
-            while received < count {
-                match wait_on(sub.listener(), None).map_err(|e| e.to_string())? {
+            let mut last = false;
+            while !last {
+                let idle = Some(Instant::now() + Duration::from_secs(5));
+                match wait_on(sub.listener(), idle).map_err(|e| e.to_string())? {
                     Wake::Stop => return Err("interrupted".into()),
-                    _ => {
+                    Wake::Deadline => return Err("no sample for 5 s".into()),
+                    Wake::Events => {
                         sub.drain(|m| {
                             record(m.header.capture_ns);
                             received += 1;
+                            last |= m.header.seq + 1 >= count;
                         })
                         .map_err(|e| e.to_string())?;
                     }
@@ -539,20 +597,32 @@ pub fn peer(
         Transport::UnixSocket => {
             let _ = std::fs::remove_file(socket);
             let sock = UnixDatagram::bind(socket).map_err(|e| e.to_string())?;
+            sock.set_read_timeout(Some(Duration::from_secs(5)))
+                .map_err(|e| e.to_string())?;
             let mut buf = vec![0u8; size_of::<msgs::FeatureFrame>()];
-            while received < count {
-                let n = sock.recv(&mut buf).map_err(|e| e.to_string())?;
+            let mut last = false;
+            while !last {
+                let n = sock
+                    .recv(&mut buf)
+                    .map_err(|e| format!("no sample for 5 s, or a socket error: {e}"))?;
                 if n >= 16 {
-                    let mut stamp = [0u8; 8];
-                    (&buf[8..16])
-                        .read_exact(&mut stamp)
-                        .map_err(|e| e.to_string())?;
-                    record(u64::from_le_bytes(stamp));
+                    let word = |i: usize| {
+                        let mut w = [0u8; 8];
+                        w.copy_from_slice(&buf[i..i + 8]);
+                        u64::from_le_bytes(w)
+                    };
+                    record(word(8));
                     received += 1;
+                    last = word(0) + 1 >= count;
                 }
             }
             let _ = std::fs::remove_file(socket);
         }
+    }
+    if received < count {
+        eprintln!(
+            "hop receiver: {received} of {count} samples (the rest was skipped by a late sender or overwritten in a full queue)"
+        );
     }
     write_histogram(out, &h).map_err(|e| e.to_string())
 }

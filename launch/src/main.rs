@@ -122,6 +122,12 @@ enum Command {
         /// Frames (and hop samples) per configuration.
         #[arg(long, default_value_t = 10_000)]
         frames: u64,
+        /// Period of the raw hops, microseconds.
+        #[arg(long, default_value_t = bench::HOP_PERIOD_US)]
+        hop_period_us: u64,
+        /// Measure one part only: in-process, pipeline or hops.
+        #[arg(long)]
+        only: Option<String>,
     },
     /// The receiving end of one bench hop (started by `bench`).
     #[command(hide = true)]
@@ -136,6 +142,8 @@ enum Command {
         count: u64,
         #[arg(long)]
         cpu: usize,
+        #[arg(long)]
+        period_us: u64,
         #[arg(long)]
         out: PathBuf,
     },
@@ -183,7 +191,15 @@ fn main() -> ExitCode {
             scenario,
             out,
             frames,
-        } => match bench::run(&scenario, &out.unwrap_or_else(bench::default_out), frames) {
+            hop_period_us,
+            only,
+        } => match bench::run(&bench::BenchOptions {
+            scenario,
+            out: out.unwrap_or_else(bench::default_out),
+            frames,
+            hop_period: std::time::Duration::from_micros(hop_period_us),
+            only,
+        }) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e}");
@@ -196,10 +212,12 @@ fn main() -> ExitCode {
             socket,
             count,
             cpu,
+            period_us,
             out,
-        } => match bench::Transport::from_arg(&transport)
-            .and_then(|t| bench::peer(t, &domain, &socket, count, cpu, &out))
-        {
+        } => match bench::Transport::from_arg(&transport).and_then(|t| {
+            let period = std::time::Duration::from_micros(period_us);
+            bench::peer(t, &domain, &socket, count, cpu, period, &out)
+        }) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("bench-peer: {e}");
@@ -430,7 +448,7 @@ fn run(
 }
 
 /// steps.csv, summary.json, one .hgrm per stage and end to end, the plots.
-fn write_run_dir(
+pub(crate) fn write_run_dir(
     out: &Path,
     name: &str,
     scenario: &Scenario,

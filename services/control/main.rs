@@ -129,8 +129,11 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                     converted?;
                     tracing::info!(refs_seq = refs.seq, kind = ?refs.kind, points = refs.target.len(), "reference views published");
                 }
-                telemetry.send(|m| telemetry_to_msg(&out.telemetry, out.phase, out_header, m))?;
+                // Reference views (above) before the command, so they reach the tensor service
+                // before the frame the command leads to; the command before the telemetry,
+                // which only the recorder reads: it is off the loop's critical path.
                 commands.send(|m| command_to_msg(&out.command, out_header, m))?;
+                telemetry.send(|m| telemetry_to_msg(&out.telemetry, out.phase, out_header, m))?;
                 steps += 1;
             }
             Err(e) => {
