@@ -46,7 +46,7 @@ impl Sandbox {
     /// Files of this domain in /dev/shm and iceoryx2's directory (there should be none once
     /// its runs are over).
     fn leftovers(&self) -> Vec<String> {
-        let prefix = format!("tfs_{}_", self.domain);
+        let prefix = format!("tfs_{}.", self.domain);
         let mut found = Vec::new();
         for root in ["/dev/shm", "/tmp/iceoryx2"] {
             walk(Path::new(root), &mut |p| {
@@ -249,7 +249,7 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
         }
         assert!(
             read(&sandbox.out(name).join("config/iceoryx2.toml"))
-                .contains(&format!("prefix = \"tfs_{}_\"", sandbox.domain))
+                .contains(&format!("prefix = \"tfs_{}.\"", sandbox.domain))
         );
     }
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());

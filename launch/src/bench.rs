@@ -378,6 +378,10 @@ fn hop(
     let tag = format!("hop-{}-{placement}", transport.arg());
     let file = out.join(format!("{tag}.hdr"));
     let domain = format!("benchhop{}", std::process::id());
+    // Registered like a run's domain, so that a crash here is cleaned by the next launcher.
+    let hop_domain = Domain::new(&domain).map_err(|e| e.to_string())?;
+    let lock =
+        trifocal_runtime::domain::DomainLock::acquire(&hop_domain).map_err(|e| e.to_string())?;
     let socket = std::env::temp_dir().join(format!("trifocal-bench-{}.sock", std::process::id()));
     let _ = std::fs::remove_file(&socket);
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
@@ -434,11 +438,9 @@ fn hop(
     let histogram = load_histogram(&file).map_err(|e| e.to_string())?;
     let _ = std::fs::remove_file(&file);
     let _ = std::fs::remove_file(&socket);
-    if transport == Transport::Iceoryx2
-        && let Ok(d) = Domain::new(&domain)
-    {
-        let _ = d.remove_dead_nodes();
-        d.release_if_unused();
+    let _ = hop_domain.remove_dead_nodes();
+    if hop_domain.release_if_unused() {
+        lock.forget();
     }
     Ok(BenchResult::new(
         tag,

@@ -157,8 +157,9 @@ fn spawn(
         .arg(run_dir)
         .stdin(Stdio::null())
         .stdout(Stdio::null());
-    // SAFETY: only async-signal-safe calls between fork and exec (setpgid, prctl,
+    // SAFETY: only async-signal-safe calls between fork and exec (setpgid, prctl, getppid,
     // sched_setaffinity).
+    let launcher = std::process::id() as libc::pid_t;
     unsafe {
         command.pre_exec(move || {
             // Its own process group: Ctrl-C in the terminal reaches only the launcher, which
@@ -169,6 +170,10 @@ fn spawn(
             // A launcher that dies (even by SIGKILL) takes its services with it.
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
                 return Err(std::io::Error::last_os_error());
+            }
+            // The launcher died before the line above: nobody would ever stop this service.
+            if libc::getppid() != launcher {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
             }
             if let Some(cpu) = cpu {
                 service::pin_to_cpu(cpu)?;
@@ -199,6 +204,8 @@ struct Ports {
     target_view: Subscriber<msgs::TargetView>,
     frames: Subscriber<msgs::FeatureFrame>,
     estimates: Subscriber<msgs::TensorEstimate>,
+    /// Read by nobody: only there to count the odometry topic's ports before the start.
+    odometry: Subscriber<msgs::Odometry>,
     run_control: Publisher<msgs::RunControl>,
     evented: bool,
 }
@@ -230,6 +237,7 @@ impl Ports {
             target_view: Subscriber::new(node, 1).map_err(e)?,
             frames: per_frame(node, msgs::FeatureFrame::TOPIC.buffer, evented).map_err(e)?,
             estimates: per_frame(node, msgs::TensorEstimate::TOPIC.buffer, evented).map_err(e)?,
+            odometry: Subscriber::polled(node, 1).map_err(e)?,
             run_control: Publisher::new(node).map_err(e)?,
             evented,
         })
@@ -250,6 +258,7 @@ impl Ports {
                 (1, 1 + usize::from(synthetic_camera)),
             ),
             ("telemetry", self.telemetry.connections(), (1, 1)),
+            ("odometry", self.odometry.connections(), (1, 2)),
             ("run_control", self.run_control.connections(), (1, 1)),
             ("run_failure", self.failures.connections(), (3, 1)),
         ];
@@ -284,7 +293,7 @@ struct Recorder {
     images: Images,
     virtual_target: Option<VirtualTargetSummary>,
     last_seq: LastSeq,
-    invalid_frames: u64,
+    recent_frames: VecDeque<(u64, Vec<Feature>)>,
     plain: FeatureFrame,
     refs: ReferenceViews,
 }
@@ -316,7 +325,7 @@ impl Recorder {
             images: Images::default(),
             virtual_target: None,
             last_seq: LastSeq::default(),
-            invalid_frames: 0,
+            recent_frames: VecDeque::new(),
             plain: FeatureFrame::new(0, 0.0),
             refs: ReferenceViews {
                 seq: 0,
@@ -393,15 +402,16 @@ impl Recorder {
             .drain(|m| {
                 self.last_seq.frame = self.last_seq.frame.max(Some(m.header.seq));
                 if frame_from_msg(m, &mut self.plain).is_ok() {
-                    if self.plain.fault().is_some() {
-                        self.invalid_frames += 1;
-                    }
                     if m.header.seq == 0 {
                         self.images.initial = self.plain.features().to_vec();
                     }
-                    if self.done.is_none() {
-                        self.images.last = self.plain.features().to_vec();
+                    // The last image is the frame of the last recorded step: keep the newest
+                    // few frames until their steps are recorded (see `advance`).
+                    if self.recent_frames.len() == 4 {
+                        self.recent_frames.pop_front();
                     }
+                    let features = self.plain.features().to_vec();
+                    self.recent_frames.push_back((m.header.seq, features));
                 }
             })
             .map_err(ipc)?;
@@ -465,11 +475,9 @@ impl Recorder {
             let after = self.poses_by_seq.get(&(seq + 1))?;
             Some((pose_from_msg(at), pose_from_msg(after)))
         } else {
-            let after = self
-                .pose_history
-                .iter()
-                .rev()
-                .find(|p| p.header.seq > seq)?;
+            // The first pose after this step's command (not the newest: the recorder reads the
+            // topics in batches in realtime).
+            let after = self.pose_history.iter().find(|p| p.header.seq > seq)?;
             let at = self
                 .pose_history
                 .iter()
@@ -496,13 +504,16 @@ impl Recorder {
                 return;
             }
             let Some(&(telemetry, phase, capture_ns)) = self.telemetry.get(&seq) else {
-                // Realtime: control skips frames it cannot use; lockstep never does.
-                if !self.lockstep
-                    && let Some((&later, _)) = self.telemetry.range(seq..).next()
-                {
-                    self.dropped += later - seq;
-                    self.next_seq = later;
-                    continue;
+                // Realtime: control skips frames it cannot use (lockstep never does), and
+                // sends nothing once a stage has ended the run.
+                if !self.lockstep {
+                    let later = self.telemetry.range(seq..).next().map(|(&s, _)| s);
+                    let failed_at = self.failure_at.as_ref().map(|(at, _)| *at);
+                    if let Some(next) = later.into_iter().chain(failed_at).min() {
+                        self.dropped += next - seq;
+                        self.next_seq = next;
+                        continue;
+                    }
                 }
                 return;
             };
@@ -514,6 +525,9 @@ impl Recorder {
             };
             self.telemetry.remove(&seq);
             self.commands.remove(&seq);
+            if let Some((_, features)) = self.recent_frames.iter().find(|(s, _)| *s == seq) {
+                self.images.last.clone_from(features);
+            }
             self.steps.push(StepRecord {
                 seq,
                 pose,
@@ -553,6 +567,8 @@ pub fn run_multi_process(
     run_dir: &Path,
 ) -> Result<RunRecord, LaunchError> {
     let wall = Instant::now();
+    // Ctrl-C from here on is recorded, not fatal: the run stops its services and cleans up.
+    trifocal_runtime::domain::install_signal_handler();
     trifocal_runtime::domain::quiet_iceoryx2_logs();
     let domain = Domain::new(domain_name).map_err(setup("domain"))?;
     let cleanup = clean_stale_domains(&domain).map_err(setup("cleaning stale resources"))?;
@@ -594,7 +610,8 @@ pub fn run_multi_process(
         let _ = std::fs::remove_file(service::steady_state_path(run_dir, stage));
     }
 
-    let result = {
+    // No `?` in here: whatever happens, the domain is cleaned below.
+    let result = (|| {
         let node = domain
             .node("launcher")
             .map_err(|e| LaunchError::Setup(e.to_string()))?;
@@ -641,7 +658,7 @@ pub fn run_multi_process(
             };
             (failure, recorder, processes)
         })
-    };
+    })();
 
     // Every node of the run is gone: remove what the killed ones left, then the domain's
     // global_mgmt file, and forget the domain.
@@ -657,11 +674,15 @@ pub fn run_multi_process(
             recorder.dropped
         );
     }
-    if recorder.invalid_frames > 0 {
-        eprintln!(
-            "note: {} invalid frames were counted and skipped",
-            recorder.invalid_frames
-        );
+    // Counted from the recorded steps (every one of them), not from the frames the recorder
+    // happened to see.
+    let skipped = recorder
+        .steps
+        .iter()
+        .filter(|s| s.phase == StepPhase::Skipped)
+        .count();
+    if skipped > 0 {
+        eprintln!("note: {skipped} invalid frames were counted and skipped");
     }
     Ok(RunRecord {
         final_pose: recorder.final_pose.unwrap_or(recorder.start_pose),
@@ -711,6 +732,9 @@ fn supervise(
     let deadline = Instant::now() + CONNECT_TIMEOUT;
     let mut recorder = Recorder::new(scenario);
     loop {
+        if trifocal_runtime::domain::termination_requested() {
+            return Err(LaunchError::Interrupted);
+        }
         check_children(services)?;
         // A service that cannot start publishes why before it exits (e.g. too few points).
         recorder.drain(ports)?;

@@ -32,10 +32,12 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let scenario = &ctx.scenario;
     let lockstep = scenario.timing.mode == TimingMode::Lockstep;
     let node = ctx.domain.node("control")?;
-    let target_views = Subscriber::<msgs::TargetView>::new(&node, 1)?;
-    let frames = Subscriber::<msgs::FeatureFrame>::new(&node, 2)?;
+    // Only estimates wake control (below); the others are read then, and cost their
+    // publishers no wake-up.
+    let target_views = Subscriber::<msgs::TargetView>::polled(&node, 1)?;
+    let frames = Subscriber::<msgs::FeatureFrame>::polled(&node, 2)?;
     let estimates = Subscriber::<msgs::TensorEstimate>::new(&node, 4)?;
-    let odometry = Subscriber::<msgs::Odometry>::new(&node, 4)?;
+    let odometry = Subscriber::<msgs::Odometry>::polled(&node, 4)?;
     let references = Publisher::<msgs::ReferenceViews>::new(&node)?;
     let telemetry = Publisher::<msgs::Telemetry>::new(&node)?;
     let commands = Publisher::<msgs::VelocityCommand>::new(&node)?;
@@ -56,7 +58,15 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     // service receives it after the camera's send has delivered it to us); odometry n before
     // frame n (the plant publishes it before the pose the camera renders frame n from); the
     // target view before frame 0. So one wake-up per frame, on the loop's critical path.
-    while service::wait_on(estimates.listener(), None)? == Wake::Events {
+    //
+    // The one exception: the tensor service can take frame n while the camera's send is still
+    // delivering it to the other subscribers, and answer before frame n is in our queue. Then
+    // an estimate waits for its frame, and a short recheck picks the frame up.
+    let mut recheck = None;
+    let mut rechecks = 0;
+    let mut done: Option<u64> = None; // the last frame handled
+    while service::wait_on(estimates.listener(), recheck)? != Wake::Stop {
+        recheck = None;
         // History (the reference views) for subscribers that connected since the last wake-up.
         references.update_connections()?;
         // The target view has history: drain it on every wake-up, whatever woke us.
@@ -77,12 +87,29 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                 Err(e) => bad_input = Some(format!("target view: {e}")),
             }
         })?;
-        frames.drain(|m| match frame_from_msg(m, &mut frame) {
-            Ok(_) => frame_header = Some(m.header),
-            Err(e) => bad_input = Some(format!("frame {}: {e}", m.header.seq)),
+        frames.drain(|m| {
+            if let Err(e) = frame_from_msg(m, &mut frame) {
+                // A broken publisher (len beyond the capacity): the frame is skipped as an
+                // invalid one, as the tensor service answers it.
+                tracing::debug!(seq = m.header.seq, "frame skipped: {e}");
+                frame.reset(m.header.seq, m.time_s);
+            }
+            frame_header = Some(m.header);
         })?;
         estimates.drain(|m| estimate = Some(*m))?;
         odometry.drain(|m| odo = Some(*m))?;
+        // An estimate newer than every frame in hand: its frame is on its way (see above).
+        // Recheck every millisecond, for at most 100 ms (a frame lost in realtime never comes).
+        let waiting = estimate.as_ref().is_some_and(|e| {
+            done.is_none_or(|d| e.header.seq > d)
+                && frame_header.is_none_or(|h| h.seq < e.header.seq)
+        });
+        if waiting && !ended && rechecks < 100 {
+            rechecks += 1;
+            recheck = Some(std::time::Instant::now() + std::time::Duration::from_millis(1));
+        } else {
+            rechecks = 0;
+        }
         if let Some(e) = bad_input.take() {
             return Err(e.into());
         }
@@ -101,6 +128,7 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
         steady.frame(seq);
         let start = Instant::now();
         frame_header = None;
+        done = Some(seq);
         let out_header = Header::new(seq, header.capture_ns, source::CONTROL);
         let tensor = match estimate_from_msg(est, frame.time_s) {
             Ok(t) => t,

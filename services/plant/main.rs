@@ -55,7 +55,6 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let mut stage = latency_histogram();
     let mut end_to_end = latency_histogram();
     let mut steady = SteadyState::new(scenario);
-    let period_ns = (ts * 1e9) as u64;
 
     // The state of frame `seq`: odometry (stamped with the command's capture) and the pose.
     let publish = |plant: &Plant, applied: &VelocityCommand, seq: u64, cmd_capture_ns, at_ns| {
@@ -162,15 +161,13 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                     expected = command.frame_seq + 1;
                     publish(&plant, &applied, expected, m.header.capture_ns, received)?;
                 }
-                let age = received.saturating_sub(m.header.capture_ns).max(1);
-                if lockstep {
-                    record_ns(&mut end_to_end, age);
-                } else {
-                    // Frames come every Ts: a latency beyond Ts delayed the frames behind it too
-                    // (coordinated omission); HdrHistogram's correction adds the samples they
-                    // would have had. Values are bounded by the histogram's 60 s range.
-                    let _ = end_to_end.record_correct(age.min(end_to_end.high()), period_ns);
-                }
+                // Every frame's age is measured: the camera ticks on its own clock, never
+                // waiting for the loop, so a slow frame hides none behind it (no coordinated
+                // omission to correct for).
+                record_ns(
+                    &mut end_to_end,
+                    received.saturating_sub(m.header.capture_ns),
+                );
                 record_ns(&mut stage, monotonic_ns() - received);
             }
         }

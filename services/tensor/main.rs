@@ -30,7 +30,8 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let scenario = &ctx.scenario;
     let node = ctx.domain.node("tensor")?;
     let frames = Subscriber::<msgs::FeatureFrame>::new(&node, 2)?;
-    let references = Subscriber::<msgs::ReferenceViews>::new(&node, 4)?;
+    // Read before every frame; never a wake-up of its own.
+    let references = Subscriber::<msgs::ReferenceViews>::polled(&node, 4)?;
     let estimates = Publisher::<msgs::TensorEstimate>::new(&node)?;
     let failures = Publisher::<msgs::RunFailure>::new(&node)?;
 

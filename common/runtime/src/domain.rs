@@ -1,7 +1,8 @@
 //! Domains: every run lives in one iceoryx2 domain (the config's `global.prefix`), so runs in
 //! different domains never see each other. The `default` domain is iceoryx2's own default
 //! configuration, so `iox2 service list` sees a default run with no configuration at all; a
-//! named domain `NAME` uses the prefix `tfs_NAME_`.
+//! named domain `NAME` uses the prefix `tfs_NAME.` (names cannot contain `.`, so no domain's
+//! prefix is the beginning of another's: `tfs_lab.` and `tfs_lab_2.`).
 //!
 //! Dead nodes can only be found per domain, and iceoryx2 leaves one `global_mgmt` file per
 //! prefix in /dev/shm, so the launcher keeps a small registry of the domains it has used (one
@@ -22,6 +23,18 @@ use crate::ipc::{IpcError, IpcNode};
 /// otherwise (e.g. `IOX2_LOG_LEVEL=Debug`), so a run's output stays ours.
 pub fn quiet_iceoryx2_logs() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
+/// Installs iceoryx2's SIGINT / SIGTERM handler now (iceoryx2 0.10 installs it on first use):
+/// a signal during start-up is then recorded instead of killing the process half-way. Call
+/// first thing in every binary of the run.
+pub fn install_signal_handler() {
+    let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
+}
+
+/// Whether SIGINT or SIGTERM arrived since the last look (the flag is consumed).
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
 }
 
 /// The domain a run uses unless told otherwise.
@@ -64,7 +77,7 @@ impl Domain {
         }
         let mut config = Config::default();
         if name != DEFAULT_DOMAIN {
-            config.global.prefix = FileName::new(format!("tfs_{name}_").as_bytes())
+            config.global.prefix = FileName::new(format!("tfs_{name}.").as_bytes())
                 .map_err(|_| DomainError::InvalidName(name.to_string()))?;
         }
         Ok(Self {

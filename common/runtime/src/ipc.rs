@@ -122,7 +122,8 @@ impl<M: Message> Publisher<M> {
     }
 
     /// Loans a sample, zeroes it in place, lets `fill` write it, stamps `publish_ns`, sends and
-    /// wakes the subscribers. No copy of the payload, no heap allocation.
+    /// wakes the subscribers. No copy of the payload; the only heap allocation is iceoryx2
+    /// 0.10's own, one small block per loan ([`samples_sent`]).
     pub fn send(&self, fill: impl FnOnce(&mut M)) -> Result<(), IpcError> {
         let topic = M::TOPIC.service;
         let mut sample = self

@@ -54,6 +54,7 @@ pub fn main(
     name: &'static str,
     body: impl FnOnce(&ServiceContext) -> Result<(), ServiceError>,
 ) -> ExitCode {
+    crate::domain::install_signal_handler();
     let args = ServiceArgs::parse();
     crate::domain::quiet_iceoryx2_logs();
     if let Err(e) = init_logging(name, args.run_dir.as_deref()) {
