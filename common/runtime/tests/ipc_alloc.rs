@@ -15,9 +15,20 @@ static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 use alloc_count::allocations_during;
 
+/// The test's own domain, released even when an assertion fails.
+struct TestDomain(Domain);
+
+impl Drop for TestDomain {
+    fn drop(&mut self) {
+        let _ = self.0.remove_dead_nodes();
+        self.0.release_if_unused();
+    }
+}
+
 #[test]
 fn per_frame_ipc_allocates_only_iceoryx2s_block_per_loan() {
-    let domain = Domain::new(&format!("alloc{}", std::process::id())).unwrap();
+    let guard = TestDomain(Domain::new(&format!("alloc{}", std::process::id())).unwrap());
+    let domain = &guard.0;
     {
         let node = domain.node("probe").unwrap();
         let publisher = Publisher::<msgs::FeatureFrame>::new(&node).unwrap();
@@ -52,5 +63,4 @@ fn per_frame_ipc_allocates_only_iceoryx2s_block_per_loan() {
             "allocations of (send, wait, drain, update_connections, timed-out wait)"
         );
     }
-    domain.release_if_unused();
 }
