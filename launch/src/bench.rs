@@ -23,6 +23,7 @@ use trifocal_pipeline::runner::{latency_histogram, run_in_process};
 use trifocal_pipeline::scenario::{Affinity, Scenario, TimingMode};
 use trifocal_runtime::domain::Domain;
 use trifocal_runtime::ipc::{Publisher, Subscriber};
+use trifocal_runtime::process;
 use trifocal_runtime::service::{self, Wake, load_histogram, wait_on, write_histogram};
 
 use crate::multi;
@@ -208,29 +209,20 @@ pub fn run(opts: &BenchOptions) -> Result<(), String> {
         (true, true) => &[("same-core", 0), ("cross-core", 1)],
         (true, false) => &[("same-core", 0)],
     };
-    for &(placement, receiver_cpu) in hop_placements {
-        eprintln!("[3/4] iceoryx2 hop, {placement}, {frames} samples ...");
-        let period = opts.hop_period;
-        results.push(hop(
-            Transport::Iceoryx2,
-            placement,
-            receiver_cpu,
-            frames,
-            period,
-            out,
-        )?);
-    }
-    for &(placement, receiver_cpu) in hop_placements {
-        eprintln!("[4/4] unix socket hop, {placement}, {frames} samples ...");
-        let period = opts.hop_period;
-        results.push(hop(
-            Transport::UnixSocket,
-            placement,
-            receiver_cpu,
-            frames,
-            period,
-            out,
-        )?);
+    for (step, transport) in [(3, Transport::Iceoryx2), (4, Transport::UnixSocket)] {
+        for &(placement, receiver_cpu) in hop_placements {
+            let what = transport.label();
+            eprintln!("[{step}/4] {what} hop, {placement}, {frames} samples ...");
+            let period = opts.hop_period;
+            results.push(hop(
+                transport,
+                placement,
+                receiver_cpu,
+                frames,
+                period,
+                out,
+            )?);
+        }
     }
 
     let derived = derive(&results);
@@ -275,9 +267,9 @@ fn bench_scenario(path: &Path, frames: u64) -> Result<Scenario, String> {
 }
 
 fn in_process(scenario: &Scenario) -> Result<BenchResult, String> {
-    let before = own_cpu_s();
+    let before = process::own_cpu_s();
     let record = run_in_process(scenario).map_err(|e| e.to_string())?;
-    let cpu = own_cpu_s() - before;
+    let cpu = process::own_cpu_s() - before;
     let mut r = BenchResult::new(
         "in-process",
         "in-process",
@@ -413,22 +405,22 @@ fn hop(
         let socket = socket.clone();
         move || -> Result<f64, String> {
             service::pin_to_cpu(0).map_err(|e| e.to_string())?;
-            let started = thread_cpu_s();
+            let started = process::thread_cpu_s();
             match transport {
                 Transport::Iceoryx2 => send_iceoryx2(&domain, count, period)?,
                 Transport::UnixSocket => send_uds(&socket, count, period)?,
             }
-            Ok(thread_cpu_s() - started)
+            Ok(process::thread_cpu_s() - started)
         }
     });
     let sent = sender
         .join()
         .map_err(|_| "the hop sender panicked".to_string())?;
     let (status, receiver_cpu_s) = match sent {
-        Ok(_) => reap(&mut child),
+        Ok(_) => process::reap(child.id(), true).ok_or("the hop receiver vanished")?,
         Err(e) => {
             let _ = child.kill();
-            let _ = reap(&mut child);
+            let _ = process::reap(child.id(), true);
             return Err(e);
         }
     };
@@ -450,23 +442,6 @@ fn hop(
         histogram,
         sent.unwrap_or(0.0) + receiver_cpu_s,
     ))
-}
-
-/// Waits for `child`, with its CPU time from wait4.
-fn reap(child: &mut std::process::Child) -> (std::process::ExitStatus, f64) {
-    use std::os::unix::process::ExitStatusExt;
-    let mut raw = 0;
-    // SAFETY: rusage is plain data; wait4 on our own child.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // iceoryx2's signal handlers (installed by the nodes of this process) interrupt wait4.
-    while unsafe { libc::wait4(child.id() as libc::pid_t, &mut raw, 0, &mut usage) } < 0
-        && std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR)
-    {}
-    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    (
-        std::process::ExitStatus::from_raw(raw),
-        secs(usage.ru_utime) + secs(usage.ru_stime),
-    )
 }
 
 fn send_iceoryx2(domain: &str, count: u64, period: Duration) -> Result<(), String> {
@@ -702,22 +677,6 @@ fn percentile_curve(h: &Histogram<u64>) -> Vec<(f64, f64)> {
             )
         })
         .collect()
-}
-
-fn own_cpu_s() -> f64 {
-    rusage_s(libc::RUSAGE_SELF)
-}
-
-fn thread_cpu_s() -> f64 {
-    rusage_s(libc::RUSAGE_THREAD)
-}
-
-fn rusage_s(who: libc::c_int) -> f64 {
-    // SAFETY: rusage is plain data.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(who, &mut usage) };
-    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    secs(usage.ru_utime) + secs(usage.ru_stime)
 }
 
 fn date() -> String {

@@ -14,9 +14,7 @@ use std::time::{Duration, Instant};
 use glam::{DVec2, DVec3};
 use trifocal_msgs::{self as msgs, Header, Message, monotonic_ns, run_command, source};
 use trifocal_pipeline::control_stage::{StepPhase, Telemetry};
-use trifocal_pipeline::frame::{
-    Feature, FeatureFrame, ReferenceKind, ReferenceViews, VelocityCommand, ViewSet,
-};
+use trifocal_pipeline::frame::{Feature, FeatureFrame, ReferenceViews, VelocityCommand};
 use trifocal_pipeline::runner::{
     Failure, Images, Latency, ProcessUse, RunError, RunLength, RunRecord, StepRecord, StepVerdict,
     VirtualTargetSummary,
@@ -78,26 +76,7 @@ impl Service {
         if self.status.is_some() {
             return self.status;
         }
-        let mut raw = 0;
-        // SAFETY: rusage is plain data; wait4 on our own child's pid.
-        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-        let flags = if block { 0 } else { libc::WNOHANG };
-        let pid = self.child.id() as libc::pid_t;
-        let got = loop {
-            let got = unsafe { libc::wait4(pid, &mut raw, flags, &mut usage) };
-            // iceoryx2's signal handlers (installed by the launcher's node) interrupt wait4.
-            if got >= 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::EINTR) {
-                break got;
-            }
-        };
-        if got != pid {
-            return None;
-        }
-        let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-        self.status = Some((
-            ExitStatus::from_raw(raw),
-            secs(usage.ru_utime) + secs(usage.ru_stime),
-        ));
+        self.status = trifocal_runtime::process::reap(self.child.id(), block);
         self.status
     }
 }
@@ -327,15 +306,7 @@ impl Recorder {
             last_seq: LastSeq::default(),
             recent_frames: VecDeque::new(),
             plain: FeatureFrame::new(0, 0.0),
-            refs: ReferenceViews {
-                seq: 0,
-                kind: ReferenceKind::Real,
-                target: ViewSet::default(),
-                initial: ViewSet::default(),
-                normaliser: None,
-                tz_norm: 0.0,
-                recovered: None,
-            },
+            refs: ReferenceViews::empty(),
         }
     }
 
@@ -643,7 +614,10 @@ pub fn run_multi_process(
                 .iter()
                 .filter_map(|s| Some((s.name.to_string(), s.status?.1)))
                 .collect();
-            per_process.push(("launcher".to_string(), own_cpu_s()));
+            per_process.push((
+                "launcher".to_string(),
+                trifocal_runtime::process::own_cpu_s(),
+            ));
             let steady_state = services
                 .iter()
                 .filter_map(|s| {
@@ -694,15 +668,6 @@ pub fn run_multi_process(
         wall_s: wall.elapsed().as_secs_f64(),
         processes: Some(processes),
     })
-}
-
-/// CPU time of this process so far, s.
-fn own_cpu_s() -> f64 {
-    // SAFETY: rusage is plain data.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
-    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    secs(usage.ru_utime) + secs(usage.ru_stime)
 }
 
 fn check_children(services: &mut [Service]) -> Result<(), LaunchError> {

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use trifocal_geometry::camera::Camera;
 use trifocal_msgs::{self as msgs, Header, source};
-use trifocal_pipeline::frame::{FeatureFrame, ReferenceKind, ReferenceViews, ViewSet};
+use trifocal_pipeline::frame::{FeatureFrame, ReferenceViews};
 use trifocal_pipeline::runner::{Failure, tensor_stage};
 use trifocal_runtime::convert::{
     estimate_to_msg, failure_to_msg, frame_from_msg, references_from_msg,
@@ -36,15 +36,7 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let failures = Publisher::<msgs::RunFailure>::new(&node)?;
 
     let mut stage = tensor_stage(scenario, &Camera::new(&scenario.camera)?);
-    let mut refs = ReferenceViews {
-        seq: 0,
-        kind: ReferenceKind::Real,
-        target: ViewSet::default(),
-        initial: ViewSet::default(),
-        normaliser: None,
-        tz_norm: 0.0,
-        recovered: None,
-    };
+    let mut refs = ReferenceViews::empty();
     let mut frame = FeatureFrame::new(0, 0.0);
     let mut latency = latency_histogram();
     let mut steady = SteadyState::new(scenario);

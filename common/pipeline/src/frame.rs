@@ -215,6 +215,21 @@ pub struct Recovered {
     pub phi2_0: f64,
 }
 
+impl ReferenceViews {
+    /// No views yet (a buffer to convert received sets into).
+    pub fn empty() -> Self {
+        Self {
+            seq: 0,
+            kind: ReferenceKind::Real,
+            target: ViewSet::default(),
+            initial: ViewSet::default(),
+            normaliser: None,
+            tz_norm: 0.0,
+            recovered: None,
+        }
+    }
+}
+
 impl ReferenceKind {
     pub fn unknowns(self) -> UnknownSet {
         match self {

@@ -3,9 +3,11 @@
 //! - [`convert`], the one place where the stages' plain types meet the message contract;
 //! - [`ipc`], the contract's topics as iceoryx2 publishers and subscribers with wake-ups;
 //! - [`domain`], iceoryx2 domains, their registry and the cleanup of stale resources;
-//! - [`service`], a service binary's command line, logging and latency files.
+//! - [`service`], a service binary's command line, logging and latency files;
+//! - [`process`], child processes and CPU time for the launcher and the bench.
 
 pub mod convert;
 pub mod domain;
 pub mod ipc;
+pub mod process;
 pub mod service;
