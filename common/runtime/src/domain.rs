@@ -12,6 +12,7 @@
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, Write};
 use std::os::fd::AsRawFd;
+use std::os::unix::fs::MetadataExt;
 use std::path::PathBuf;
 
 use iceoryx2::node::NodeCleanupFailure;
@@ -255,17 +256,25 @@ impl DomainLock {
         let dir = registry_dir();
         std::fs::create_dir_all(&dir).map_err(registry_err(&dir))?;
         let path = dir.join(domain.name());
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(registry_err(&path))?;
-        // SAFETY: a valid open descriptor; flock has no other preconditions.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            return Ok(None);
-        }
+        // `forget` unlinks a locked file: a lock taken on a file that has meanwhile been
+        // unlinked (or replaced) guards nothing, so take it again on what the path names now.
+        let mut file = loop {
+            let file = OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(registry_err(&path))?;
+            // SAFETY: a valid open descriptor; flock has no other preconditions.
+            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+                return Ok(None);
+            }
+            let locked = file.metadata().map_err(registry_err(&path))?.ino();
+            if std::fs::metadata(&path).is_ok_and(|m| m.ino() == locked) {
+                break file;
+            }
+        };
         file.set_len(0).map_err(registry_err(&path))?;
         file.rewind().map_err(registry_err(&path))?;
         writeln!(file, "{}", std::process::id()).map_err(registry_err(&path))?;
