@@ -64,8 +64,14 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let mut latest: Option<msgs::GroundTruthPose> = None;
     let mut first_capture_ns = None;
     let mut pending = Vec::with_capacity(msgs::GroundTruthPose::TOPIC.buffer.min(64));
+    // The first pass does not wait: a pose may be queued already.
+    let mut first = true;
     loop {
-        let wake = service::wait_on(poses.listener(), next_tick)?;
+        let wake = if std::mem::take(&mut first) {
+            Wake::Events
+        } else {
+            service::wait_on(poses.listener(), next_tick)?
+        };
         // History (the target view) for subscribers that connected since the last wake-up.
         target.update_connections()?;
         match wake {
@@ -80,7 +86,9 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                 })?;
                 if realtime {
                     // The first pose (the plant has started): tick from now on.
-                    next_tick.get_or_insert_with(Instant::now);
+                    if latest.is_some() {
+                        next_tick.get_or_insert_with(Instant::now);
+                    }
                     continue;
                 }
                 // Lockstep: frame n from the pose of frame n, at simulated time n Ts.

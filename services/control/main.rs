@@ -65,7 +65,11 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let mut recheck = None;
     let mut rechecks = 0;
     let mut done: Option<u64> = None; // the last frame handled
-    while service::wait_on(estimates.listener(), recheck)? != Wake::Stop {
+    // The first pass does not wait: an estimate may be queued already.
+    let mut first = true;
+    while std::mem::take(&mut first)
+        || service::wait_on(estimates.listener(), recheck)? != Wake::Stop
+    {
         recheck = None;
         // History (the reference views) for subscribers that connected since the last wake-up.
         references.update_connections()?;

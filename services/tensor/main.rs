@@ -45,7 +45,9 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
 
     let mut error = None;
     // Woken by frames only: reference views for frame n + 1 are queued before it exists.
-    while service::wait_on(frames.listener(), None)? == Wake::Events {
+    // The first pass does not wait: a frame may be queued already.
+    let mut first = true;
+    while std::mem::take(&mut first) || service::wait_on(frames.listener(), None)? == Wake::Events {
         // Reference views before every frame: a set control published while handling frame n
         // is queued before frame n + 1 exists, even when frame n + 1 arrives while this loop
         // is still running.

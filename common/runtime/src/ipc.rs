@@ -184,12 +184,8 @@ impl<M: Message> Subscriber<M> {
 
     fn create(node: &IpcNode, buffer: usize, evented: bool) -> Result<Self, IpcError> {
         let topic = M::TOPIC;
-        let service = open_topic::<M>(node, &topic)?;
-        let subscriber = service
-            .subscriber_builder()
-            .buffer_size(buffer.clamp(1, topic.buffer))
-            .create()
-            .map_err(IpcError::on("cannot create a subscriber on", topic.service))?;
+        // The listener first: a subscriber others can count (the launcher's start condition)
+        // must already have its wake-up, or a sample sent in between would wake nobody.
         let listener = if evented {
             let listener = open_event(node, &topic)?
                 .listener_builder()
@@ -199,6 +195,12 @@ impl<M: Message> Subscriber<M> {
         } else {
             None
         };
+        let service = open_topic::<M>(node, &topic)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, topic.buffer))
+            .create()
+            .map_err(IpcError::on("cannot create a subscriber on", topic.service))?;
         Ok(Self {
             service,
             subscriber,
