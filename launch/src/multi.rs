@@ -378,10 +378,17 @@ impl Recorder {
                     }
                     // The last image is the frame of the last recorded step: keep the newest
                     // few frames until their steps are recorded (see `advance`).
-                    if self.recent_frames.len() == 4 {
-                        self.recent_frames.pop_front();
-                    }
-                    let features = self.plain.features().to_vec();
+                    // The oldest buffer is reused: no allocation per frame once four are held.
+                    let mut features = match self.recent_frames.len() {
+                        4 => self
+                            .recent_frames
+                            .pop_front()
+                            .map(|(_, f)| f)
+                            .unwrap_or_default(),
+                        _ => Vec::new(),
+                    };
+                    features.clear();
+                    features.extend_from_slice(self.plain.features());
                     self.recent_frames.push_back((m.header.seq, features));
                 }
             })

@@ -57,7 +57,7 @@ pub fn write_plots(
     let mut written = Vec::new();
     for fig in Figure::ALL {
         if data.has(fig) {
-            write_both(dir, fig, &data, &mut written)?;
+            write_both(dir, fig.stem(), &RunFigure(fig, &data), &mut written)?;
         }
     }
     if written.is_empty() {
@@ -111,24 +111,46 @@ impl Figure {
     }
 }
 
+/// Something drawn on any plotters backend: the figure is written once as PNG, once as SVG.
+trait Drawing {
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static;
+}
+
+/// One figure of a run.
+struct RunFigure<'a>(Figure, &'a Data<'a>);
+
+impl Drawing for RunFigure<'_> {
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        self.1.draw(self.0, root)
+    }
+}
+
+/// `dir/stem.png` and `dir/stem.svg`, appended to `written`.
 fn write_both(
     dir: &Path,
-    fig: Figure,
-    data: &Data<'_>,
+    stem: &str,
+    drawing: &impl Drawing,
     written: &mut Vec<PathBuf>,
 ) -> Result<(), String> {
-    let png = dir.join(format!("{}.png", fig.stem()));
+    let png = dir.join(format!("{stem}.png"));
     {
         let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
-        data.draw(fig, &root)
+        drawing
+            .draw_on(&root)
             .and_then(|()| root.present().map_err(err))
             .map_err(|e| format!("cannot draw {}: {e}", png.display()))?;
     }
     written.push(png);
-    let svg = dir.join(format!("{}.svg", fig.stem()));
+    let svg = dir.join(format!("{stem}.svg"));
     {
         let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
-        data.draw(fig, &root)
+        drawing
+            .draw_on(&root)
             .and_then(|()| root.present().map_err(err))
             .map_err(|e| format!("cannot draw {}: {e}", svg.display()))?;
     }
@@ -1047,22 +1069,32 @@ pub fn write_latency_plot(dir: &Path, curves: &[(String, Vec<(f64, f64)>)]) -> R
     if !y_min.is_finite() {
         return Err("no latency to plot".into());
     }
-    let png = dir.join("latency.png");
+    let plot = LatencyPlot {
+        curves,
+        x_max,
+        y: (y_min, y_max),
+    };
+    write_both(dir, "latency", &plot, &mut Vec::new())
+}
+
+/// The latency figure's data and ranges.
+struct LatencyPlot<'a> {
+    curves: &'a [(String, Vec<(f64, f64)>)],
+    x_max: f64,
+    y: (f64, f64),
+}
+
+impl Drawing for LatencyPlot<'_> {
+    fn draw_on<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
     {
-        let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
-        draw_latency(&root, curves, x_max, (y_min, y_max))
-            .and_then(|()| root.present().map_err(err))
-            .map_err(|e| format!("cannot draw {}: {e}", png.display()))?;
+        draw_latency(root, self.curves, self.x_max, self.y)
     }
-    let svg = dir.join("latency.svg");
-    let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
-    draw_latency(&root, curves, x_max, (y_min, y_max))
-        .and_then(|()| root.present().map_err(err))
-        .map_err(|e| format!("cannot draw {}: {e}", svg.display()))
 }
 
 fn draw_latency<DB: DrawingBackend>(
-    root: &DrawingArea<DB, plotters::coord::Shift>,
+    root: &DrawingArea<DB, Shift>,
     curves: &[(String, Vec<(f64, f64)>)],
     x_max: f64,
     (y_min, y_max): (f64, f64),
