@@ -329,8 +329,20 @@ pub fn clean_stale_domains(also: &Domain) -> Result<Cleanup, DomainError> {
         };
         match domain.remove_dead_nodes() {
             Ok(n) => cleanup.dead_nodes += n,
-            Err(e) if name == also.name() => return Err(e.into()),
             Err(e) => {
+                // A node killed while it was still creating its ports can leave state that
+                // iceoryx2 cannot clean up (InternalError). A named domain's files are ours
+                // alone: once no node of it is alive, removing them all covers that node too.
+                let (alive, all) = domain.node_count();
+                if name != DEFAULT_DOMAIN && domain.release_if_unused() {
+                    cleanup.dead_nodes += all - alive;
+                    cleanup.released.push(name);
+                    lock.forget();
+                    continue;
+                }
+                if name == also.name() {
+                    return Err(e.into());
+                }
                 cleanup.warnings.push(e.to_string());
                 continue;
             }
