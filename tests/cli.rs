@@ -124,6 +124,9 @@ fn a_run_that_does_not_converge_exits_3() {
         "--in-process",
         "--set",
         "start=[8, -4, 0]",
+        // Beside the target, without the approach: the published method fails.
+        "--set",
+        "approach.mode=off",
         "--out",
         tmp.0.to_str().unwrap(),
     ]);

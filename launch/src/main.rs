@@ -503,6 +503,16 @@ fn print_summary(s: &Summary, out: &Path) {
     if let Some(f) = &s.failure {
         println!("  failure: {f}");
     }
+    if let Some(a) = &s.approach {
+        let handover = a
+            .handover_s
+            .map_or("never".to_owned(), |t| format!("at t = {t:.1} s"));
+        println!(
+            "  approach: {:.1} s to the waypoint ({:.2} m driven), {:.1} s turning; the law took \
+             over {handover}",
+            a.go_s, a.path_m, a.turn_s
+        );
+    }
     println!(
         "  max |v| {:.3} m/s, max |w| {:.2} deg/s; end-to-end p50 {:.1} us, max {:.1} us (budget {} s)",
         s.max_abs_v_mps,

@@ -514,7 +514,7 @@ impl Recorder {
                 phase,
             });
             self.next_seq = seq + 1;
-            match self.length.after_step(seq, telemetry.t_s, after) {
+            match self.length.after_step(seq, phase, telemetry.t_s, after) {
                 StepVerdict::Continue => {}
                 StepVerdict::Last => {
                     self.final_pose = Some(after);

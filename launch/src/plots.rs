@@ -35,6 +35,8 @@ const ORANGE: RGBColor = RGBColor(255, 127, 14);
 const GREEN: RGBColor = RGBColor(44, 160, 44);
 const RED: RGBColor = RGBColor(214, 39, 40);
 const PURPLE: RGBColor = RGBColor(148, 103, 189);
+const BROWN: RGBColor = RGBColor(140, 86, 75);
+const CYAN: RGBColor = RGBColor(23, 190, 207);
 const GREY: RGBColor = RGBColor(127, 127, 127);
 const DARK: RGBColor = RGBColor(40, 40, 40);
 
@@ -849,6 +851,8 @@ impl Series {
 fn phase_color(label: &str) -> RGBColor {
     match label {
         "initial-move" => GREY,
+        "approach-go" => BROWN,
+        "approach-turn" => CYAN,
         "virtual-target" => PURPLE,
         "rotate" => RED,
         "track" => BLUE,

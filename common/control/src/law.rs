@@ -7,6 +7,7 @@
 //! `J = [[-alpha, -T331], [0, -(T131^2 + T132^2)/T131^2]]` (the paper's eq. 8 prints `+ xi_d'`).
 //! Choosing `u = J^-1 (xi_d' + v_aux)` gives `e' = v_aux`, and `J^-1` is the paper's eq. 9.
 
+use crate::approach::{Approach, ApproachParams, ApproachStage, ApproachStep};
 use crate::super_twisting::{SuperTwisting, SuperTwistingGains};
 use crate::trajectory::{
     Plan, PlanParams, PsiFilter, choose_plan, cosine_blend, cosine_decay, end_fade,
@@ -97,6 +98,9 @@ pub struct Measurement {
     pub xi2: f64,
     /// Lateral angle `psi = atan(x/y)` (paper's formula), radians.
     pub psi: f64,
+    /// Heading `phi = atan2(T132 / tz_norm, -T131 / tz_norm)` over the full circle, radians
+    /// (the approach needs it beyond the law's +-90 deg).
+    pub phi: f64,
     /// T131 (`-tz_norm cos phi`).
     pub t131: f64,
     /// T132 (`tz_norm sin phi`).
@@ -117,6 +121,7 @@ impl Measurement {
             xi1: o.xi1,
             xi2: o.xi2,
             psi: o.psi,
+            phi: o.phi,
             t131: tbar.t131(),
             t132: tbar.t132(),
             t331: tbar.t331(),
@@ -130,6 +135,7 @@ impl Measurement {
             self.xi1,
             self.xi2,
             self.psi,
+            self.phi,
             self.t131,
             self.t132,
             self.t331,
@@ -144,6 +150,10 @@ impl Measurement {
 /// Which part of the plan produced a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Phase {
+    /// Approach, go stage: driving to the waypoint (see [`crate::approach`]).
+    ApproachGo,
+    /// Approach, turn stage: turning in place to the law's heading.
+    ApproachTurn,
     /// In-place rotation of [`Plan::RotateThenTrack`] (v = 0).
     Rotate,
     /// Tracking of the xi1 cosine and `xi2d = K psi`, up to tau.
@@ -179,11 +189,17 @@ pub enum ControlError {
     /// alpha = 0 makes J singular (and a non-finite alpha is meaningless).
     #[error("scale alpha must be finite and non-zero, got {0}")]
     BadAlpha(f64),
-    /// tau must exceed tau1 (the rotation must leave time to drive).
-    #[error("horizon tau = {tau} must be finite and exceed the rotation time tau1 = {tau1}")]
+    /// tau (and the law's shortest horizon after an approach) must exceed tau1 (the rotation
+    /// must leave time to drive).
+    #[error(
+        "horizon tau = {tau} and approach.min_law_s = {min_law_s} must be finite and exceed \
+         the rotation time tau1 = {tau1}"
+    )]
     BadHorizon {
         /// tau.
         tau: f64,
+        /// The approach's `min_law_s`.
+        min_law_s: f64,
         /// tau1.
         tau1: f64,
     },
@@ -213,6 +229,8 @@ pub struct ControllerConfig {
     pub limits: Limits,
     /// Fault when `cos^2 phi` drops below this (default `cos^2(85 deg)`).
     pub min_cos2_phi: f64,
+    /// The approach phase for starts beside the target.
+    pub approach: ApproachParams,
 }
 
 impl Default for ControllerConfig {
@@ -227,6 +245,7 @@ impl Default for ControllerConfig {
             fade_hi: 0.05,
             limits: Limits::default(),
             min_cos2_phi: 85f64.to_radians().cos().powi(2),
+            approach: ApproachParams::default(),
         }
     }
 }
@@ -250,7 +269,17 @@ pub struct Controller {
     alpha: f64,
     st: [SuperTwisting; 2],
     psi: PsiFilter,
+    /// Time of the first step (t = 0).
+    origin: Option<f64>,
+    /// The approach, while it runs.
+    approach: Option<Approach>,
+    /// When the law took over after an approach, relative to t = 0.
+    handover: Option<f64>,
+    /// Values latched when the law starts (t = 0, or the hand-over).
     init: Option<Initial>,
+    /// End of the xi1 cosine, relative to the law's start: tau, or after an approach ending at
+    /// t_B, `max(tau - t_B, min_law_s)`.
+    horizon: f64,
     plan: Option<Plan>,
     /// (start time relative to t0, xi1 at that time) of the xi1 cosine.
     track_start: Option<(f64, f64)>,
@@ -267,9 +296,16 @@ impl Controller {
         if !(alpha.is_finite() && alpha != 0.0) {
             return Err(ControlError::BadAlpha(alpha));
         }
-        if !(cfg.tau.is_finite() && cfg.tau > cfg.plan.tau1 && cfg.plan.tau1 >= 0.0) {
+        let min_law = cfg.approach.min_law_s;
+        if !(cfg.tau.is_finite()
+            && cfg.tau > cfg.plan.tau1
+            && cfg.plan.tau1 >= 0.0
+            && min_law.is_finite()
+            && min_law > cfg.plan.tau1)
+        {
             return Err(ControlError::BadHorizon {
                 tau: cfg.tau,
+                min_law_s: min_law,
                 tau1: cfg.plan.tau1,
             });
         }
@@ -282,7 +318,11 @@ impl Controller {
                 SuperTwisting::new(g.k1[1], g.k2[1]),
             ],
             psi: PsiFilter::new(cfg.psi_tc, cfg.ts, 0.0),
+            origin: None,
+            approach: None,
+            handover: None,
             init: None,
+            horizon: cfg.tau,
             plan: None,
             track_start: None,
             prev: (0.0, 0.0),
@@ -292,6 +332,17 @@ impl Controller {
     /// The plan, once the first measurement has been seen.
     pub fn plan(&self) -> Option<Plan> {
         self.plan
+    }
+
+    /// The approach, while it runs.
+    pub fn approach(&self) -> Option<&Approach> {
+        self.approach.as_ref()
+    }
+
+    /// When the law took over from an approach (s after t = 0); `None` without an approach or
+    /// while it runs.
+    pub fn handover(&self) -> Option<f64> {
+        self.handover
     }
 
     /// The configuration.
@@ -304,12 +355,44 @@ impl Controller {
         (self.st[0].z(), self.st[1].z())
     }
 
-    /// One control period. The first call defines t = 0 (its `t` is the time origin), latches
-    /// xi(0), psi(0), |t2(0)| and chooses the plan.
+    /// One control period. The first call defines t = 0 (its `t` is the time origin) and
+    /// decides whether the approach runs first ([`ApproachParams::triggers`]). The law's first
+    /// step (t = 0, or the hand-over) latches xi, psi, |t2| and chooses the plan.
     pub fn step(&mut self, t: f64, m: Measurement) -> Command {
         let n = m.t131 * m.t131 + m.t132 * m.t132;
         if !m.is_finite() || !t.is_finite() || n <= 0.0 {
             return self.fault(0.0, 0.0);
+        }
+        let origin = *self.origin.get_or_insert_with(|| {
+            if self.cfg.approach.triggers(m.psi) {
+                let start = m.pose(self.alpha);
+                self.approach = Some(Approach::new(
+                    self.cfg.approach,
+                    self.cfg.plan.k_star,
+                    start,
+                    t,
+                ));
+            }
+            t
+        });
+        if let Some(approach) = self.approach.as_mut() {
+            match approach.step(t, m.pose(self.alpha), m.psi, self.prev.0) {
+                ApproachStep::Command { v, w, stage } => {
+                    let phase = match stage {
+                        ApproachStage::Go => Phase::ApproachGo,
+                        ApproachStage::Turn => Phase::ApproachTurn,
+                    };
+                    let limits = self.cfg.approach.limits();
+                    return self.output_within(&limits, v, w, phase, f64::NAN, f64::NAN);
+                }
+                ApproachStep::Done => {
+                    // The law restarts here as if this were t = 0.
+                    self.approach = None;
+                    let t_b = t - origin;
+                    self.handover = Some(t_b);
+                    self.horizon = (self.cfg.tau - t_b).max(self.cfg.approach.min_law_s);
+                }
+            }
         }
         let cos2 = m.t131 * m.t131 / n;
         let init = match self.init {
@@ -350,7 +433,7 @@ impl Controller {
         }
         self.st[0].set_frozen(false);
         let (ts0, xi1s) = *self.track_start.get_or_insert((tr, m.xi1));
-        let (xi1d, xi1d_dot) = cosine_decay(tr, ts0, self.cfg.tau, xi1s);
+        let (xi1d, xi1d_dot) = cosine_decay(tr, ts0, self.horizon, xi1s);
 
         // xi2d = K psi_f fade(rho), rho = |t2|/|t2(0)|; its derivative is fed forward from the
         // kinematic model with the previous (applied) v, not from finite differences of psi.
@@ -381,7 +464,7 @@ impl Controller {
             xi1d_dot + v1,
             xi2d_dot + v2,
         );
-        let phase = if tr >= self.cfg.tau {
+        let phase = if tr >= self.horizon {
             Phase::Hold
         } else {
             Phase::Track
@@ -390,7 +473,20 @@ impl Controller {
     }
 
     fn output(&mut self, v: f64, w: f64, phase: Phase, xi1d: f64, xi2d: f64) -> Command {
-        let (v, w) = self.cfg.limits.apply(v, w, self.prev, self.cfg.ts);
+        let limits = self.cfg.limits;
+        self.output_within(&limits, v, w, phase, xi1d, xi2d)
+    }
+
+    fn output_within(
+        &mut self,
+        limits: &Limits,
+        v: f64,
+        w: f64,
+        phase: Phase,
+        xi1d: f64,
+        xi2d: f64,
+    ) -> Command {
+        let (v, w) = limits.apply(v, w, self.prev, self.cfg.ts);
         self.prev = (v, w);
         Command {
             v,

@@ -8,14 +8,18 @@
 //! - [`unicycle`]: the robot's kinematics and their exact discretisation (the simulated plant).
 //! - [`super_twisting`]: the auxiliary control of each output channel.
 //! - [`trajectory`]: desired output trajectories, the initial-motion plan and the psi filter.
+//! - [`approach`]: the approach phase that brings starts beside the target into the law's
+//!   domain.
 //! - [`law`]: the input-output linearising law with the sign fix, saturation, and the
 //!   [`law::Controller`] that ties everything together.
 
+pub mod approach;
 pub mod law;
 pub mod super_twisting;
 pub mod trajectory;
 pub mod unicycle;
 
+pub use approach::{Approach, ApproachMode, ApproachParams, PoseEstimate};
 pub use law::{Command, ControlError, Controller, ControllerConfig, Limits, Measurement, Phase};
 pub use super_twisting::{SuperTwisting, SuperTwistingGains};
 pub use trajectory::{Plan, PlanParams, PsiFilter};

@@ -523,6 +523,10 @@ pub mod phase {
     pub const HOLD: u32 = 4;
     /// The frame was invalid (NaN, empty): skipped, the previous command is held.
     pub const SKIPPED: u32 = 5;
+    /// Approach for a start beside the target: driving to the waypoint.
+    pub const APPROACH_GO: u32 = 6;
+    /// Approach: turning in place to the law's heading.
+    pub const APPROACH_TURN: u32 = 7;
 
     /// The `steps.csv` label of a phase code.
     pub const fn label(code: u32) -> Option<&'static str> {
@@ -533,6 +537,8 @@ pub mod phase {
             TRACK => Some("track"),
             HOLD => Some("hold"),
             SKIPPED => Some("skipped"),
+            APPROACH_GO => Some("approach-go"),
+            APPROACH_TURN => Some("approach-turn"),
             _ => None,
         }
     }

@@ -89,6 +89,8 @@ fn helpers() {
     assert_eq!(normaliser::index(normaliser::NONE), None);
     assert_eq!(phase::label(phase::HOLD), Some("hold"));
     assert_eq!(phase::label(phase::SKIPPED), Some("skipped"));
+    assert_eq!(phase::label(phase::APPROACH_GO), Some("approach-go"));
+    assert_eq!(phase::label(phase::APPROACH_TURN), Some("approach-turn"));
     assert_eq!(phase::label(9), None);
 
     let mut failure = RunFailure::zeroed();

@@ -27,6 +27,10 @@ pub enum StepPhase {
     InitialMove,
     /// At C2(0): the real reference views are out, T(0) is awaited.
     VirtualTarget,
+    /// The approach for starts beside the target: driving to the waypoint, then turning in
+    /// place to the law's heading.
+    ApproachGo,
+    ApproachTurn,
     /// The law's phases.
     Rotate,
     Track,
@@ -40,6 +44,8 @@ impl StepPhase {
         match self {
             StepPhase::InitialMove => "initial-move",
             StepPhase::VirtualTarget => "virtual-target",
+            StepPhase::ApproachGo => "approach-go",
+            StepPhase::ApproachTurn => "approach-turn",
             StepPhase::Rotate => "rotate",
             StepPhase::Track => "track",
             StepPhase::Hold => "hold",
@@ -356,6 +362,8 @@ impl ControlStage {
             .expect("the controller exists while tracking");
         let c = controller.step(t_s, m);
         let phase = match c.phase {
+            Phase::ApproachGo => StepPhase::ApproachGo,
+            Phase::ApproachTurn => StepPhase::ApproachTurn,
             Phase::Rotate => StepPhase::Rotate,
             Phase::Track => StepPhase::Track,
             Phase::Hold => StepPhase::Hold,

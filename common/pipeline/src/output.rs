@@ -8,6 +8,7 @@ use serde::Serialize;
 use trifocal_geometry::camera::ModelKind;
 use trifocal_geometry::tensor::PlanarPose;
 
+use crate::control_stage::StepPhase;
 use crate::runner::{RunRecord, StepRecord};
 use crate::scenario::Scenario;
 
@@ -158,6 +159,54 @@ pub struct VirtualTargetOut {
     pub points: usize,
 }
 
+/// The approach of a start beside the target, read from the steps (so in-process and
+/// multi-process runs report it alike).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ApproachOut {
+    /// Time spent driving to the waypoint, s.
+    pub go_s: f64,
+    /// Time spent turning in place to the law's heading, s.
+    pub turn_s: f64,
+    /// Path length driven during the approach, m.
+    pub path_m: f64,
+    /// When the law took over (s after t = 0); `None` when the run ended during the approach.
+    pub handover_s: Option<f64>,
+}
+
+impl ApproachOut {
+    /// `None` when no step was an approach step.
+    pub fn of(steps: &[StepRecord], ts: f64) -> Option<Self> {
+        let is_go = |s: &StepRecord| s.phase == StepPhase::ApproachGo;
+        let is_turn = |s: &StepRecord| s.phase == StepPhase::ApproachTurn;
+        let go = steps.iter().filter(|s| is_go(s)).count();
+        let turn = steps.iter().filter(|s| is_turn(s)).count();
+        if go + turn == 0 {
+            return None;
+        }
+        let path_m = steps
+            .iter()
+            .filter(|s| is_go(s) || is_turn(s))
+            .map(|s| s.command.v.abs() * ts)
+            .sum();
+        let last = steps.iter().rposition(|s| is_go(s) || is_turn(s))?;
+        let handover_s = steps[last + 1..]
+            .iter()
+            .find(|s| {
+                matches!(
+                    s.phase,
+                    StepPhase::Rotate | StepPhase::Track | StepPhase::Hold
+                )
+            })
+            .map(|s| s.telemetry.t_s);
+        Some(Self {
+            go_s: go as f64 * ts,
+            turn_s: turn as f64 * ts,
+            path_m,
+            handover_s,
+        })
+    }
+}
+
 /// `summary.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
@@ -177,6 +226,8 @@ pub struct Summary {
     pub max_abs_v_mps: f64,
     pub max_abs_w_dps: f64,
     pub virtual_target: Option<VirtualTargetOut>,
+    /// The approach, when the run had one.
+    pub approach: Option<ApproachOut>,
     pub latency_us: LatencyOut,
     pub budget_s: f64,
     pub within_budget: bool,
@@ -272,6 +323,7 @@ impl Summary {
                 virtual_height_m: vt.virtual_height_m,
                 points: vt.points,
             }),
+            approach: ApproachOut::of(&run.steps, scenario.timing.period_s),
             latency_us: LatencyOut {
                 end_to_end: Percentiles::of(&run.latency.end_to_end),
                 camera: Percentiles::of(&run.latency.camera),

@@ -238,16 +238,25 @@ impl RunLength {
         self.t0_seq
     }
 
-    /// Call after recording step `seq` with its telemetry time `t_s` (NaN before t = 0) and
-    /// the plant's pose after applying its command.
-    pub fn after_step(&mut self, seq: u64, t_s: f64, pose_after: PlanarPose) -> StepVerdict {
+    /// Call after recording step `seq` of phase `phase` with its telemetry time `t_s` (NaN
+    /// before t = 0) and the plant's pose after applying its command. |phi| reaching 90 deg
+    /// ends the run, except during the approach, which may drive at any heading.
+    pub fn after_step(
+        &mut self,
+        seq: u64,
+        phase: StepPhase,
+        t_s: f64,
+        pose_after: PlanarPose,
+    ) -> StepVerdict {
         if self.t0_seq.is_none() && t_s == 0.0 {
             self.t0_seq = Some(seq);
         }
-        if pose_after.phi.abs() >= std::f64::consts::FRAC_PI_2 {
+        let approaching = matches!(phase, StepPhase::ApproachGo | StepPhase::ApproachTurn);
+        let phi = trifocal_control::approach::wrap(pose_after.phi);
+        if !approaching && phi.abs() >= std::f64::consts::FRAC_PI_2 {
             return StepVerdict::Failed(Failure::HeadingLimit {
                 frame_seq: seq,
-                phi_deg: pose_after.phi.to_degrees(),
+                phi_deg: phi.to_degrees(),
             });
         }
         match self.t0_seq {
@@ -404,7 +413,7 @@ pub fn run_in_process_with_progress(
         record(&mut latency.plant, moved - controlled);
         record(&mut latency.end_to_end, controlled - capture);
 
-        match length.after_step(seq, out.telemetry.t_s, plant.pose()) {
+        match length.after_step(seq, out.phase, out.telemetry.t_s, plant.pose()) {
             StepVerdict::Continue => {}
             StepVerdict::Last => break,
             StepVerdict::Failed(f) => {

@@ -35,7 +35,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
-use trifocal_control::{ControllerConfig, Limits, PlanParams, SuperTwistingGains};
+use trifocal_control::{
+    ApproachMode, ApproachParams, ControllerConfig, Limits, PlanParams, SuperTwistingGains,
+};
 use trifocal_geometry::camera::{Calibration, CalibrationError, Camera, ModelKind};
 use trifocal_geometry::synthetic::Layout;
 use trifocal_geometry::tensor::PlanarPose;
@@ -104,6 +106,9 @@ pub struct Scenario {
     /// Control law parameters.
     #[serde(default)]
     pub control: ControlSettings,
+    /// The approach phase for starts beside the target.
+    #[serde(default)]
+    pub approach: ApproachSettings,
     /// Saturation of the commands.
     #[serde(default)]
     pub limits: LimitSettings,
@@ -245,6 +250,55 @@ pub struct ControlSettings {
     pub fade_lo: f64,
     /// See `fade_lo`.
     pub fade_hi: f64,
+}
+
+/// The TOML spelling of an approach mode.
+fn approach_mode_label(mode: ApproachMode) -> &'static str {
+    match mode {
+        ApproachMode::Auto => "auto",
+        ApproachMode::On => "on",
+        ApproachMode::Off => "off",
+    }
+}
+
+/// The approach phase for starts beside the target (docs/METHOD.md, "Starts beside the
+/// target"; degrees here, radians in [`ApproachParams`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ApproachSettings {
+    /// `auto` (when |psi0| > `trigger_psi_deg`), `on` (always) or `off` (the published method).
+    pub mode: ApproachMode,
+    /// psiA, deg.
+    pub trigger_psi_deg: f64,
+    /// psiW: the waypoints' angle from the target's axis, deg.
+    pub waypoint_psi_deg: f64,
+    /// rW: their distance from the target, m.
+    pub waypoint_distance_m: f64,
+    /// vA: top speed, m/s.
+    pub v_max_mps: f64,
+    /// wA: top turn rate, deg/s.
+    pub w_max_dps: f64,
+    /// kvA: speed per metre to the waypoint, 1/s.
+    pub kv: f64,
+    /// kwA: turn rate per unit of heading error, 1/s.
+    pub kw: f64,
+    /// tolA: the waypoint is reached within this distance, m.
+    pub waypoint_tolerance_m: f64,
+    /// psiE: the go stage ends inside the cone |psi| < psiE on the waypoint's side, deg.
+    pub enter_psi_deg: f64,
+    /// stallA: no 5 cm of progress within this time is a stall, s.
+    pub stall_s: f64,
+    /// accA: |dv/dt| bound, m/s^2.
+    pub a_max_mps2: f64,
+    /// alA: |dw/dt| bound, deg/s^2.
+    pub alpha_max_dps2: f64,
+    /// The turn ends within this heading error, deg.
+    pub turn_tolerance_deg: f64,
+    /// After the hand-over at t_B the xi1 cosine runs over [t_B, max(tau, t_B + min_law_s)], s.
+    pub min_law_s: f64,
+    /// Largest |phi| the approach plans for, deg (180 = any; a perspective camera needs less to
+    /// keep its scene in view).
+    pub heading_limit_deg: f64,
 }
 
 /// Saturation of the commands (degrees here, radians in [`Limits`]).
@@ -410,6 +464,54 @@ impl Default for ControlSettings {
             psi_filter_s: 3.0,
             fade_lo: 0.025,
             fade_hi: 0.05,
+        }
+    }
+}
+
+impl Default for ApproachSettings {
+    fn default() -> Self {
+        let p = ApproachParams::default();
+        Self {
+            mode: p.mode,
+            trigger_psi_deg: p.psi_trigger.to_degrees(),
+            waypoint_psi_deg: p.psi_waypoint.to_degrees(),
+            waypoint_distance_m: p.r_waypoint,
+            v_max_mps: p.v_max,
+            w_max_dps: p.w_max.to_degrees(),
+            kv: p.kv,
+            kw: p.kw,
+            waypoint_tolerance_m: p.tolerance,
+            enter_psi_deg: p.psi_enter.to_degrees(),
+            stall_s: p.stall_s,
+            a_max_mps2: p.a_max,
+            alpha_max_dps2: p.alpha_max.to_degrees(),
+            turn_tolerance_deg: p.turn_tolerance.to_degrees(),
+            min_law_s: p.min_law_s,
+            heading_limit_deg: p.heading_limit.to_degrees(),
+        }
+    }
+}
+
+impl ApproachSettings {
+    /// The control crate's parameters (radians).
+    pub fn params(&self) -> ApproachParams {
+        ApproachParams {
+            mode: self.mode,
+            psi_trigger: self.trigger_psi_deg.to_radians(),
+            psi_waypoint: self.waypoint_psi_deg.to_radians(),
+            r_waypoint: self.waypoint_distance_m,
+            v_max: self.v_max_mps,
+            w_max: self.w_max_dps.to_radians(),
+            kv: self.kv,
+            kw: self.kw,
+            tolerance: self.waypoint_tolerance_m,
+            psi_enter: self.enter_psi_deg.to_radians(),
+            stall_s: self.stall_s,
+            a_max: self.a_max_mps2,
+            alpha_max: self.alpha_max_dps2.to_radians(),
+            turn_tolerance: self.turn_tolerance_deg.to_radians(),
+            min_law_s: self.min_law_s,
+            heading_limit: self.heading_limit_deg.to_radians(),
         }
     }
 }
@@ -979,6 +1081,7 @@ fn schema() -> Table {
         initial_move: InitialMove::default(),
         virtual_target: VirtualTargetSettings::default(),
         control: ControlSettings::default(),
+        approach: ApproachSettings::default(),
         limits: LimitSettings::default(),
         timing: Timing::default(),
         tolerance: Tolerance::default(),
@@ -1431,6 +1534,38 @@ impl Scenario {
         )?;
         closed("control.fade_hi", c.fade_hi, 0.0, 1.0)?;
 
+        // Approach.
+        let a = &self.approach;
+        closed("approach.trigger_psi_deg", a.trigger_psi_deg, 0.0, 90.0)?;
+        left_open("approach.waypoint_psi_deg", a.waypoint_psi_deg, 0.0, 45.0)?;
+        positive("approach.waypoint_distance_m", a.waypoint_distance_m)?;
+        positive("approach.v_max_mps", a.v_max_mps)?;
+        positive("approach.w_max_dps", a.w_max_dps)?;
+        positive("approach.kv", a.kv)?;
+        positive("approach.kw", a.kw)?;
+        positive("approach.waypoint_tolerance_m", a.waypoint_tolerance_m)?;
+        left_open("approach.enter_psi_deg", a.enter_psi_deg, 0.0, 45.0)?;
+        positive("approach.stall_s", a.stall_s)?;
+        positive("approach.a_max_mps2", a.a_max_mps2)?;
+        positive("approach.alpha_max_dps2", a.alpha_max_dps2)?;
+        left_open(
+            "approach.turn_tolerance_deg",
+            a.turn_tolerance_deg,
+            0.0,
+            10.0,
+        )?;
+        ordered(
+            ("control.tau1_s", c.tau1_s),
+            ("approach.min_law_s", a.min_law_s),
+            false,
+        )?;
+        left_open(
+            "approach.heading_limit_deg",
+            a.heading_limit_deg,
+            0.0,
+            180.0,
+        )?;
+
         // Limits.
         let l = &self.limits;
         positive("limits.v_max_mps", l.v_max_mps)?;
@@ -1471,18 +1606,23 @@ impl Scenario {
     }
 
     /// A warning when the run is outside the verified domain (docs/METHOD.md 3.11): a start
-    /// beside the target (|psi0| > [`DOMAIN_PSI0_DEG`]), or a perspective camera that starts
-    /// facing away from its scene. `None` for the paper's starts L1-L3.
+    /// beside the target (|psi0| > [`DOMAIN_PSI0_DEG`]) that the approach does not take
+    /// (`approach.mode = "off"`, or a trigger above |psi0|), or a perspective camera that
+    /// starts facing away from its scene. `None` for the paper's starts L1-L3.
     pub fn domain_warning(&self) -> Option<String> {
         let [x, y, phi] = self.start;
         let mut warnings = Vec::new();
         let psi0 = self.psi0_deg();
-        if psi0.is_nan() || psi0.abs() > DOMAIN_PSI0_DEG {
+        let approach = self.approach.params();
+        if psi0.is_nan() || psi0.abs() > DOMAIN_PSI0_DEG && !approach.triggers(psi0.to_radians()) {
             warnings.push(format!(
                 "the start (x = {x} m, y = {y} m) lies beside the target: psi0 = atan(x/y) = \
                  {psi0:.1} deg is outside the verified domain |psi0| < {DOMAIN_PSI0_DEG} deg \
-                 (starts roughly behind or in front of the target); psi wraps at y = 0 and the \
-                 run may fail"
+                 (starts roughly behind or in front of the target) and the approach is not \
+                 used (approach.mode = \"{}\", trigger_psi_deg = {}); psi wraps at y = 0 and \
+                 the run may fail",
+                approach_mode_label(approach.mode),
+                self.approach.trigger_psi_deg
             ));
         }
         if self.camera.model == ModelKind::Perspective {
@@ -1537,6 +1677,7 @@ impl Scenario {
                 alpha_max: l.alpha_max_dps2.to_radians(),
             },
             min_cos2_phi: ControllerConfig::default().min_cos2_phi,
+            approach: self.approach.params(),
         }
     }
 

@@ -158,7 +158,12 @@ fn losing_the_scene_is_reported_as_a_failure() {
 
 #[test]
 fn reaching_the_heading_singularity_is_reported_as_a_failure() {
-    let (s, r) = run("l2-perspective", &["start=[9, -9, -40]"]);
+    // The approach would take this start (|psi0| > 45 deg at t = 0): without it the law drives
+    // the heading through 90 deg.
+    let (s, r) = run(
+        "l2-perspective",
+        &["start=[9, -9, -40]", "approach.mode=off"],
+    );
     assert!(
         matches!(r.failure, Some(Failure::HeadingLimit { .. })),
         "{:?}",
@@ -172,9 +177,12 @@ fn reaching_the_heading_singularity_is_reported_as_a_failure() {
 #[test]
 fn starts_outside_the_domain_are_warned_about() {
     assert!(
-        scenario("l2-hypercatadioptric", &["start=[8, -4, 0]"])
-            .domain_warning()
-            .is_some()
+        scenario(
+            "l2-hypercatadioptric",
+            &["start=[8, -4, 0]", "approach.mode=off"]
+        )
+        .domain_warning()
+        .is_some()
     );
     for case in CASES {
         assert_eq!(

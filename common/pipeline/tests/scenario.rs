@@ -653,17 +653,26 @@ fn load_names_the_path() {
 
 #[test]
 fn domain_warning_beside_the_target() {
-    let s = with(&["start=[8, -1, 0]"]).unwrap();
+    // With the approach (the default) a start beside the target is in the domain.
+    for start in ["[8, -1, 0]", "[5, 0, 0]", "[-9, 4, 0]", "[12, -9, 0]"] {
+        let arg = format!("start={start}");
+        assert_eq!(with(&[&arg]).unwrap().domain_warning(), None, "{start}");
+    }
+    // Without it, or with a trigger above |psi0|, the start is warned about.
+    let s = with(&["start=[8, -1, 0]", "approach.mode=off"]).unwrap();
     let w = s
         .domain_warning()
         .expect("a start beside the target must be warned about");
     assert!(w.contains("beside the target"), "{w}");
     assert!(w.contains("verified domain"), "{w}");
     assert!(w.contains("may fail"), "{w}");
+    assert!(w.contains("approach.mode = \"off\""), "{w}");
+    let s = with(&["start=[8, -1, 0]", "approach.trigger_psi_deg=89"]).unwrap();
+    assert!(s.domain_warning().is_some());
 
     for start in ["[5, 0, 0]", "[-9, 4, 0]", "[12, -9, 0]"] {
         let arg = format!("start={start}");
-        let s = with(&[&arg]).unwrap();
+        let s = with(&[&arg, "approach.mode=off"]).unwrap();
         assert!(s.domain_warning().is_some(), "{start}");
     }
     // In front of the target, and just inside the domain.

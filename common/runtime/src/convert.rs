@@ -506,6 +506,8 @@ pub const fn phase_code(p: StepPhase) -> u32 {
         StepPhase::Track => phase::TRACK,
         StepPhase::Hold => phase::HOLD,
         StepPhase::Skipped => phase::SKIPPED,
+        StepPhase::ApproachGo => phase::APPROACH_GO,
+        StepPhase::ApproachTurn => phase::APPROACH_TURN,
     }
 }
 
@@ -518,6 +520,8 @@ pub const fn phase_from_code(code: u32) -> Result<StepPhase, ConvertError> {
         phase::TRACK => Ok(StepPhase::Track),
         phase::HOLD => Ok(StepPhase::Hold),
         phase::SKIPPED => Ok(StepPhase::Skipped),
+        phase::APPROACH_GO => Ok(StepPhase::ApproachGo),
+        phase::APPROACH_TURN => Ok(StepPhase::ApproachTurn),
         _ => Err(ConvertError::UnknownPhase(code)),
     }
 }

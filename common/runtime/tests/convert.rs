@@ -633,6 +633,9 @@ fn small_messages_round_trip_bitwise() {
             StepPhase::Rotate,
             StepPhase::Track,
             StepPhase::Hold,
+            StepPhase::Skipped,
+            StepPhase::ApproachGo,
+            StepPhase::ApproachTurn,
         ];
         let step_phase = phases[round % phases.len()];
         telemetry_to_msg(&tel, step_phase, HEADER, &mut tel_msg);
@@ -654,8 +657,8 @@ fn small_messages_round_trip_bitwise() {
 #[test]
 fn unknown_phase_is_an_error() {
     let mut msg = boxed::<msgs::Telemetry>();
-    msg.phase = 6;
-    assert_eq!(telemetry_from_msg(&msg), Err(ConvertError::UnknownPhase(6)));
+    msg.phase = 8;
+    assert_eq!(telemetry_from_msg(&msg), Err(ConvertError::UnknownPhase(8)));
     assert_eq!(
         phase_from_code(u32::MAX),
         Err(ConvertError::UnknownPhase(u32::MAX))
