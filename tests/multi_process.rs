@@ -186,23 +186,33 @@ const REALTIME: [&str; 6] = [
 #[test]
 fn lockstep_reproduces_the_in_process_run_exactly() {
     let sandbox = Sandbox::new("repro");
-    // One camera model per start, so all three models cross the process boundary.
-    for name in [
-        "l1-perspective",
-        "l2-hypercatadioptric",
-        "l3-paracatadioptric",
+    // One camera model per start, so all three models cross the process boundary; and a start
+    // beside the target, whose approach phases cross it too.
+    let beside: &[&str] = &["--set", "start=[10, 0, 0]"];
+    for (name, label, extra) in [
+        ("l1-perspective", "l1-perspective", &[][..]),
+        ("l2-hypercatadioptric", "l2-hypercatadioptric", &[]),
+        ("l3-paracatadioptric", "l3-paracatadioptric", &[]),
+        ("l2-hypercatadioptric", "beside", beside),
     ] {
-        let (status, text) = sandbox.run(name, name, &[]);
-        let in_process = format!("{name}-in-process");
-        let (in_status, in_text) = sandbox.run(name, &in_process, &["--in-process"]);
-        assert_eq!(in_status.code(), Some(0), "{name} in process: {in_text}");
-        assert_eq!(status.code(), Some(0), "{name}: {text}");
-        let multi = read(&sandbox.out(name).join("steps.csv"));
+        let (status, text) = sandbox.run(name, label, extra);
+        let in_process = format!("{label}-in-process");
+        let in_args: Vec<&str> = extra.iter().copied().chain(["--in-process"]).collect();
+        let (in_status, in_text) = sandbox.run(name, &in_process, &in_args);
+        assert_eq!(in_status.code(), Some(0), "{label} in process: {in_text}");
+        assert_eq!(status.code(), Some(0), "{label}: {text}");
+        let multi = read(&sandbox.out(label).join("steps.csv"));
         assert_eq!(
             multi,
             read(&sandbox.out(&in_process).join("steps.csv")),
-            "{name}: the multi-process steps.csv differs"
+            "{label}: the multi-process steps.csv differs"
         );
+        assert_eq!(
+            multi.contains(",approach-go\n") && multi.contains(",approach-turn\n"),
+            label == "beside",
+            "{label}: approach phases"
+        );
+        let name = label;
         assert!(multi.lines().count() > 300);
         let s = summary(&sandbox.out(name));
         assert_eq!(s["mode"], "multi-process");

@@ -104,7 +104,11 @@ impl PsiFilter {
 /// Parameters of the plan choice (DESIGN 3.9).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlanParams {
-    /// Eq. 10 is used only for `k0_min <= K0 <= k0_max` (default 1..10).
+    /// Eq. 10 is used only for `k0_min <= K0 <= k0_max` (default 1.5..10). K0 just above 1
+    /// heads the robot nearly straight at the target, so the lateral error is corrected late and
+    /// under noise it arrives off the axis: below 1.5 the rotation to K* = 2 does better (sweep
+    /// of 300 starts around the target over 3 seeds, hypercatadioptric, 0.5 px: 291 -> 297 converged with 1.0 -> 1.5,
+    /// no change for the paper's starts).
     pub k0_min: f64,
     /// See `k0_min`.
     pub k0_max: f64,
@@ -121,7 +125,7 @@ pub struct PlanParams {
 impl Default for PlanParams {
     fn default() -> Self {
         Self {
-            k0_min: 1.0,
+            k0_min: 1.5,
             k0_max: 10.0,
             psi0_min: 2f64.to_radians(),
             k_star: 2.0,

@@ -6,7 +6,10 @@
 //! geometry crate's `outputs`, so this also checks that the two crates agree on conventions.
 
 use std::f64::consts::PI;
-use trifocal_control::{Controller, ControllerConfig, Measurement, Phase, Plan, Pose, integrate};
+use trifocal_control::{
+    ApproachMode, ApproachParams, Controller, ControllerConfig, Measurement, Phase, Plan, Pose,
+    integrate,
+};
 use trifocal_geometry::tensor::{Element, TrifocalTensor};
 
 /// Normalised tensor of (virtual target at height tz, C1, C2), built by the geometry crate, and
@@ -156,4 +159,166 @@ fn controller_is_deterministic() {
         )
     };
     assert_eq!(go(), go());
+}
+
+/// The ideal tensor normalised as the pipeline does: by T313 or T323, whichever is larger in
+/// magnitude (beside the target T323 = -t_y1 can vanish).
+fn tensor_any_side(c1: Pose, c2: Pose, tz_norm: f64) -> (TrifocalTensor, f64) {
+    let (tx1, ty1) = c1.translation();
+    let (element, t_n) = if tx1.abs() > ty1.abs() {
+        (Element::T313, -tx1)
+    } else {
+        (Element::T323, -ty1)
+    };
+    let metric = TrifocalTensor::from_planar_poses(c1, c2, tz_norm * t_n);
+    (metric.normalised_by(element).unwrap(), 1.0 / t_n)
+}
+
+struct AroundOutcome {
+    fin: Pose,
+    phases: Vec<Phase>,
+    handover: Option<f64>,
+    max_phi_deg: f64,
+}
+
+/// 100 s from `start` with the ideal measurement model (initial move of 1 m included).
+fn run_around(start: Pose, tz_norm: f64) -> AroundOutcome {
+    let ts = 0.3;
+    let c1 = start;
+    let mut pose = start.ahead(1.0);
+    let (_, alpha) = tensor_any_side(c1, pose, tz_norm);
+    let mut ctl = Controller::new(ControllerConfig::default(), alpha).unwrap();
+    let mut phases: Vec<Phase> = Vec::new();
+    let mut max_phi: f64 = 0.0;
+    let mut v_prev: f64 = 0.0;
+    for k in 0..(100.0 / ts) as usize {
+        let m = Measurement::from_tensor(&tensor_any_side(c1, pose, tz_norm).0, tz_norm);
+        let cmd = ctl.step(k as f64 * ts, m);
+        assert_ne!(cmd.phase, Phase::Fault, "{start:?}: fault at step {k}");
+        if phases.last() != Some(&cmd.phase) {
+            phases.push(cmd.phase);
+        }
+        if cmd.phase == Phase::ApproachTurn {
+            // In place, once the robot has stopped (its deceleration is rate-limited).
+            assert!(
+                cmd.v.abs() <= v_prev.abs(),
+                "{start:?}: the turn accelerates"
+            );
+        }
+        v_prev = cmd.v;
+        max_phi = max_phi.max(pose.phi.abs());
+        pose = integrate(pose, cmd.v, cmd.w, ts);
+    }
+    AroundOutcome {
+        fin: pose,
+        phases,
+        handover: ctl.handover(),
+        max_phi_deg: max_phi.to_degrees(),
+    }
+}
+
+/// Starts all around the target (every 30 deg of bearing, 5 to 15 m, headings -60..60 deg):
+/// with exact measurements every one reaches the target within 2 cm; those beside it (|psi0| > 45 deg at
+/// t = 0) through the approach, the others exactly as without it.
+#[test]
+fn starts_all_around_the_target_reach_it() {
+    let mut approached = 0;
+    let mut worst: (f64, f64) = (0.0, 0.0);
+    for bearing in (0..12).map(|i| f64::from(i * 30 - 180).to_radians()) {
+        for r in [5.0, 10.0, 15.0] {
+            for phi in [-60.0f64, 0.0, 60.0] {
+                let start = Pose::new(r * bearing.sin(), -r * bearing.cos(), phi.to_radians());
+                let at0 = start.ahead(1.0);
+                let beside = (at0.x / at0.y).atan().abs() > 45f64.to_radians();
+                let o = run_around(start, 1.0);
+                let name = format!("start ({:.2}, {:.2}, {phi} deg)", start.x, start.y);
+                let pos = o.fin.x.hypot(o.fin.y);
+                let ori = ((o.fin.phi + PI).rem_euclid(2.0 * PI) - PI)
+                    .abs()
+                    .to_degrees();
+                worst = (worst.0.max(pos), worst.1.max(ori));
+                // 2 cm: once the end fade has set xi2d to 0 the lateral error is zero dynamics;
+                // from 15 m the law alone (in domain) leaves up to 1.8 cm of it.
+                assert!(
+                    pos < 0.02 && ori < 0.05,
+                    "{name}: ended {pos} m, {ori} deg off"
+                );
+                if beside {
+                    approached += 1;
+                    assert_eq!(
+                        &o.phases[..2],
+                        &[Phase::ApproachGo, Phase::ApproachTurn],
+                        "{name}"
+                    );
+                    assert!(!o.phases[2..].contains(&Phase::ApproachGo), "{name}");
+                    let t_b = o.handover.expect("the law took over");
+                    assert!(t_b < 60.0, "{name}: hand-over at {t_b} s");
+                } else {
+                    assert!(!o.phases.contains(&Phase::ApproachGo), "{name}");
+                    assert_eq!(o.handover, None);
+                    assert!(o.max_phi_deg < 90.0);
+                }
+            }
+        }
+    }
+    println!("{approached} of 108 starts approached; worst final error {worst:?} (m, deg)");
+    assert!(approached > 30, "the grid must exercise the approach");
+}
+
+#[test]
+fn the_approach_can_be_forced_on_and_off() {
+    let config = |mode| ControllerConfig {
+        approach: ApproachParams {
+            mode,
+            ..ApproachParams::default()
+        },
+        ..ControllerConfig::default()
+    };
+    // Beside the target, off: the published law's first command is the law's.
+    let start = Pose::new(10.0, -1.0, 0.0);
+    let c2 = start.ahead(1.0);
+    let (t, alpha) = tensor_any_side(start, c2, 1.0);
+    let m = Measurement::from_tensor(&t, 1.0);
+    let first = |mode| {
+        Controller::new(config(mode), alpha)
+            .unwrap()
+            .step(0.0, m)
+            .phase
+    };
+    assert!(matches!(
+        first(ApproachMode::Off),
+        Phase::Rotate | Phase::Track
+    ));
+    assert_eq!(first(ApproachMode::Auto), Phase::ApproachGo);
+    // L2 is inside the domain: auto leaves it alone, on approaches it all the same.
+    let start = Pose::new(4.0, -9.0, 40f64.to_radians());
+    let (t, alpha) = tensor_any_side(start, start.ahead(1.0), 1.0);
+    let m = Measurement::from_tensor(&t, 1.0);
+    let first = |mode| {
+        Controller::new(config(mode), alpha)
+            .unwrap()
+            .step(0.0, m)
+            .phase
+    };
+    assert_eq!(first(ApproachMode::Auto), Phase::Track);
+    assert_ne!(first(ApproachMode::On), Phase::Track);
+}
+
+#[test]
+fn measured_pose_is_the_true_pose() {
+    for &(x, y, phi) in &[
+        (10.0, 0.0, 0.0),
+        (-8.0, 3.0, 2.5),
+        (3.0, -9.0, -1.9),
+        (0.5, 12.0, 3.0),
+    ] {
+        let c1 = Pose::new(x + 1.0, y - 2.0, 0.3);
+        let c2 = Pose::new(x, y, phi);
+        for tz_norm in [1.0, -1.0, 0.1] {
+            let (t, alpha) = tensor_any_side(c1, c2, tz_norm);
+            let p = Measurement::from_tensor(&t, tz_norm).pose(alpha);
+            assert!((p.x - x).abs() < 1e-12 && (p.y - y).abs() < 1e-12, "{p:?}");
+            assert!((p.phi - phi).abs() < 1e-12, "{p:?} vs {phi}");
+        }
+    }
 }

@@ -455,7 +455,7 @@ impl Default for ControlSettings {
             tau_s: 90.0,
             tau1_s: 18.0,
             k_star: 2.0,
-            k0_min: 1.0,
+            k0_min: PlanParams::default().k0_min,
             k0_max: 10.0,
             psi0_min_deg: 2.0,
             min_rotation_deg: 3.0,

@@ -147,13 +147,21 @@ fn too_few_visible_points_is_a_clear_error() {
 
 #[test]
 fn losing_the_scene_is_reported_as_a_failure() {
-    // A perspective camera turning away from the band of points while it manoeuvres.
-    let (_, r) = run("l2-perspective", &["start=[6, -3, -30]"]);
+    // A perspective camera turning away from the band of points while the published law
+    // manoeuvres from beside the target.
+    let (_, r) = run(
+        "l2-perspective",
+        &["start=[6, -3, -30]", "approach.mode=off"],
+    );
     assert!(
         matches!(r.failure, Some(Failure::FeaturesLost { .. })),
         "{:?}",
         r.failure
     );
+    // The approach, which keeps |phi| within approach.heading_limit_deg, keeps the scene in
+    // view and converges from the same start.
+    let (s, r) = run("l2-perspective", &["start=[6, -3, -30]"]);
+    assert!(summary("l2-perspective approach", &s, &r).converged);
 }
 
 #[test]

@@ -564,7 +564,7 @@ fn range_checks_of_every_section() {
         ("control.tau1_s=-1", "control.tau1_s"),
         ("control.k_star=0", "control.k_star"),
         ("control.k0_min=0", "control.k0_min"),
-        ("control.k0_max=0.5", "control.k0_min"),
+        ("control.k0_max=1.2", "control.k0_min"),
         ("control.psi0_min_deg=-1", "control.psi0_min_deg"),
         ("control.min_rotation_deg=90", "control.min_rotation_deg"),
         ("control.k1=[0.03, -0.05]", "control.k1"),
@@ -573,6 +573,25 @@ fn range_checks_of_every_section() {
         ("control.fade_lo=0.06", "control.fade_lo"),
         ("control.fade_lo=-0.01", "control.fade_lo"),
         ("control.fade_hi=1.5", "control.fade_hi"),
+        // approach
+        ("approach.trigger_psi_deg=91", "approach.trigger_psi_deg"),
+        ("approach.waypoint_psi_deg=0", "approach.waypoint_psi_deg"),
+        ("approach.waypoint_distance_m=0", "approach.waypoint_distance_m"),
+        ("approach.v_max_mps=-1", "approach.v_max_mps"),
+        ("approach.w_max_dps=0", "approach.w_max_dps"),
+        ("approach.kv=0", "approach.kv"),
+        ("approach.kw=nan", "approach.kw"),
+        (
+            "approach.waypoint_tolerance_m=0",
+            "approach.waypoint_tolerance_m",
+        ),
+        ("approach.enter_psi_deg=50", "approach.enter_psi_deg"),
+        ("approach.stall_s=0", "approach.stall_s"),
+        ("approach.a_max_mps2=0", "approach.a_max_mps2"),
+        ("approach.alpha_max_dps2=-1", "approach.alpha_max_dps2"),
+        ("approach.turn_tolerance_deg=0", "approach.turn_tolerance_deg"),
+        ("approach.min_law_s=10", "control.tau1_s"),
+        ("approach.heading_limit_deg=0", "approach.heading_limit_deg"),
         // limits
         ("limits.v_max_mps=0", "limits.v_max_mps"),
         ("limits.w_max_dps=-30", "limits.w_max_dps"),
@@ -603,14 +622,21 @@ fn range_checks_of_every_section() {
         "initial_move.d0_m=10",
         "initial_move.speed_mps=2",
         "control.tau1_s=0",
-        "control.k0_max=1",
+        "control.k0_max=1.5",
         "control.fade_lo=0",
         "control.fade_hi=1",
         "control.k1=[0, 0]",
         "timing.period_s=10",
         "virtual_target.tz_norm=-1",
+        "approach.trigger_psi_deg=90",
+        "approach.waypoint_psi_deg=45",
+        "approach.enter_psi_deg=45",
+        "approach.heading_limit_deg=180",
+        "approach.min_law_s=18.5",
     ])
     .unwrap();
+    let e = set_err(&["approach.mode=sometimes"], "approach.mode");
+    assert!(e.to_string().contains("sometimes"), "{e}");
     with(&["points.count=256", "camera.zeta=0", "seed=0"]).unwrap();
 }
 
