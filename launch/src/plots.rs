@@ -237,6 +237,8 @@ struct Data<'a> {
     time: TimeAxis,
     /// Time of the pose after the last command (one period after the last step).
     t_final: Option<f64>,
+    /// The approach's stretches `(from, to, phase)`, shaded in the time figures.
+    approach_spans: Vec<(f64, f64, &'static str)>,
     image_size: (f64, f64),
     initial: Vec<Px>,
     target: Vec<Px>,
@@ -250,6 +252,19 @@ impl<'a> Data<'a> {
     fn new(run: &'a RunRecord, camera: &Camera, name: &'a str) -> Self {
         let time = TimeAxis::new(&run.steps);
         let t_final = time.t.last().map(|t| t + time.period);
+        let mut approach_spans: Vec<(f64, f64, &'static str)> = Vec::new();
+        for (s, &t) in run.steps.iter().zip(&time.t) {
+            let phase = s.phase.label();
+            if !phase.starts_with("approach-") {
+                continue;
+            }
+            match approach_spans.last_mut() {
+                Some(span) if span.2 == phase && (span.1 - t).abs() < 0.5 * time.period => {
+                    span.1 = t + time.period;
+                }
+                _ => approach_spans.push((t, t + time.period, phase)),
+            }
+        }
         let pixels = |fs: &[trifocal_pipeline::frame::Feature]| {
             fs.iter()
                 .filter(|f| f.pixel.is_finite())
@@ -285,6 +300,7 @@ impl<'a> Data<'a> {
             name,
             time,
             t_final,
+            approach_spans,
             image_size: (f64::from(camera.width()), f64::from(camera.height())),
             initial: pixels(&run.images.initial),
             target: pixels(&run.images.target),
@@ -654,7 +670,28 @@ impl<'a> Data<'a> {
                 ))
                 .map_err(err)?;
         }
+        // The approach's stretches, shaded behind the curves, each phase labelled once.
         let mut any_label = false;
+        let mut labelled: Vec<&str> = Vec::new();
+        for &(from, to, phase) in &self.approach_spans {
+            let (from, to) = (from.max(x_range.start), to.min(x_range.end));
+            if from >= to {
+                continue;
+            }
+            let fill = phase_color(phase).mix(0.15).filled();
+            let anno = chart
+                .draw_series([Rectangle::new(
+                    [(from, y_range.start), (to, y_range.end)],
+                    fill,
+                )])
+                .map_err(err)?;
+            if !labelled.contains(&phase) {
+                labelled.push(phase);
+                any_label = true;
+                anno.label(phase)
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 21, y + 5)], fill));
+            }
+        }
         for s in series {
             let style = s.color.stroke_width(2);
             for (k, run) in finite_runs(&s.points).into_iter().enumerate() {

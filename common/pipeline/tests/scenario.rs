@@ -576,7 +576,10 @@ fn range_checks_of_every_section() {
         // approach
         ("approach.trigger_psi_deg=91", "approach.trigger_psi_deg"),
         ("approach.waypoint_psi_deg=0", "approach.waypoint_psi_deg"),
-        ("approach.waypoint_distance_m=0", "approach.waypoint_distance_m"),
+        (
+            "approach.waypoint_distance_m=0",
+            "approach.waypoint_distance_m",
+        ),
         ("approach.v_max_mps=-1", "approach.v_max_mps"),
         ("approach.w_max_dps=0", "approach.w_max_dps"),
         ("approach.kv=0", "approach.kv"),
@@ -589,7 +592,10 @@ fn range_checks_of_every_section() {
         ("approach.stall_s=0", "approach.stall_s"),
         ("approach.a_max_mps2=0", "approach.a_max_mps2"),
         ("approach.alpha_max_dps2=-1", "approach.alpha_max_dps2"),
-        ("approach.turn_tolerance_deg=0", "approach.turn_tolerance_deg"),
+        (
+            "approach.turn_tolerance_deg=0",
+            "approach.turn_tolerance_deg",
+        ),
         ("approach.min_law_s=10", "control.tau1_s"),
         ("approach.heading_limit_deg=0", "approach.heading_limit_deg"),
         // limits
