@@ -254,10 +254,10 @@ impl<'a> Data<'a> {
         let t_final = time.t.last().map(|t| t + time.period);
         let mut approach_spans: Vec<(f64, f64, &'static str)> = Vec::new();
         for (s, &t) in run.steps.iter().zip(&time.t) {
-            let phase = s.phase.label();
-            if !phase.starts_with("approach-") {
+            if !s.phase.is_approach() {
                 continue;
             }
+            let phase = s.phase.label();
             match approach_spans.last_mut() {
                 Some(span) if span.2 == phase && (span.1 - t).abs() < 0.5 * time.period => {
                     span.1 = t + time.period;

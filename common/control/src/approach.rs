@@ -23,16 +23,20 @@
 //!    from which eq. 10 with K0 = K* turns the robot onto the target's axis.
 
 use serde::{Deserialize, Serialize};
-use std::f64::consts::PI;
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 use crate::law::{Limits, Measurement};
 
-/// `a` wrapped into [-pi, pi).
+/// `a` wrapped into [-pi, pi); an angle already inside is returned bit for bit.
 pub fn wrap(a: f64) -> f64 {
-    (a + PI).rem_euclid(2.0 * PI) - PI
+    if (-PI..PI).contains(&a) {
+        a
+    } else {
+        (a + PI).rem_euclid(2.0 * PI) - PI
+    }
 }
 
-/// When the approach runs.
+/// When the approach runs (TOML: `"auto"`, `"on"`, `"off"`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ApproachMode {
@@ -60,7 +64,8 @@ pub struct ApproachParams {
     pub w_max: f64,
     /// kvA: speed per metre to the waypoint, 1/s (default 0.3).
     pub kv: f64,
-    /// kwA: turn rate per radian of heading error, 1/s (default 1).
+    /// kwA: turn rate per radian of heading error, 1/s (default 1). The controller caps it at
+    /// 1/Ts: a larger gain would overshoot the heading every period.
     pub kw: f64,
     /// tolA: the waypoint is reached within this distance, m (default 0.15).
     pub tolerance: f64,
@@ -107,7 +112,58 @@ impl Default for ApproachParams {
     }
 }
 
+impl ApproachMode {
+    /// The TOML spelling.
+    pub fn label(self) -> &'static str {
+        match self {
+            ApproachMode::Auto => "auto",
+            ApproachMode::On => "on",
+            ApproachMode::Off => "off",
+        }
+    }
+}
+
 impl ApproachParams {
+    /// Checks what the approach relies on: positive, finite gains, speeds, distances and
+    /// times, and angles in range. Returns the first problem.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("r_waypoint", self.r_waypoint),
+            ("v_max", self.v_max),
+            ("w_max", self.w_max),
+            ("kv", self.kv),
+            ("kw", self.kw),
+            ("tolerance", self.tolerance),
+            ("stall_s", self.stall_s),
+            ("a_max", self.a_max),
+            ("alpha_max", self.alpha_max),
+            ("turn_tolerance", self.turn_tolerance),
+            ("min_law_s", self.min_law_s),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("approach {name} = {v} must be positive and finite"));
+            }
+        }
+        let angles = [
+            ("psi_trigger", self.psi_trigger, 0.0, FRAC_PI_2),
+            (
+                "psi_waypoint",
+                self.psi_waypoint,
+                f64::MIN_POSITIVE,
+                FRAC_PI_4,
+            ),
+            ("psi_enter", self.psi_enter, f64::MIN_POSITIVE, FRAC_PI_4),
+            ("heading_limit", self.heading_limit, f64::MIN_POSITIVE, PI),
+        ];
+        for (name, v, lo, hi) in angles {
+            if !(lo..=hi).contains(&v) {
+                return Err(format!("approach {name} = {v} rad is outside [{lo}, {hi}]"));
+            }
+        }
+        Ok(())
+    }
+
     /// Whether a run whose first measurement has lateral angle `psi0` starts with the approach.
     pub fn triggers(&self, psi0: f64) -> bool {
         match self.mode {
@@ -161,23 +217,23 @@ pub fn law_heading(k_star: f64, psi: f64) -> f64 {
     -(k_star * psi).atan()
 }
 
-/// The best direction to drive from `p` (heading `phi`) to `w` and on to the law's heading
-/// there: `(sig, rotation, peak |heading|)`.
-fn best_direction(p: [f64; 2], phi: f64, w: [f64; 2], k_star: f64, limit: f64) -> (f64, f64, bool) {
+/// How far `heading` lies outside `[-limit, limit]`, rad (0 inside).
+fn excess(heading: f64, limit: f64) -> f64 {
+    (wrap(heading).abs() - limit).max(0.0)
+}
+
+/// The better direction to drive from `p` (heading `phi`) to `w` and on to the law's heading
+/// there: `(sig, rotation, excess over the heading limit)`. Less excess wins (0 for both when
+/// both stay within the limit), then less rotation.
+fn best_direction(p: [f64; 2], phi: f64, w: [f64; 2], k_star: f64, limit: f64) -> (f64, f64, f64) {
     let phi_end = law_heading(k_star, (w[0] / w[1]).atan());
     let option = |sig: f64| {
         let phi_a = travel_heading(p, w, sig);
         let rotation = wrap(phi_a - phi).abs() + wrap(phi_end - phi_a).abs();
-        (sig, rotation, wrap(phi_a).abs() <= limit)
+        (sig, rotation, excess(phi_a, limit))
     };
     let (f, r) = (option(1.0), option(-1.0));
-    // A direction within the heading limit beats one outside it; then less rotation wins.
-    match (f.2, r.2) {
-        (true, false) => f,
-        (false, true) => r,
-        _ if r.1 < f.1 => r,
-        _ => f,
-    }
+    if (r.2, r.1) < (f.2, f.1) { r } else { f }
 }
 
 /// Plans the approach from the estimated start pose (see the module's step 1).
@@ -190,7 +246,7 @@ pub fn plan_leg(start: PoseEstimate, p: &ApproachParams, k_star: f64) -> Leg {
             side * p.r_waypoint * psi_s.sin(),
             side * p.r_waypoint * psi_s.cos(),
         ];
-        let (sig, rotation, within) = best_direction(from, start.phi, w, k_star, p.heading_limit);
+        let (sig, rotation, excess) = best_direction(from, start.phi, w, k_star, p.heading_limit);
         let dist = (w[0] - from[0]).hypot(w[1] - from[1]);
         let cost_s = dist / p.v_max + rotation / p.w_max;
         (
@@ -200,15 +256,15 @@ pub fn plan_leg(start: PoseEstimate, p: &ApproachParams, k_star: f64) -> Leg {
                 sig,
                 cost_s,
             },
-            within,
+            excess,
         )
     };
     let (behind, in_front) = (leg(-1.0), leg(1.0));
-    match (behind.1, in_front.1) {
-        (true, false) => behind.0,
-        (false, true) => in_front.0,
-        _ if in_front.0.cost_s < behind.0.cost_s => in_front.0,
-        _ => behind.0,
+    // Less excess over the heading limit wins, then the cheaper leg.
+    if (in_front.1, in_front.0.cost_s) < (behind.1, behind.0.cost_s) {
+        in_front.0
+    } else {
+        behind.0
     }
 }
 
@@ -236,6 +292,17 @@ pub enum ApproachStep {
 const STALL_PROGRESS_M: f64 = 0.05;
 /// A stalled waypoint is pulled this far towards the target.
 const STALL_SHRINK: f64 = 0.6;
+/// After this many stalls the go stage ends where the robot is (the waypoint would otherwise
+/// shrink towards the target itself).
+const MAX_STALLS: u32 = 3;
+/// While the heading error exceeds this the robot mostly turns (its speed factor
+/// `cos^2 e` is below 1/2): no progress is expected, so the stall watch waits.
+const TURNING_ERROR: f64 = FRAC_PI_4;
+/// A turn that has not settled after this long hands over anyway (the law's plan then starts
+/// with a rotation of its own if it needs one).
+const TURN_TIMEOUT_S: f64 = 30.0;
+/// Below this |v| (m/s) the robot counts as stopped.
+const STOPPED_MPS: f64 = 1e-9;
 /// The bearing to W is frozen inside this distance, m: close to W it swings with every
 /// centimetre of position noise.
 const FREEZE_RANGE_M: f64 = 1.0;
@@ -249,6 +316,8 @@ enum Stage {
         progress: (f64, f64),
     },
     Turn {
+        /// When the turn began.
+        since: f64,
         /// Sum and count of psi since the robot stopped (psi is constant at v = 0: averaging
         /// removes its noise from phi*).
         psi_sum: f64,
@@ -297,60 +366,30 @@ impl Approach {
     /// One period at time `t` with the pose estimate `p`, the measured lateral angle `psi` and
     /// the previously applied forward speed `v_prev`.
     pub fn step(&mut self, t: f64, p: PoseEstimate, psi: f64, v_prev: f64) -> ApproachStep {
-        let a = self.params;
         if let Stage::Go { frozen, progress } = self.stage {
-            let w = self.leg.waypoint;
-            let rho = (w[0] - p.x).hypot(w[1] - p.y);
-            let in_cone = p.y * self.leg.side > 0.0 && (p.x / p.y).atan().abs() < a.psi_enter;
-            let passed = frozen.is_some_and(|h| {
-                let (dx, dy) = (-h.sin() * self.leg.sig, h.cos() * self.leg.sig);
-                (w[0] - p.x) * dx + (w[1] - p.y) * dy <= 0.0
-            });
-            if in_cone || rho < a.tolerance || passed {
-                self.stage = Stage::Turn {
-                    psi_sum: 0.0,
-                    psi_n: 0,
-                };
-            } else {
-                let mut progress = progress;
-                if rho < progress.1 - STALL_PROGRESS_M {
-                    progress = (t, rho);
-                } else if t - progress.0 > a.stall_s {
-                    // Pull W towards the target and re-plan the direction from here.
-                    let w = [w[0] * STALL_SHRINK, w[1] * STALL_SHRINK];
-                    let (sig, _, _) =
-                        best_direction([p.x, p.y], p.phi, w, self.k_star, a.heading_limit);
-                    self.leg.waypoint = w;
-                    self.leg.sig = sig;
-                    self.stalls += 1;
-                    let rho = (w[0] - p.x).hypot(w[1] - p.y);
-                    self.stage = Stage::Go {
-                        frozen: None,
-                        progress: (t, rho),
-                    };
-                    return self.step(t, p, psi, v_prev);
+            match self.go(t, p, frozen, progress) {
+                Some(command) => return command,
+                None => {
+                    self.stage = Stage::Turn {
+                        since: t,
+                        psi_sum: 0.0,
+                        psi_n: 0,
+                    }
                 }
-                let w = self.leg.waypoint;
-                let frozen = frozen.or_else(|| {
-                    (rho < FREEZE_RANGE_M).then(|| travel_heading([p.x, p.y], w, self.leg.sig))
-                });
-                self.stage = Stage::Go { frozen, progress };
-                let heading = frozen.unwrap_or_else(|| travel_heading([p.x, p.y], w, self.leg.sig));
-                let heading = heading.clamp(-a.heading_limit, a.heading_limit);
-                let e = wrap(heading - p.phi);
-                let speed = a.v_max.min(a.kv * rho + 0.05) * e.cos().max(0.0).powi(2);
-                return ApproachStep::Command {
-                    v: self.leg.sig * speed,
-                    w: (a.kw * e).clamp(-a.w_max, a.w_max),
-                    stage: ApproachStage::Go,
-                };
             }
         }
-        let Stage::Turn { psi_sum, psi_n } = &mut self.stage else {
+        let a = self.params;
+        let Stage::Turn {
+            since,
+            psi_sum,
+            psi_n,
+        } = &mut self.stage
+        else {
             unreachable!("the go stage returned or switched to the turn");
         };
-        // While the robot still rolls to a stop psi moves: use the latest value until v = 0.
-        let psi_ref = if v_prev == 0.0 {
+        let stopped = v_prev.abs() < STOPPED_MPS;
+        // While the robot still rolls to a stop psi moves: use the latest value until then.
+        let psi_ref = if stopped {
             *psi_sum += psi;
             *psi_n += 1;
             *psi_sum / f64::from(*psi_n)
@@ -359,7 +398,7 @@ impl Approach {
         };
         let target = law_heading(self.k_star, psi_ref);
         let e = wrap(target - p.phi);
-        if v_prev == 0.0 && e.abs() < a.turn_tolerance {
+        if stopped && (e.abs() < a.turn_tolerance || t - *since > TURN_TIMEOUT_S) {
             return ApproachStep::Done;
         }
         ApproachStep::Command {
@@ -367,6 +406,64 @@ impl Approach {
             w: (a.kw * e).clamp(-a.w_max, a.w_max),
             stage: ApproachStage::Turn,
         }
+    }
+
+    /// One period of the go stage: its command, or `None` when it ends (the cone is entered,
+    /// the waypoint reached or passed, or it stalled too often).
+    fn go(
+        &mut self,
+        t: f64,
+        p: PoseEstimate,
+        frozen: Option<f64>,
+        mut progress: (f64, f64),
+    ) -> Option<ApproachStep> {
+        let a = self.params;
+        let here = [p.x, p.y];
+        let mut w = self.leg.waypoint;
+        let mut rho = (w[0] - p.x).hypot(w[1] - p.y);
+        let in_cone = p.y * self.leg.side > 0.0 && (p.x / p.y).atan().abs() < a.psi_enter;
+        let passed = frozen.is_some_and(|h| {
+            let (dx, dy) = (-h.sin() * self.leg.sig, h.cos() * self.leg.sig);
+            (w[0] - p.x) * dx + (w[1] - p.y) * dy <= 0.0
+        });
+        if in_cone || rho < a.tolerance || passed {
+            return None;
+        }
+        let mut frozen = frozen;
+        if rho < progress.1 - STALL_PROGRESS_M {
+            progress = (t, rho);
+        } else if t - progress.0 > a.stall_s {
+            if self.stalls + 1 >= MAX_STALLS {
+                return None;
+            }
+            // Pull W towards the target and re-plan the direction from here.
+            w = [w[0] * STALL_SHRINK, w[1] * STALL_SHRINK];
+            let (sig, _, _) = best_direction(here, p.phi, w, self.k_star, a.heading_limit);
+            self.leg.waypoint = w;
+            self.leg.sig = sig;
+            self.stalls += 1;
+            rho = (w[0] - p.x).hypot(w[1] - p.y);
+            progress = (t, rho);
+            frozen = None;
+        }
+        let sig = self.leg.sig;
+        let frozen =
+            frozen.or_else(|| (rho < FREEZE_RANGE_M).then(|| travel_heading(here, w, sig)));
+        let heading = frozen
+            .unwrap_or_else(|| travel_heading(here, w, sig))
+            .clamp(-a.heading_limit, a.heading_limit);
+        let e = wrap(heading - p.phi);
+        if e.abs() > TURNING_ERROR {
+            // Turning, not driving: no progress is due yet.
+            progress.0 = t;
+        }
+        self.stage = Stage::Go { frozen, progress };
+        let speed = a.v_max.min(a.kv * rho + 0.05) * e.cos().max(0.0).powi(2);
+        Some(ApproachStep::Command {
+            v: sig * speed,
+            w: (a.kw * e).clamp(-a.w_max, a.w_max),
+            stage: ApproachStage::Go,
+        })
     }
 }
 
@@ -458,6 +555,114 @@ mod tests {
                 );
             }
         }
+    }
+
+    fn at(x: f64, y: f64, phi_deg: f64) -> PoseEstimate {
+        PoseEstimate {
+            x,
+            y,
+            phi: deg(phi_deg),
+        }
+    }
+
+    fn command(step: ApproachStep) -> (f64, f64, ApproachStage) {
+        match step {
+            ApproachStep::Command { v, w, stage } => (v, w, stage),
+            ApproachStep::Done => panic!("unexpected hand-over"),
+        }
+    }
+
+    #[test]
+    fn a_robot_that_makes_no_progress_stalls_and_pulls_the_waypoint_in() {
+        let p = ApproachParams::default();
+        let start = at(12.0, -1.0, 0.0);
+        let mut a = Approach::new(p, 2.0, start, 0.0);
+        let w0 = a.leg().waypoint;
+        // The robot stays where it is, facing the way it should drive: no progress.
+        let h = travel_heading([start.x, start.y], w0, a.leg().sig);
+        let still = PoseEstimate { phi: h, ..start };
+        let mut t = 0.0;
+        while a.stalls() == 0 {
+            let (v, _, stage) = command(a.step(t, still, 0.0, 0.0));
+            assert_eq!(stage, ApproachStage::Go);
+            assert!(v != 0.0);
+            t += 0.3;
+            assert!(t < p.stall_s + 1.0, "no stall after {t} s");
+        }
+        assert!(t > p.stall_s);
+        let w1 = a.leg().waypoint;
+        assert!((w1[0] - 0.6 * w0[0]).abs() < 1e-12 && (w1[1] - 0.6 * w0[1]).abs() < 1e-12);
+        // Stalling again and again ends the go stage instead of shrinking W to the target.
+        while let (_, _, ApproachStage::Go) = command(a.step(t, still, 0.0, 0.0)) {
+            t += 0.3;
+            assert!(t < 10.0 * p.stall_s, "the go stage never ended");
+        }
+        assert_eq!(a.stalls(), MAX_STALLS - 1);
+    }
+
+    #[test]
+    fn turning_in_place_is_no_stall() {
+        let p = ApproachParams::default();
+        // Facing away from the waypoint: the robot turns for a long time before it drives.
+        let start = at(12.0, -1.0, 0.0);
+        let mut a = Approach::new(p, 2.0, start, 0.0);
+        let h = travel_heading([start.x, start.y], a.leg().waypoint, a.leg().sig);
+        let away = PoseEstimate {
+            phi: wrap(h + deg(120.0)),
+            ..start
+        };
+        for k in 0..100 {
+            command(a.step(f64::from(k) * 0.3, away, 0.0, 0.0));
+        }
+        assert_eq!(a.stalls(), 0);
+    }
+
+    #[test]
+    fn the_go_stage_ends_at_or_past_the_waypoint() {
+        let p = ApproachParams::default();
+        let start = at(12.0, -1.0, 0.0);
+        // Reaching W (within tolA).
+        let mut a = Approach::new(p, 2.0, start, 0.0);
+        let w = a.leg().waypoint;
+        let near = at(w[0] + 0.1, w[1], 0.0);
+        assert_eq!(command(a.step(0.3, near, -0.3, 0.2)).2, ApproachStage::Turn);
+        // Passing it: inside 1 m the heading is frozen; a pose beyond W along it ends the stage.
+        let mut a = Approach::new(p, 2.0, start, 0.0);
+        let sig = a.leg().sig;
+        let before = at(w[0] + 0.6, w[1] + 0.3, 0.0);
+        let h = travel_heading([before.x, before.y], w, sig);
+        assert_eq!(command(a.step(0.3, before, -0.3, 0.2)).2, ApproachStage::Go);
+        let (dx, dy) = (-h.sin() * sig, h.cos() * sig);
+        let beyond = at(w[0] + 0.3 * dx, w[1] + 0.3 * dy, 0.0);
+        assert!((w[0] - beyond.x).hypot(w[1] - beyond.y) > p.tolerance);
+        assert_eq!(
+            command(a.step(0.6, beyond, -0.3, 0.2)).2,
+            ApproachStage::Turn
+        );
+    }
+
+    #[test]
+    fn the_go_stage_steers_within_the_heading_limit() {
+        let p = ApproachParams {
+            heading_limit: deg(35.0),
+            ..ApproachParams::default()
+        };
+        let start = at(12.0, 1.0, 35.0);
+        let mut a = Approach::new(p, 2.0, start, 0.0);
+        let h = travel_heading([start.x, start.y], a.leg().waypoint, a.leg().sig);
+        assert!(
+            h.abs() > deg(35.0),
+            "the straight line needs {} deg",
+            h.to_degrees()
+        );
+        // At the bound, on the side of the straight line: no turn, full speed.
+        let at_bound = PoseEstimate {
+            phi: deg(35.0).copysign(h),
+            ..start
+        };
+        let (v, w, _) = command(a.step(0.3, at_bound, 0.0, 0.0));
+        assert!(w.abs() < 1e-12, "{w}");
+        assert!((v.abs() - p.v_max).abs() < 1e-12, "{v}");
     }
 
     /// The approach on the exact pose drives an exact unicycle from beside the target into the

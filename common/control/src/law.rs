@@ -46,6 +46,16 @@ impl Default for Limits {
 }
 
 impl Limits {
+    /// The tighter of two sets of bounds, bound by bound.
+    pub fn tightest(&self, other: &Limits) -> Limits {
+        Limits {
+            v_max: self.v_max.min(other.v_max),
+            w_max: self.w_max.min(other.w_max),
+            a_max: self.a_max.min(other.a_max),
+            alpha_max: self.alpha_max.min(other.alpha_max),
+        }
+    }
+
     /// Clamps `(v, w)` to the bounds, and its change from `prev` to the rate bounds times `ts`.
     /// The rate limit is applied after the magnitude limit and `prev` is within bounds, so the
     /// result satisfies both.
@@ -130,6 +140,13 @@ impl Measurement {
         }
     }
 
+    /// Whether what [`Measurement::pose`] and psi need is finite.
+    pub fn pose_is_finite(&self) -> bool {
+        [self.phi, self.psi, self.t331, self.t332]
+            .iter()
+            .all(|v| v.is_finite())
+    }
+
     fn is_finite(&self) -> bool {
         [
             self.xi1,
@@ -181,7 +198,7 @@ pub struct Command {
 }
 
 /// Errors of [`Controller::new`].
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ControlError {
     /// Ts must be positive and finite.
     #[error("control period must be positive, got {0}")]
@@ -189,6 +206,9 @@ pub enum ControlError {
     /// alpha = 0 makes J singular (and a non-finite alpha is meaningless).
     #[error("scale alpha must be finite and non-zero, got {0}")]
     BadAlpha(f64),
+    /// The approach's parameters are out of range ([`ApproachParams::validate`]).
+    #[error("{0}")]
+    BadApproach(String),
     /// tau (and the law's shortest horizon after an approach) must exceed tau1 (the rotation
     /// must leave time to drive).
     #[error(
@@ -309,6 +329,10 @@ impl Controller {
                 tau1: cfg.plan.tau1,
             });
         }
+        cfg.approach.validate().map_err(ControlError::BadApproach)?;
+        let mut cfg = cfg;
+        // Beyond 1/Ts the discrete heading loop overshoots every period.
+        cfg.approach.kw = cfg.approach.kw.min(1.0 / cfg.ts);
         let g = cfg.gains;
         Ok(Self {
             cfg,
@@ -360,7 +384,16 @@ impl Controller {
     /// step (t = 0, or the hand-over) latches xi, psi, |t2| and chooses the plan.
     pub fn step(&mut self, t: f64, m: Measurement) -> Command {
         let n = m.t131 * m.t131 + m.t132 * m.t132;
-        if !m.is_finite() || !t.is_finite() || n <= 0.0 {
+        // The approach needs the pose only (xi2 = -tan(phi) is infinite at |phi| = 90 deg,
+        // where the approach may drive); the law needs every output.
+        let approaching =
+            self.approach.is_some() || (self.origin.is_none() && self.cfg.approach.triggers(m.psi));
+        let usable = if approaching {
+            m.pose_is_finite()
+        } else {
+            m.is_finite()
+        };
+        if !usable || !t.is_finite() || n <= 0.0 {
             return self.fault(0.0, 0.0);
         }
         let origin = *self.origin.get_or_insert_with(|| {
@@ -382,7 +415,7 @@ impl Controller {
                         ApproachStage::Go => Phase::ApproachGo,
                         ApproachStage::Turn => Phase::ApproachTurn,
                     };
-                    let limits = self.cfg.approach.limits();
+                    let limits = self.cfg.approach.limits().tightest(&self.cfg.limits);
                     return self.output_within(&limits, v, w, phase, f64::NAN, f64::NAN);
                 }
                 ApproachStep::Done => {
@@ -391,6 +424,9 @@ impl Controller {
                     let t_b = t - origin;
                     self.handover = Some(t_b);
                     self.horizon = (self.cfg.tau - t_b).max(self.cfg.approach.min_law_s);
+                    if !m.is_finite() {
+                        return self.fault(0.0, 0.0);
+                    }
                 }
             }
         }

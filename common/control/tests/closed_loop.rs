@@ -301,7 +301,10 @@ fn the_approach_can_be_forced_on_and_off() {
             .phase
     };
     assert_eq!(first(ApproachMode::Auto), Phase::Track);
-    assert_ne!(first(ApproachMode::On), Phase::Track);
+    assert!(matches!(
+        first(ApproachMode::On),
+        Phase::ApproachGo | Phase::ApproachTurn
+    ));
 }
 
 #[test]
@@ -321,4 +324,21 @@ fn measured_pose_is_the_true_pose() {
             assert!((p.phi - phi).abs() < 1e-12, "{p:?} vs {phi}");
         }
     }
+}
+
+#[test]
+fn bad_approach_parameters_are_refused() {
+    let mut cfg = ControllerConfig::default();
+    cfg.approach.stall_s = -1.0;
+    assert!(matches!(
+        Controller::new(cfg, -0.1),
+        Err(trifocal_control::ControlError::BadApproach(m)) if m.contains("stall_s")
+    ));
+    let mut cfg = ControllerConfig::default();
+    cfg.approach.heading_limit = f64::NAN;
+    assert!(Controller::new(cfg, -0.1).is_err());
+    let mut cfg = ControllerConfig::default();
+    cfg.approach.kw = 50.0;
+    let c = Controller::new(cfg, -0.1).unwrap();
+    assert_eq!(c.config().approach.kw, 1.0 / 0.3, "kw is capped at 1/Ts");
 }

@@ -40,6 +40,16 @@ pub enum StepPhase {
 }
 
 impl StepPhase {
+    /// Whether the step belongs to the approach (METHOD.md 3.12).
+    pub fn is_approach(self) -> bool {
+        matches!(self, StepPhase::ApproachGo | StepPhase::ApproachTurn)
+    }
+
+    /// Whether the step belongs to the law (t >= 0, after any approach).
+    pub fn is_law(self) -> bool {
+        matches!(self, StepPhase::Rotate | StepPhase::Track | StepPhase::Hold)
+    }
+
     pub fn label(self) -> &'static str {
         match self {
             StepPhase::InitialMove => "initial-move",
@@ -368,10 +378,9 @@ impl ControlStage {
             Phase::Track => StepPhase::Track,
             Phase::Hold => StepPhase::Hold,
             Phase::Fault => {
-                let tz = self.settings.virtual_target.tz_norm;
                 return Err(ControlStageError::Fault {
                     frame_seq: frame.seq,
-                    measured_phi_deg: (m.t132 / tz).atan2(-m.t131 / tz).to_degrees(),
+                    measured_phi_deg: m.phi.to_degrees(),
                 });
             }
         };

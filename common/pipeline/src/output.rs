@@ -174,35 +174,27 @@ pub struct ApproachOut {
 }
 
 impl ApproachOut {
-    /// `None` when no step was an approach step.
+    /// `None` when no step was an approach step. Times count every step from the first go step
+    /// to the first turn step, and from there to the hand-over (skipped frames included).
     pub fn of(steps: &[StepRecord], ts: f64) -> Option<Self> {
-        let is_go = |s: &StepRecord| s.phase == StepPhase::ApproachGo;
-        let is_turn = |s: &StepRecord| s.phase == StepPhase::ApproachTurn;
-        let go = steps.iter().filter(|s| is_go(s)).count();
-        let turn = steps.iter().filter(|s| is_turn(s)).count();
-        if go + turn == 0 {
-            return None;
-        }
-        let path_m = steps
+        let first = steps.iter().position(|s| s.phase.is_approach())?;
+        let end = steps[first..]
             .iter()
-            .filter(|s| is_go(s) || is_turn(s))
+            .position(|s| s.phase.is_law())
+            .map_or(steps.len(), |i| first + i);
+        let turn = steps[first..end]
+            .iter()
+            .position(|s| s.phase == StepPhase::ApproachTurn)
+            .map_or(end, |i| first + i);
+        let path_m = steps[first..end]
+            .iter()
             .map(|s| s.command.v.abs() * ts)
             .sum();
-        let last = steps.iter().rposition(|s| is_go(s) || is_turn(s))?;
-        let handover_s = steps[last + 1..]
-            .iter()
-            .find(|s| {
-                matches!(
-                    s.phase,
-                    StepPhase::Rotate | StepPhase::Track | StepPhase::Hold
-                )
-            })
-            .map(|s| s.telemetry.t_s);
         Some(Self {
-            go_s: go as f64 * ts,
-            turn_s: turn as f64 * ts,
+            go_s: (turn - first) as f64 * ts,
+            turn_s: (end - turn) as f64 * ts,
             path_m,
-            handover_s,
+            handover_s: steps.get(end).map(|s| s.telemetry.t_s),
         })
     }
 }
@@ -262,16 +254,9 @@ pub struct CpuOut {
     pub services_percent_of_one_core: f64,
 }
 
-/// Heading wrapped to (-180, 180] degrees.
+/// Heading wrapped to [-180, 180) degrees.
 fn wrap_deg(phi: f64) -> f64 {
-    let d = phi.to_degrees() % 360.0;
-    if d > 180.0 {
-        d - 360.0
-    } else if d <= -180.0 {
-        d + 360.0
-    } else {
-        d
-    }
+    trifocal_control::approach::wrap(phi).to_degrees()
 }
 
 impl Summary {

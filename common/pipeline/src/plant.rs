@@ -1,6 +1,7 @@
 //! The simulated robot: a unicycle that applies each command for one period, integrated
 //! exactly, and its wheel odometry (the distance driven, signed).
 
+use trifocal_control::approach::wrap;
 pub use trifocal_control::integrate;
 use trifocal_geometry::tensor::PlanarPose;
 
@@ -31,9 +32,11 @@ impl Plant {
         self.odometry_m
     }
 
-    /// Applies `command` for `dt` seconds.
+    /// Applies `command` for `dt` seconds. The heading is kept in [-180, 180) deg (the
+    /// approach may turn the robot all the way round).
     pub fn step(&mut self, command: &VelocityCommand, dt: f64) {
         self.pose = integrate(self.pose, command.v, command.w, dt);
+        self.pose.phi = wrap(self.pose.phi);
         self.odometry_m += command.v * dt;
     }
 }

@@ -205,6 +205,8 @@ pub struct RunLength {
     law_steps: u64,
     move_steps: u64,
     t0_seq: Option<u64>,
+    /// Inside the approach (the |phi| = 90 deg abort is off).
+    approaching: bool,
 }
 
 /// What [`RunLength::after_step`] decided.
@@ -225,6 +227,7 @@ impl RunLength {
                 as u64
                 + 2,
             t0_seq: None,
+            approaching: false,
         }
     }
 
@@ -251,12 +254,17 @@ impl RunLength {
         if self.t0_seq.is_none() && t_s == 0.0 {
             self.t0_seq = Some(seq);
         }
-        let approaching = matches!(phase, StepPhase::ApproachGo | StepPhase::ApproachTurn);
-        let phi = trifocal_control::approach::wrap(pose_after.phi);
-        if !approaching && phi.abs() >= std::f64::consts::FRAC_PI_2 {
+        // A skipped frame during the approach is still the approach: it ends at the first step
+        // of the law.
+        if phase.is_approach() {
+            self.approaching = true;
+        } else if phase.is_law() {
+            self.approaching = false;
+        }
+        if !self.approaching && pose_after.phi.abs() >= std::f64::consts::FRAC_PI_2 {
             return StepVerdict::Failed(Failure::HeadingLimit {
                 frame_seq: seq,
-                phi_deg: phi.to_degrees(),
+                phi_deg: pose_after.phi.to_degrees(),
             });
         }
         match self.t0_seq {

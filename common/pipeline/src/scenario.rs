@@ -252,15 +252,6 @@ pub struct ControlSettings {
     pub fade_hi: f64,
 }
 
-/// The TOML spelling of an approach mode.
-fn approach_mode_label(mode: ApproachMode) -> &'static str {
-    match mode {
-        ApproachMode::Auto => "auto",
-        ApproachMode::On => "on",
-        ApproachMode::Off => "off",
-    }
-}
-
 /// The approach phase for starts beside the target (docs/METHOD.md, "Starts beside the
 /// target"; degrees here, radians in [`ApproachParams`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -1606,23 +1597,27 @@ impl Scenario {
     }
 
     /// A warning when the run is outside the verified domain (docs/METHOD.md 3.11): a start
-    /// beside the target (|psi0| > [`DOMAIN_PSI0_DEG`]) that the approach does not take
-    /// (`approach.mode = "off"`, or a trigger above |psi0|), or a perspective camera that
-    /// starts facing away from its scene. `None` for the paper's starts L1-L3.
+    /// beside the target (|psi| > [`DOMAIN_PSI0_DEG`] at C2(0), after the initial move) that
+    /// the approach does not take (`approach.mode = "off"`, or a trigger above that |psi|), or
+    /// a perspective camera that starts facing away from its scene. `None` for the paper's
+    /// starts L1-L3.
     pub fn domain_warning(&self) -> Option<String> {
         let [x, y, phi] = self.start;
         let mut warnings = Vec::new();
-        let psi0 = self.psi0_deg();
+        // The law starts, and the approach decides, at C2(0), after the initial move.
+        let c2 = self.start_pose().ahead(self.initial_move.d0_m);
+        let psi_t0 = (c2.x / c2.y).atan();
         let approach = self.approach.params();
-        if psi0.is_nan() || psi0.abs() > DOMAIN_PSI0_DEG && !approach.triggers(psi0.to_radians()) {
+        if psi_t0.to_degrees().abs() > DOMAIN_PSI0_DEG && !approach.triggers(psi_t0) {
             warnings.push(format!(
-                "the start (x = {x} m, y = {y} m) lies beside the target: psi0 = atan(x/y) = \
-                 {psi0:.1} deg is outside the verified domain |psi0| < {DOMAIN_PSI0_DEG} deg \
-                 (starts roughly behind or in front of the target) and the approach is not \
-                 used (approach.mode = \"{}\", trigger_psi_deg = {}); psi wraps at y = 0 and \
-                 the run may fail",
-                approach_mode_label(approach.mode),
-                self.approach.trigger_psi_deg
+                "the start (x = {x} m, y = {y} m) lies beside the target: after the initial \
+                 move psi = atan(x/y) = {:.1} deg is outside the verified domain |psi| < \
+                 {DOMAIN_PSI0_DEG} deg (starts roughly behind or in front of the target) and \
+                 the approach does not take it (approach.mode = \"{}\", trigger_psi_deg = {}); \
+                 psi wraps at y = 0 and the run may fail",
+                psi_t0.to_degrees(),
+                approach.mode.label(),
+                self.approach.trigger_psi_deg,
             ));
         }
         if self.camera.model == ModelKind::Perspective {

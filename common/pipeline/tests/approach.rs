@@ -149,3 +149,36 @@ fn sweep_all_around_the_target_meets_the_success_rates() {
         }
     }
 }
+
+#[test]
+fn skipped_frames_during_the_approach_keep_it_going() {
+    // From this start the go stage drives with |phi| > 90 deg from frame 46 on; frames 60-62
+    // are broken. A skipped frame belongs to the approach: no heading abort, and the summary
+    // counts it in the approach's time.
+    let start = "start=[13.381, 0.3543, -44.64]";
+    let (_, r, sum) = run(
+        "l2-hypercatadioptric",
+        &[start, "faults.nan_frames=[60, 61, 62]"],
+    );
+    assert_eq!(sum.failure, None);
+    let skipped: Vec<_> = r
+        .steps
+        .iter()
+        .filter(|s| s.phase == StepPhase::Skipped)
+        .collect();
+    assert_eq!(skipped.len(), 3);
+    assert!(
+        skipped
+            .iter()
+            .all(|s| s.pose.phi.abs() > 90f64.to_radians())
+    );
+    let a = sum.approach.expect("approached");
+    let t_b = a.handover_s.expect("the law took over");
+    assert!((a.go_s + a.turn_s - t_b).abs() < 1e-6, "{a:?}");
+    // The plant keeps the heading in [-180, 180) deg.
+    assert!(
+        r.steps
+            .iter()
+            .all(|s| s.pose.phi.abs() <= std::f64::consts::PI)
+    );
+}

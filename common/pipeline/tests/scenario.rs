@@ -699,7 +699,7 @@ fn domain_warning_beside_the_target() {
     assert!(w.contains("verified domain"), "{w}");
     assert!(w.contains("may fail"), "{w}");
     assert!(w.contains("approach.mode = \"off\""), "{w}");
-    let s = with(&["start=[8, -1, 0]", "approach.trigger_psi_deg=89"]).unwrap();
+    let s = with(&["start=[8, -1, 0]", "approach.trigger_psi_deg=90"]).unwrap();
     assert!(s.domain_warning().is_some());
 
     for start in ["[5, 0, 0]", "[-9, 4, 0]", "[12, -9, 0]"] {

@@ -149,15 +149,17 @@ impl Domain {
         Ok(removed)
     }
 
-    /// Nodes of the domain: (alive, all) as `iox2 node list` counts them.
-    pub fn node_count(&self) -> (usize, usize) {
+    /// Nodes of the domain: (alive, all) as `iox2 node list` counts them; `None` when they
+    /// cannot be listed (then nothing may be assumed about them).
+    pub fn node_count(&self) -> Option<(usize, usize)> {
         let (mut alive, mut all) = (0, 0);
-        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+        Node::<ipc::Service>::list(&self.config, |state| {
             all += 1;
             alive += usize::from(matches!(state, NodeState::Alive(_)));
             CallbackProgression::Continue
-        });
-        (alive, all)
+        })
+        .ok()?;
+        Some((alive, all))
     }
 
     /// Once no live process uses the domain, removes what is left of it and returns `true`:
@@ -166,7 +168,9 @@ impl Domain {
     /// - the default domain (shared with any iceoryx2 program): only its `global_mgmt` segment,
     ///   and only when no node at all is left.
     pub fn release_if_unused(&self) -> bool {
-        let (alive, all) = self.node_count();
+        let Some((alive, all)) = self.node_count() else {
+            return false;
+        };
         if alive > 0 || (self.name == DEFAULT_DOMAIN && all > 0) {
             return false;
         }
@@ -333,9 +337,9 @@ pub fn clean_stale_domains(also: &Domain) -> Result<Cleanup, DomainError> {
                 // A node killed while it was still creating its ports can leave state that
                 // iceoryx2 cannot clean up (InternalError). A named domain's files are ours
                 // alone: once no node of it is alive, removing them all covers that node too.
-                let (alive, all) = domain.node_count();
+                let dead = domain.node_count().map_or(0, |(alive, all)| all - alive);
                 if name != DEFAULT_DOMAIN && domain.release_if_unused() {
-                    cleanup.dead_nodes += all - alive;
+                    cleanup.dead_nodes += dead;
                     cleanup.released.push(name);
                     lock.forget();
                     continue;
