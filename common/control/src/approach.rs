@@ -1,5 +1,5 @@
 //! The approach phase: how a start beside the target reaches the law's domain
-//! (docs/METHOD.md, "Starts beside the target").
+//! (docs/METHOD.md 3.12, "Starts beside the target: the approach phase").
 //!
 //! The law of [`crate::law`] needs the robot roughly behind or in front of the target
 //! (|psi| < ~50 deg): psi = atan(x/y) wraps at y = 0, and the heading K psi would have to pass
@@ -18,9 +18,13 @@
 //! 2. **Go**: a unicycle point-to-point law towards `W` whose speed fades with the heading
 //!    error, so the robot turns before it drives. It ends when the robot enters the cone
 //!    |psi| < psiE on side `s`, reaches or passes `W`, or stalls (then `W` is pulled towards the
-//!    target and the leg re-planned).
+//!    target and the leg re-planned; the third stall ends the stage).
 //! 3. **Turn**: in place (v = 0, so psi does not change) to `phi* = -atan(K* psi)`, the heading
-//!    from which eq. 10 with K0 = K* turns the robot onto the target's axis.
+//!    from which eq. 10 with K0 = K* turns the robot onto the target's axis (handing over after
+//!    30 s at most).
+//!
+//! An optional heading limit (for cameras that see their scene only while facing it) makes the
+//! plan prefer legs whose travel heading stays within it and the go stage steer within it.
 
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
