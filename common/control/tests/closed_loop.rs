@@ -267,42 +267,31 @@ fn starts_all_around_the_target_reach_it() {
 
 #[test]
 fn the_approach_can_be_forced_on_and_off() {
-    let config = |mode| ControllerConfig {
-        approach: ApproachParams {
-            mode,
-            ..ApproachParams::default()
-        },
-        ..ControllerConfig::default()
+    // The phase of the first command from `start` (after its 1 m initial move) in `mode`.
+    let first = |start: Pose, mode| {
+        let config = ControllerConfig {
+            approach: ApproachParams {
+                mode,
+                ..ApproachParams::default()
+            },
+            ..ControllerConfig::default()
+        };
+        let (t, alpha) = tensor_any_side(start, start.ahead(1.0), 1.0);
+        let m = Measurement::from_tensor(&t, 1.0);
+        Controller::new(config, alpha).unwrap().step(0.0, m).phase
     };
     // Beside the target, off: the published law's first command is the law's.
-    let start = Pose::new(10.0, -1.0, 0.0);
-    let c2 = start.ahead(1.0);
-    let (t, alpha) = tensor_any_side(start, c2, 1.0);
-    let m = Measurement::from_tensor(&t, 1.0);
-    let first = |mode| {
-        Controller::new(config(mode), alpha)
-            .unwrap()
-            .step(0.0, m)
-            .phase
-    };
+    let beside = Pose::new(10.0, -1.0, 0.0);
     assert!(matches!(
-        first(ApproachMode::Off),
+        first(beside, ApproachMode::Off),
         Phase::Rotate | Phase::Track
     ));
-    assert_eq!(first(ApproachMode::Auto), Phase::ApproachGo);
+    assert_eq!(first(beside, ApproachMode::Auto), Phase::ApproachGo);
     // L2 is inside the domain: auto leaves it alone, on approaches it all the same.
-    let start = Pose::new(4.0, -9.0, 40f64.to_radians());
-    let (t, alpha) = tensor_any_side(start, start.ahead(1.0), 1.0);
-    let m = Measurement::from_tensor(&t, 1.0);
-    let first = |mode| {
-        Controller::new(config(mode), alpha)
-            .unwrap()
-            .step(0.0, m)
-            .phase
-    };
-    assert_eq!(first(ApproachMode::Auto), Phase::Track);
+    let l2 = Pose::new(4.0, -9.0, 40f64.to_radians());
+    assert_eq!(first(l2, ApproachMode::Auto), Phase::Track);
     assert!(matches!(
-        first(ApproachMode::On),
+        first(l2, ApproachMode::On),
         Phase::ApproachGo | Phase::ApproachTurn
     ));
 }

@@ -2,21 +2,14 @@
 //! law finishes the job; steps.csv names the phases; the approach can be forced on or off; and
 //! the sweep over starts all around the target meets its success rates.
 
-use std::path::PathBuf;
+mod support;
 
+use support::scenario;
 use trifocal_pipeline::control_stage::StepPhase;
 use trifocal_pipeline::output::Summary;
 use trifocal_pipeline::runner::{RunRecord, run_in_process};
 use trifocal_pipeline::scenario::Scenario;
 use trifocal_pipeline::sweep::{self, OutcomeKind, StartDistribution, run_sweep};
-
-fn scenario(name: &str, overrides: &[&str]) -> Scenario {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../launch/scenarios")
-        .join(format!("{name}.toml"));
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    Scenario::load_with_overrides(&path, &overrides).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn run(name: &str, overrides: &[&str]) -> (Scenario, RunRecord, Summary) {
     let s = scenario(name, overrides);

@@ -1,19 +1,12 @@
 //! The whole method in one process on the paper's scenarios: noise-free and noisy runs of L1,
 //! L2, L3 with each camera reach the target; the same seed gives the same steps.csv.
 
-use std::path::PathBuf;
+mod support;
 
+use support::scenario;
 use trifocal_pipeline::output::{Summary, write_steps_csv};
 use trifocal_pipeline::runner::{Failure, RunError, RunRecord, run_in_process};
 use trifocal_pipeline::scenario::Scenario;
-
-fn scenario(name: &str, overrides: &[&str]) -> Scenario {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../launch/scenarios")
-        .join(format!("{name}.toml"));
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    Scenario::load_with_overrides(&path, &overrides).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn run(name: &str, overrides: &[&str]) -> (Scenario, RunRecord) {
     let s = scenario(name, overrides);
