@@ -36,6 +36,17 @@ fn run(args: &[&str]) -> Output {
     bin().args(args).output().expect("the binary runs")
 }
 
+/// Asserts the exit status, showing both streams when it differs.
+fn assert_exit(o: &Output, code: i32) {
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+}
+
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
@@ -51,13 +62,7 @@ fn a_converged_run_writes_its_directory_and_exits_0() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
+    assert_exit(&o, 0);
     assert!(text(&o.stdout).contains("converged"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
@@ -130,13 +135,7 @@ fn a_run_that_does_not_converge_exits_3() {
         "--out",
         tmp.0.to_str().unwrap(),
     ]);
-    assert_eq!(
-        o.status.code(),
-        Some(3),
-        "{}{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
+    assert_exit(&o, 3);
     assert!(text(&o.stderr).contains("warning"), "{}", text(&o.stderr));
     assert!(text(&o.stdout).contains("NOT converged"));
 }
@@ -194,13 +193,7 @@ fn bench_measures_every_configuration() {
     let tmp = TempDir::new("bench");
     let out = tmp.0.join("bench");
     let o = run(&["bench", "--frames", "100", "--out", out.to_str().unwrap()]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
+    assert_exit(&o, 0);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
     let results = report["results"].as_array().unwrap();

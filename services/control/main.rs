@@ -93,10 +93,9 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
         })?;
         frames.drain(|m| {
             if let Err(e) = frame_from_msg(m, &mut frame) {
-                // A broken publisher (len beyond the capacity): the frame is skipped as an
+                // A broken publisher (len beyond the capacity): an empty frame, skipped as an
                 // invalid one, as the tensor service answers it.
                 tracing::debug!(seq = m.header.seq, "frame skipped: {e}");
-                frame.reset(m.header.seq, m.time_s);
             }
             frame_header = Some(m.header);
         })?;

@@ -64,14 +64,12 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                 steady.frame(m.header.seq);
                 let start = Instant::now();
                 let header = Header::new(m.header.seq, m.header.capture_ns, source::TENSOR);
-                let counts = match frame_from_msg(m, &mut frame) {
-                    Ok(c) => c,
-                    Err(_) => {
-                        // len beyond the capacity: a broken publisher; answer it as invalid.
-                        frame.reset(m.header.seq, m.time_s);
-                        Default::default()
-                    }
-                };
+                // A broken publisher's frame (len beyond the capacity) converts to an empty,
+                // invalid frame, answered as such.
+                let counts = frame_from_msg(m, &mut frame).unwrap_or_else(|e| {
+                    tracing::debug!(seq = m.header.seq, "invalid frame: {e}");
+                    Default::default()
+                });
                 rejected_features += counts.skipped();
                 let result = stage.step(&frame);
                 let held = stage.references().map(|r| (r.seq, r.kind));

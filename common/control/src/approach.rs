@@ -569,6 +569,11 @@ mod tests {
         }
     }
 
+    /// The heading that drives from `from` straight at the current waypoint.
+    fn leg_heading(a: &Approach, from: PoseEstimate) -> f64 {
+        travel_heading([from.x, from.y], a.leg().waypoint, a.leg().sig)
+    }
+
     fn command(step: ApproachStep) -> (f64, f64, ApproachStage) {
         match step {
             ApproachStep::Command { v, w, stage } => (v, w, stage),
@@ -583,8 +588,10 @@ mod tests {
         let mut a = Approach::new(p, 2.0, start, 0.0);
         let w0 = a.leg().waypoint;
         // The robot stays where it is, facing the way it should drive: no progress.
-        let h = travel_heading([start.x, start.y], w0, a.leg().sig);
-        let still = PoseEstimate { phi: h, ..start };
+        let still = PoseEstimate {
+            phi: leg_heading(&a, start),
+            ..start
+        };
         let mut t = 0.0;
         while a.stalls() == 0 {
             let (v, _, stage) = command(a.step(t, still, 0.0, 0.0));
@@ -610,9 +617,8 @@ mod tests {
         // Facing away from the waypoint: the robot turns for a long time before it drives.
         let start = at(12.0, -1.0, 0.0);
         let mut a = Approach::new(p, 2.0, start, 0.0);
-        let h = travel_heading([start.x, start.y], a.leg().waypoint, a.leg().sig);
         let away = PoseEstimate {
-            phi: wrap(h + deg(120.0)),
+            phi: wrap(leg_heading(&a, start) + deg(120.0)),
             ..start
         };
         for k in 0..100 {
@@ -653,7 +659,7 @@ mod tests {
         };
         let start = at(12.0, 1.0, 35.0);
         let mut a = Approach::new(p, 2.0, start, 0.0);
-        let h = travel_heading([start.x, start.y], a.leg().waypoint, a.leg().sig);
+        let h = leg_heading(&a, start);
         assert!(
             h.abs() > deg(35.0),
             "the straight line needs {} deg",

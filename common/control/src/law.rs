@@ -295,6 +295,8 @@ pub struct Controller {
     approach: Option<Approach>,
     /// When the law took over after an approach, relative to t = 0.
     handover: Option<f64>,
+    /// The approach's bounds within the law's.
+    approach_limits: Limits,
     /// Values latched when the law starts (t = 0, or the hand-over).
     init: Option<Initial>,
     /// End of the xi1 cosine, relative to the law's start: tau, or after an approach ending at
@@ -345,6 +347,7 @@ impl Controller {
             origin: None,
             approach: None,
             handover: None,
+            approach_limits: cfg.approach.limits().tightest(&cfg.limits),
             init: None,
             horizon: cfg.tau,
             plan: None,
@@ -415,7 +418,7 @@ impl Controller {
                         ApproachStage::Go => Phase::ApproachGo,
                         ApproachStage::Turn => Phase::ApproachTurn,
                     };
-                    let limits = self.cfg.approach.limits().tightest(&self.cfg.limits);
+                    let limits = self.approach_limits;
                     return self.output_within(&limits, v, w, phase, f64::NAN, f64::NAN);
                 }
                 ApproachStep::Done => {

@@ -159,13 +159,14 @@ pub fn frame_to_msg(frame: &pipeline::FeatureFrame, header: Header, out: &mut ms
 /// A `FeatureFrame` message into `out` (reset to `header.seq`, `time_s`). Unusable features
 /// (no `VALID` flag or an unknown flag bit, a non-finite or zero bearing) are skipped and
 /// counted, never propagated; pixels are informative and copied as they are. `len` above the
-/// capacity is an error and leaves `out` untouched.
+/// capacity (a broken publisher) is an error and leaves `out` empty: an invalid frame, which
+/// every stage answers as such.
 pub fn frame_from_msg(
     msg: &msgs::FeatureFrame,
     out: &mut pipeline::FeatureFrame,
 ) -> Result<FrameCounts, ConvertError> {
-    let len = check_len("len", msg.len)?;
     out.reset(msg.header.seq, msg.time_s);
+    let len = check_len("len", msg.len)?;
     let mut counts = FrameCounts::default();
     for f in &msg.features[..len] {
         if let Some(f) = feature_from_msg(f, &mut counts) {

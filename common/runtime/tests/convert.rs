@@ -227,13 +227,12 @@ fn unusable_features_are_skipped_and_counted() {
 }
 
 #[test]
-fn len_above_capacity_is_an_error_and_leaves_the_output_alone() {
+fn len_above_capacity_is_an_error_and_leaves_an_invalid_frame() {
     let mut rng = SeededRng::new(3);
     let mut msg = boxed::<msgs::FeatureFrame>();
     frame_to_msg(&random_frame(&mut rng, 10), HEADER, &mut msg);
     msg.len = MAX_FEATURES as u32 + 1;
-    let before = random_frame(&mut rng, 4);
-    let mut out = before.clone();
+    let mut out = random_frame(&mut rng, 4);
     assert_eq!(
         frame_from_msg(&msg, &mut out),
         Err(ConvertError::LenTooLarge {
@@ -241,7 +240,9 @@ fn len_above_capacity_is_an_error_and_leaves_the_output_alone() {
             len: 257
         })
     );
-    assert_frames_bitwise_eq(&before, &out);
+    // Nothing of the previous frame is left: the frame of this seq, empty (invalid).
+    assert_eq!((out.seq, out.time_s), (msg.header.seq, msg.time_s));
+    assert!(out.features().is_empty());
 
     let mut view = boxed::<msgs::TargetView>();
     view.len = u32::MAX;
