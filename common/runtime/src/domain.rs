@@ -238,31 +238,51 @@ fn registry_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Domain
     }
 }
 
+/// How long a launcher waits for a domain's lock before calling the domain in use. Another
+/// launcher cleaning stale domains holds each registered domain's lock for milliseconds; a
+/// live run holds it until it ends.
+const CLAIM_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
+
 impl DomainLock {
-    /// Claims `domain` for this process; [`DomainError::InUse`] when a live run holds it.
+    /// Claims `domain` for this run and records this process's pid in the registry file;
+    /// [`DomainError::InUse`] when a live run holds it. A lock held only briefly (a launcher
+    /// of another domain cleaning this one at start) is waited for, up to [`CLAIM_WAIT`].
     pub fn acquire(domain: &Domain) -> Result<Self, DomainError> {
-        match Self::try_acquire(domain)? {
-            Some(lock) => Ok(lock),
-            None => {
-                let path = registry_dir().join(domain.name());
-                let mut pid = String::new();
-                let _ = File::open(&path).and_then(|mut f| f.read_to_string(&mut pid));
-                Err(DomainError::InUse {
-                    name: domain.name().to_string(),
-                    pid: pid.trim().to_string(),
-                })
-            }
-        }
+        Self::acquire_within(domain, CLAIM_WAIT)
     }
 
-    /// The lock, or `None` when another process holds it.
-    pub fn try_acquire(domain: &Domain) -> Result<Option<Self>, DomainError> {
+    fn acquire_within(domain: &Domain, wait: std::time::Duration) -> Result<Self, DomainError> {
+        let deadline = std::time::Instant::now() + wait;
+        loop {
+            if let Some(mut lock) = Self::try_lock(domain)? {
+                lock.file.set_len(0).map_err(registry_err(&lock.path))?;
+                lock.file.rewind().map_err(registry_err(&lock.path))?;
+                writeln!(lock.file, "{}", std::process::id()).map_err(registry_err(&lock.path))?;
+                return Ok(lock);
+            }
+            if std::time::Instant::now() >= deadline {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        let path = registry_dir().join(domain.name());
+        let mut pid = String::new();
+        let _ = File::open(&path).and_then(|mut f| f.read_to_string(&mut pid));
+        Err(DomainError::InUse {
+            name: domain.name().to_string(),
+            pid: pid.trim().to_string(),
+        })
+    }
+
+    /// The lock, or `None` when another process holds it. The registry file is left as it is
+    /// (the pid of the last run that claimed the domain).
+    pub fn try_lock(domain: &Domain) -> Result<Option<Self>, DomainError> {
         let dir = registry_dir();
         std::fs::create_dir_all(&dir).map_err(registry_err(&dir))?;
         let path = dir.join(domain.name());
         // `forget` unlinks a locked file: a lock taken on a file that has meanwhile been
         // unlinked (or replaced) guards nothing, so take it again on what the path names now.
-        let mut file = loop {
+        loop {
             let file = OpenOptions::new()
                 .read(true)
                 .write(true)
@@ -276,13 +296,9 @@ impl DomainLock {
             }
             let locked = file.metadata().map_err(registry_err(&path))?.ino();
             if std::fs::metadata(&path).is_ok_and(|m| m.ino() == locked) {
-                break file;
+                return Ok(Some(Self { file, path }));
             }
-        };
-        file.set_len(0).map_err(registry_err(&path))?;
-        file.rewind().map_err(registry_err(&path))?;
-        writeln!(file, "{}", std::process::id()).map_err(registry_err(&path))?;
-        Ok(Some(Self { file, path }))
+        }
     }
 
     /// Ends the claim and forgets the domain (it is clean: nothing to look at next time).
@@ -328,7 +344,7 @@ pub fn clean_stale_domains(also: &Domain) -> Result<Cleanup, DomainError> {
         let Ok(domain) = Domain::new(&name) else {
             continue; // not ours
         };
-        let Some(lock) = DomainLock::try_acquire(&domain)? else {
+        let Some(lock) = DomainLock::try_lock(&domain)? else {
             continue; // a live run: not stale
         };
         match domain.remove_dead_nodes() {
@@ -357,4 +373,57 @@ pub fn clean_stale_domains(also: &Domain) -> Result<Cleanup, DomainError> {
         }
     }
     Ok(cleanup)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    fn unique(tag: &str) -> Domain {
+        Domain::new(&format!("unit_{tag}_{}", std::process::id())).unwrap()
+    }
+
+    fn recorded_pid(domain: &Domain) -> String {
+        std::fs::read_to_string(registry_dir().join(domain.name()))
+            .unwrap()
+            .trim()
+            .to_string()
+    }
+
+    #[test]
+    fn a_claim_waits_out_another_launchers_cleanup_of_the_domain() {
+        let domain = unique("cleaned");
+        // Another launcher cleaning stale domains holds the lock for a moment.
+        let cleaner = DomainLock::try_lock(&domain).unwrap().expect("free domain");
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(150));
+            drop(cleaner);
+        });
+        let lock = DomainLock::acquire_within(&domain, Duration::from_secs(5)).unwrap();
+        release.join().unwrap();
+        assert_eq!(recorded_pid(&domain), std::process::id().to_string());
+        // A cleaner finding the domain held leaves the claim and its pid alone.
+        assert!(DomainLock::try_lock(&domain).unwrap().is_none());
+        assert_eq!(recorded_pid(&domain), std::process::id().to_string());
+        lock.forget();
+        assert!(!registry_dir().join(domain.name()).exists());
+    }
+
+    #[test]
+    fn a_domain_held_by_a_live_run_is_refused_with_the_runs_pid() {
+        let domain = unique("held");
+        let run = DomainLock::acquire(&domain).unwrap();
+        let err = DomainLock::acquire_within(&domain, Duration::from_millis(50)).unwrap_err();
+        let DomainError::InUse { name, pid } = &err else {
+            panic!("expected InUse, got {err}");
+        };
+        assert_eq!(name, domain.name());
+        assert_eq!(pid, &std::process::id().to_string());
+        run.forget();
+        // Free again once the run has ended.
+        DomainLock::acquire_within(&domain, Duration::ZERO)
+            .unwrap()
+            .forget();
+    }
 }
