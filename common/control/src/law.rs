@@ -389,8 +389,8 @@ impl Controller {
         let n = m.t131 * m.t131 + m.t132 * m.t132;
         // The approach needs the pose only (xi2 = -tan(phi) is infinite at |phi| = 90 deg,
         // where the approach may drive); the law needs every output.
-        let approaching =
-            self.approach.is_some() || (self.origin.is_none() && self.cfg.approach.triggers(m.psi));
+        let starts_approach = self.origin.is_none() && self.cfg.approach.triggers(m.psi);
+        let approaching = self.approach.is_some() || starts_approach;
         let usable = if approaching {
             m.pose_is_finite()
         } else {
@@ -400,7 +400,7 @@ impl Controller {
             return self.fault(0.0, 0.0);
         }
         let origin = *self.origin.get_or_insert_with(|| {
-            if self.cfg.approach.triggers(m.psi) {
+            if starts_approach {
                 let start = m.pose(self.alpha);
                 self.approach = Some(Approach::new(
                     self.cfg.approach,
