@@ -1,13 +1,13 @@
 //! The approach phase: how a start beside the target reaches the law's domain
 //! (docs/METHOD.md 3.12, "Starts beside the target: the approach phase").
 //!
-//! The law of [`crate::law`] needs the robot roughly behind or in front of the target
+//! The law of [`crate::controller`] needs the robot roughly behind or in front of the target
 //! (|psi| < ~50 deg): psi = atan(x/y) wraps at y = 0, and the heading K psi would have to pass
 //! 90 deg. From a start beside the target the approach first drives, on the estimated pose alone,
 //! to a waypoint inside that domain and turns to the heading the law wants there; the law then
 //! starts as if that instant were t = 0.
 //!
-//! Everything comes from the measured tensor: [`Measurement::pose`] reads the heading over the
+//! Everything comes from the measured tensor: [`crate::Measurement::pose`] reads the heading over the
 //! full circle and the position from `(T331, T332)` and alpha. Three stages:
 //!
 //! 1. **Plan** (once): for each side `s` (-1 behind the target, +1 in front of it) a waypoint
@@ -29,16 +29,9 @@
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
-use crate::law::{Limits, Measurement};
-
-/// `a` wrapped into [-pi, pi); an angle already inside is returned bit for bit.
-pub fn wrap(a: f64) -> f64 {
-    if (-PI..PI).contains(&a) {
-        a
-    } else {
-        (a + PI).rem_euclid(2.0 * PI) - PI
-    }
-}
+use crate::limits::Limits;
+use crate::measurement::PoseEstimate;
+use crate::unicycle::wrap;
 
 /// When the approach runs (TOML: `"auto"`, `"on"`, `"off"`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -186,14 +179,6 @@ impl ApproachParams {
             alpha_max: self.alpha_max,
         }
     }
-}
-
-/// A planar pose estimate in the target frame (m, m, rad).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PoseEstimate {
-    pub x: f64,
-    pub y: f64,
-    pub phi: f64,
 }
 
 /// The heading at which a robot at `from` drives straight at `to`, forwards (`sig = 1`, along
@@ -468,20 +453,6 @@ impl Approach {
             w: (a.kw * e).clamp(-a.w_max, a.w_max),
             stage: ApproachStage::Go,
         })
-    }
-}
-
-impl Measurement {
-    /// The pose in the target frame that this measurement and the scale `alpha` imply:
-    /// `phi` over the full circle, `(x, y) = -Rz(phi) (T331, T332) / alpha`
-    /// (the camera centre of `t2 = -Rz(phi)^T C`).
-    pub fn pose(&self, alpha: f64) -> PoseEstimate {
-        let (s, c) = self.phi.sin_cos();
-        PoseEstimate {
-            x: -(c * self.t331 - s * self.t332) / alpha,
-            y: -(s * self.t331 + c * self.t332) / alpha,
-            phi: self.phi,
-        }
     }
 }
 

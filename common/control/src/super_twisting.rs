@@ -4,7 +4,7 @@
 //! misses (model error, the lag of the psi filter, sampling). Super-twisting is a second-order
 //! sliding mode that rejects such Lipschitz disturbances with a continuous command (no
 //! discontinuous `sign` reaches the wheels directly, only its integral), which is why the paper
-//! uses it. Discretised at the control period Ts (DESIGN 3.10):
+//! uses it. Discretised at the control period Ts (METHOD.md 3.10):
 //!
 //! ```text
 //! v_aux = -k1 |e|^0.5 sign(e) + z,      z <- z - k2 sign(e) Ts
@@ -24,7 +24,7 @@ pub struct SuperTwistingGains {
 }
 
 impl Default for SuperTwistingGains {
-    /// The working gains of DESIGN 3.10: k1 = (0.03, 0.05), k2 = (0.001, 0.002).
+    /// The working gains of METHOD.md 3.10: k1 = (0.03, 0.05), k2 = (0.001, 0.002).
     fn default() -> Self {
         Self {
             k1: [0.03, 0.05],

@@ -1,5 +1,5 @@
 //! Desired output trajectories, the choice of initial-motion plan, and the psi filter
-//! (METHOD.md section 3.9, DESIGN 3.7 and 3.9).
+//! (METHOD.md sections 3.7 and 3.9).
 //!
 //! The outputs are `xi1 = alpha (x sin phi - y cos phi)` (longitudinal) and `xi2 = -tan(phi)`
 //! (heading). Driving both to 0 leaves the lateral position x as zero dynamics; it is corrected
@@ -101,7 +101,7 @@ impl PsiFilter {
     }
 }
 
-/// Parameters of the plan choice (DESIGN 3.9).
+/// Parameters of the plan choice (METHOD.md 3.9).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlanParams {
     /// Eq. 10 is used only for `k0_min <= K0 <= k0_max` (default 1.5..10). K0 just above 1
@@ -169,7 +169,7 @@ impl Plan {
     }
 }
 
-/// Chooses the plan from the initial outputs (DESIGN 3.9).
+/// Chooses the plan from the initial outputs (METHOD.md 3.9).
 ///
 /// 1. If `|psi0| > psi0_min` and `k0_min <= K0 = xi2_0/psi0 <= k0_max`, eq. 10 already turns
 ///    the robot past the line of sight in the right direction: use it. (The paper's test

@@ -12,6 +12,17 @@
 /// target frame; the heading is not wrapped, it stays continuous along a run).
 pub use trifocal_geometry::tensor::PlanarPose as Pose;
 
+/// A heading `a` wrapped into [-pi, pi) (the plant keeps its heading there; the approach
+/// compares headings over the full circle); an angle already inside is returned bit for bit.
+pub fn wrap(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    if (-PI..PI).contains(&a) {
+        a
+    } else {
+        (a + PI).rem_euclid(2.0 * PI) - PI
+    }
+}
+
 /// `sin(u)/u`, with its Taylor series near 0 (where the quotient would be 0/0).
 fn sinc(u: f64) -> f64 {
     if u.abs() < 1e-4 {

@@ -194,7 +194,8 @@ fn the_estimator_reuses_its_workspace_across_calls() {
 
 #[test]
 fn planar_unknowns_beat_the_general_tensor_on_coplanar_views() {
-    // DESIGN: at 0.5 px the 12-unknown T(0) is several times more accurate than the 27-unknown.
+    // METHOD.md 3.1: at 0.5 px the 12-unknown T(0) is several times more accurate than the
+    // 27-unknown estimate.
     let mut est = TensorEstimator::new();
     let mut rng = SeededRng::new(5);
     let c1 = PlanarPose::new(4.0, -9.0, 0.7);

@@ -256,7 +256,7 @@ pub struct CpuOut {
 
 /// Heading wrapped to [-180, 180) degrees.
 fn wrap_deg(phi: f64) -> f64 {
-    trifocal_control::approach::wrap(phi).to_degrees()
+    trifocal_control::wrap(phi).to_degrees()
 }
 
 impl Summary {

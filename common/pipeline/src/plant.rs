@@ -1,8 +1,8 @@
 //! The simulated robot: a unicycle that applies each command for one period, integrated
 //! exactly, and its wheel odometry (the distance driven, signed).
 
-use trifocal_control::approach::wrap;
 pub use trifocal_control::integrate;
+use trifocal_control::wrap;
 use trifocal_geometry::tensor::PlanarPose;
 
 use crate::frame::VelocityCommand;

@@ -121,7 +121,7 @@ fn the_paper_literal_source_runs_and_is_reported() {
     );
     let sum = summary("l2 paper-literal", &s, &r);
     assert!(sum.virtual_target.is_some());
-    // DESIGN: at 0.5 px the paper's transfer puts the goal decimetres to metres off.
+    // METHOD.md 3.5: at 0.5 px the paper's transfer puts the goal decimetres to metres off.
     assert!(
         !sum.converged || sum.final_error.position_m > 0.03,
         "{:?}",

@@ -1,0 +1,422 @@
+//! The [`Controller`]: one whole regulation, from the first measurement to the end. It decides
+//! whether the approach runs first, chooses the plan, tracks the desired trajectories with two
+//! super-twisting channels through the linearising law, and saturates every command.
+
+use serde::{Deserialize, Serialize};
+
+use crate::approach::{Approach, ApproachParams, ApproachStage, ApproachStep};
+use crate::law::{decouple, psi_rate, t2_norm_rate};
+use crate::limits::Limits;
+use crate::measurement::Measurement;
+use crate::super_twisting::{SuperTwisting, SuperTwistingGains};
+use crate::trajectory::{
+    Plan, PlanParams, PsiFilter, choose_plan, cosine_blend, cosine_decay, end_fade,
+};
+
+/// Which part of the plan produced a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Phase {
+    /// Approach, go stage: driving to the waypoint (see [`crate::approach`]).
+    ApproachGo,
+    /// Approach, turn stage: turning in place to the law's heading.
+    ApproachTurn,
+    /// In-place rotation of [`Plan::RotateThenTrack`] (v = 0).
+    Rotate,
+    /// Tracking of the xi1 cosine and `xi2d = K psi`, up to tau.
+    Track,
+    /// After tau: the desired outputs are 0 and the loop keeps regulating.
+    Hold,
+    /// The measurement was non-finite or |phi| reached the singular band near 90 deg: the
+    /// command is (0, 0) and the run must be reported as failed.
+    Fault,
+}
+
+/// One control output.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Forward velocity, m/s.
+    pub v: f64,
+    /// Turn rate, rad/s.
+    pub w: f64,
+    /// Phase of the plan.
+    pub phase: Phase,
+    /// Desired xi1.
+    pub xi1d: f64,
+    /// Desired xi2.
+    pub xi2d: f64,
+}
+
+/// Errors of [`Controller::new`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// Ts must be positive and finite.
+    #[error("control period must be positive, got {0}")]
+    BadPeriod(f64),
+    /// alpha = 0 makes J singular (and a non-finite alpha is meaningless).
+    #[error("scale alpha must be finite and non-zero, got {0}")]
+    BadAlpha(f64),
+    /// The approach's parameters are out of range ([`ApproachParams::validate`]).
+    #[error("{0}")]
+    BadApproach(String),
+    /// tau (and the law's shortest horizon after an approach) must exceed tau1 (the rotation
+    /// must leave time to drive).
+    #[error(
+        "horizon tau = {tau} and approach.min_law_s = {min_law_s} must be finite and exceed \
+         the rotation time tau1 = {tau1}"
+    )]
+    BadHorizon {
+        /// tau.
+        tau: f64,
+        /// The approach's `min_law_s`.
+        min_law_s: f64,
+        /// tau1.
+        tau1: f64,
+    },
+}
+
+/// Configuration of a [`Controller`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ControllerConfig {
+    /// Control period Ts, s (default 0.3).
+    pub ts: f64,
+    /// Horizon tau of the xi1 cosine, s (default 90).
+    pub tau: f64,
+    /// Plan choice parameters.
+    pub plan: PlanParams,
+    /// Super-twisting gains.
+    pub gains: SuperTwistingGains,
+    /// Time constant of the psi low-pass, s (default 3).
+    pub psi_tc: f64,
+    /// End fade of xi2d: 0 below `fade_lo`, 1 above `fade_hi` (fractions of |t2(0)|,
+    /// defaults 0.025 and 0.05, METHOD.md 3.7). Once xi2d is faded the lateral error is zero
+    /// dynamics and stays: noise-free it is the bulk of the final error (L3: 7.4 mm of x at
+    /// 2.5%/5%, 3.1 mm at 1.25%/2.5%). Smaller values help only while psi is clean.
+    pub fade_lo: f64,
+    /// See `fade_lo`.
+    pub fade_hi: f64,
+    /// Saturation.
+    pub limits: Limits,
+    /// Fault when `cos^2 phi` drops below this (default `cos^2(85 deg)`).
+    pub min_cos2_phi: f64,
+    /// The approach phase for starts beside the target.
+    pub approach: ApproachParams,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            ts: 0.3,
+            tau: 90.0,
+            plan: PlanParams::default(),
+            gains: SuperTwistingGains::default(),
+            psi_tc: 3.0,
+            fade_lo: 0.025,
+            fade_hi: 0.05,
+            limits: Limits::default(),
+            min_cos2_phi: 85f64.to_radians().cos().powi(2),
+            approach: ApproachParams::default(),
+        }
+    }
+}
+
+/// Values latched at the first step (t = 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Initial {
+    t0: f64,
+    xi2: f64,
+    psi: f64,
+    t2_norm: f64,
+}
+
+/// The full control law: plan, trajectories, two super-twisting channels and the psi filter.
+///
+/// Plain data, no allocation, no clock: `step` is a pure function of the state and its inputs,
+/// so a replay of the same measurements gives bit-identical commands.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    alpha: f64,
+    st: [SuperTwisting; 2],
+    psi: PsiFilter,
+    /// Time of the first step (t = 0).
+    origin: Option<f64>,
+    /// The approach, while it runs.
+    approach: Option<Approach>,
+    /// When the law took over after an approach, relative to t = 0.
+    handover: Option<f64>,
+    /// The approach's bounds within the law's.
+    approach_limits: Limits,
+    /// Values latched when the law starts (t = 0, or the hand-over).
+    init: Option<Initial>,
+    /// End of the xi1 cosine, relative to the law's start: tau, or after an approach ending at
+    /// t_B, `max(tau - t_B, min_law_s)`.
+    horizon: f64,
+    plan: Option<Plan>,
+    /// (start time relative to t0, xi1 at that time) of the xi1 cosine.
+    track_start: Option<(f64, f64)>,
+    prev: (f64, f64),
+}
+
+impl Controller {
+    /// A controller for a run with scale `alpha` (from the odometric move, sign included).
+    /// The previous command is taken as (0, 0): the robot is at rest at t = 0.
+    pub fn new(cfg: ControllerConfig, alpha: f64) -> Result<Self, ControlError> {
+        if !(cfg.ts > 0.0 && cfg.ts.is_finite()) {
+            return Err(ControlError::BadPeriod(cfg.ts));
+        }
+        if !(alpha.is_finite() && alpha != 0.0) {
+            return Err(ControlError::BadAlpha(alpha));
+        }
+        let min_law = cfg.approach.min_law_s;
+        if !(cfg.tau.is_finite()
+            && cfg.tau > cfg.plan.tau1
+            && cfg.plan.tau1 >= 0.0
+            && min_law.is_finite()
+            && min_law > cfg.plan.tau1)
+        {
+            return Err(ControlError::BadHorizon {
+                tau: cfg.tau,
+                min_law_s: min_law,
+                tau1: cfg.plan.tau1,
+            });
+        }
+        cfg.approach.validate().map_err(ControlError::BadApproach)?;
+        let mut cfg = cfg;
+        // Beyond 1/Ts the discrete heading loop overshoots every period.
+        cfg.approach.kw = cfg.approach.kw.min(1.0 / cfg.ts);
+        let g = cfg.gains;
+        Ok(Self {
+            cfg,
+            alpha,
+            st: [
+                SuperTwisting::new(g.k1[0], g.k2[0]),
+                SuperTwisting::new(g.k1[1], g.k2[1]),
+            ],
+            psi: PsiFilter::new(cfg.psi_tc, cfg.ts, 0.0),
+            origin: None,
+            approach: None,
+            handover: None,
+            approach_limits: cfg.approach.limits().tightest(&cfg.limits),
+            init: None,
+            horizon: cfg.tau,
+            plan: None,
+            track_start: None,
+            prev: (0.0, 0.0),
+        })
+    }
+
+    /// The plan, once the first measurement has been seen.
+    pub fn plan(&self) -> Option<Plan> {
+        self.plan
+    }
+
+    /// The approach, while it runs.
+    pub fn approach(&self) -> Option<&Approach> {
+        self.approach.as_ref()
+    }
+
+    /// When the law took over from an approach (s after t = 0); `None` without an approach or
+    /// while it runs.
+    pub fn handover(&self) -> Option<f64> {
+        self.handover
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// Integrator states (z1, z2) of the two channels.
+    pub fn integrators(&self) -> (f64, f64) {
+        (self.st[0].z(), self.st[1].z())
+    }
+
+    /// One control period. The first call defines t = 0 (its `t` is the time origin) and
+    /// decides whether the approach runs first ([`ApproachParams::triggers`]). The law's first
+    /// step (t = 0, or the hand-over) latches xi, psi, |t2| and chooses the plan.
+    pub fn step(&mut self, t: f64, m: Measurement) -> Command {
+        let n = m.t131 * m.t131 + m.t132 * m.t132;
+        // The approach needs the pose only (xi2 = -tan(phi) is infinite at |phi| = 90 deg,
+        // where the approach may drive); the law needs every output.
+        let starts_approach = self.origin.is_none() && self.cfg.approach.triggers(m.psi);
+        let approaching = self.approach.is_some() || starts_approach;
+        let usable = if approaching {
+            m.pose_is_finite()
+        } else {
+            m.is_finite()
+        };
+        if !usable || !t.is_finite() || n <= 0.0 {
+            return self.fault(0.0, 0.0);
+        }
+        let origin = *self.origin.get_or_insert_with(|| {
+            if starts_approach {
+                let start = m.pose(self.alpha);
+                self.approach = Some(Approach::new(
+                    self.cfg.approach,
+                    self.cfg.plan.k_star,
+                    start,
+                    t,
+                ));
+            }
+            t
+        });
+        if let Some(approach) = self.approach.as_mut() {
+            match approach.step(t, m.pose(self.alpha), m.psi, self.prev.0) {
+                ApproachStep::Command { v, w, stage } => {
+                    let phase = match stage {
+                        ApproachStage::Go => Phase::ApproachGo,
+                        ApproachStage::Turn => Phase::ApproachTurn,
+                    };
+                    let limits = self.approach_limits;
+                    return self.output_within(&limits, v, w, phase, f64::NAN, f64::NAN);
+                }
+                ApproachStep::Done => {
+                    // The law restarts here as if this were t = 0.
+                    self.approach = None;
+                    let t_b = t - origin;
+                    self.handover = Some(t_b);
+                    self.horizon = (self.cfg.tau - t_b).max(self.cfg.approach.min_law_s);
+                    if !m.is_finite() {
+                        return self.fault(0.0, 0.0);
+                    }
+                }
+            }
+        }
+        let cos2 = m.t131 * m.t131 / n;
+        let init = match self.init {
+            Some(i) => i,
+            None => {
+                let i = Initial {
+                    t0: t,
+                    xi2: m.xi2,
+                    psi: m.psi,
+                    t2_norm: m.t2_norm,
+                };
+                self.init = Some(i);
+                self.psi = PsiFilter::new(self.cfg.psi_tc, self.cfg.ts, m.psi);
+                let phi0 = -m.xi2.atan();
+                self.plan = Some(choose_plan(m.xi1, m.xi2, m.psi, phi0, &self.cfg.plan));
+                i
+            }
+        };
+        // Filter psi on every sample (also while rotating: psi is constant then).
+        let psi_f = self.psi.update(m.psi);
+        if cos2 < self.cfg.min_cos2_phi {
+            return self.fault(m.xi1, m.xi2);
+        }
+        let plan = self.plan.unwrap_or(Plan::Straight {
+            k_star: self.cfg.plan.k_star,
+        });
+        let tr = t - init.t0;
+        let ts = self.cfg.ts;
+
+        if let Plan::RotateThenTrack { k_star, tau1 } = plan
+            && tr < tau1
+        {
+            let (xi2d, xi2d_dot) = cosine_blend(tr, tau1, init.xi2, k_star * init.psi);
+            self.st[0].set_frozen(true);
+            let v2 = self.st[1].update(m.xi2 - xi2d, ts);
+            let w = -cos2 * (xi2d_dot + v2);
+            return self.output(0.0, w, Phase::Rotate, m.xi1, xi2d);
+        }
+        self.st[0].set_frozen(false);
+        let (ts0, xi1s) = *self.track_start.get_or_insert((tr, m.xi1));
+        let (xi1d, xi1d_dot) = cosine_decay(tr, ts0, self.horizon, xi1s);
+
+        // xi2d = K psi_f fade(rho), rho = |t2|/|t2(0)|; its derivative is fed forward from the
+        // kinematic model with the previous (applied) v, not from finite differences of psi.
+        let k = plan.gain();
+        let rho = if init.t2_norm > 0.0 {
+            m.t2_norm / init.t2_norm
+        } else {
+            0.0
+        };
+        let (fade, dfade) = end_fade(rho, self.cfg.fade_lo, self.cfg.fade_hi);
+        let v_prev = self.prev.0;
+        let psi_dot = psi_rate(self.alpha, v_prev, m.t331, m.t332);
+        let rho_dot = if init.t2_norm > 0.0 {
+            t2_norm_rate(self.alpha, v_prev, m.t332, m.t2_norm) / init.t2_norm
+        } else {
+            0.0
+        };
+        let xi2d = k * psi_f * fade;
+        let xi2d_dot = k * (psi_dot * fade + psi_f * dfade * rho_dot);
+
+        let v1 = self.st[0].update(m.xi1 - xi1d, ts);
+        let v2 = self.st[1].update(m.xi2 - xi2d, ts);
+        let (v, w) = decouple(
+            self.alpha,
+            m.t131,
+            m.t132,
+            m.t331,
+            xi1d_dot + v1,
+            xi2d_dot + v2,
+        );
+        let phase = if tr >= self.horizon {
+            Phase::Hold
+        } else {
+            Phase::Track
+        };
+        self.output(v, w, phase, xi1d, xi2d)
+    }
+
+    fn output(&mut self, v: f64, w: f64, phase: Phase, xi1d: f64, xi2d: f64) -> Command {
+        let limits = self.cfg.limits;
+        self.output_within(&limits, v, w, phase, xi1d, xi2d)
+    }
+
+    fn output_within(
+        &mut self,
+        limits: &Limits,
+        v: f64,
+        w: f64,
+        phase: Phase,
+        xi1d: f64,
+        xi2d: f64,
+    ) -> Command {
+        let (v, w) = limits.apply(v, w, self.prev, self.cfg.ts);
+        self.prev = (v, w);
+        Command {
+            v,
+            w,
+            phase,
+            xi1d,
+            xi2d,
+        }
+    }
+
+    fn fault(&mut self, xi1d: f64, xi2d: f64) -> Command {
+        self.prev = (0.0, 0.0);
+        Command {
+            v: 0.0,
+            w: 0.0,
+            phase: Phase::Fault,
+            xi1d,
+            xi2d,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rejects_bad_config() {
+        let c = ControllerConfig::default();
+        assert!(Controller::new(c, 0.0).is_err());
+        assert!(Controller::new(ControllerConfig { ts: 0.0, ..c }, -0.1).is_err());
+        assert!(Controller::new(ControllerConfig { tau: 10.0, ..c }, -0.1).is_err());
+        assert!(Controller::new(c, -0.1).is_ok());
+    }
+
+    #[test]
+    fn faults_on_bad_measurement() {
+        let mut c = Controller::new(ControllerConfig::default(), -0.1).unwrap();
+        let m = Measurement {
+            xi1: f64::NAN,
+            ..Default::default()
+        };
+        assert_eq!(c.step(0.0, m).phase, Phase::Fault);
+    }
+}
