@@ -1,5 +1,7 @@
 use super::*;
 
+use core::mem::{MaybeUninit, align_of, size_of};
+
 use std::sync::atomic::{AtomicU32, Ordering};
 
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -79,6 +81,55 @@ fn names_are_unique_and_valid() {
     for name in names {
         ServiceName::new(name).expect("a valid iceoryx2 service name");
     }
+}
+
+#[test]
+fn event_names_derive_from_topic_names() {
+    for t in ALL_TOPICS {
+        assert_eq!(t.service, format!("trifocal_servo/{}", t.name));
+        assert_eq!(t.event, format!("{}/event", t.service));
+        assert_eq!(Topic::by_name(t.name), Some(t));
+    }
+    assert_eq!(Topic::by_name("feature_frames"), None);
+    assert_eq!(topic::ODOMETRY, "trifocal_servo/odometry");
+    assert_eq!(event::ODOMETRY, "trifocal_servo/odometry/event");
+}
+
+/// The table of ports is the contract's table of topics: every topic has one publisher among
+/// the built-in processes (the launcher included), within its `max_publishers`, and whatever a
+/// built-in process subscribes to, another publishes.
+#[test]
+fn the_ports_table_matches_the_topics() {
+    use ports::{BUILTIN_SERVICES, LAUNCHER};
+    let all_ports = || BUILTIN_SERVICES.iter().map(|s| s.ports).chain([LAUNCHER]);
+    for t in ALL_TOPICS {
+        let publishers = all_ports().filter(|p| p.publishes.contains(&t)).count();
+        let subscribers = all_ports().filter(|p| p.subscribes.contains(&t)).count();
+        assert!(
+            publishers >= 1 && publishers <= t.max_publishers,
+            "{}",
+            t.name
+        );
+        assert!(
+            subscribers >= 1 && subscribers <= t.max_subscribers,
+            "{}",
+            t.name
+        );
+    }
+    for s in BUILTIN_SERVICES {
+        assert_eq!(ports::BuiltinService::by_name(s.name), Some(s));
+        for t in s.ports.publishes {
+            assert!(
+                !s.ports.subscribes.contains(t),
+                "{} loops {}",
+                s.name,
+                t.name
+            );
+        }
+    }
+    // The launcher reads every topic but the start order, which it sends.
+    assert_eq!(LAUNCHER.publishes, &[RunControl::TOPIC]);
+    assert_eq!(LAUNCHER.subscribes.len(), ALL_TOPICS.len() - 1);
 }
 
 #[test]
