@@ -8,7 +8,7 @@
 //! - nothing allocates on the heap, and every `f64` is copied bit for bit (NaN payloads
 //!   included), so a multi-process run reproduces the in-process one exactly.
 //!
-//! Headers: `*_to_msg` writes the given [`Header`] as is, except that `seq` is taken from the
+//! Headers: `*_to_msg` writes the given [`Header`](trifocal_msgs::Header) as is, except that `seq` is taken from the
 //! plain value when it carries one (`FeatureFrame::seq`, `VelocityCommand::frame_seq`,
 //! `TensorOutput::frame_seq`). `publish_ns` is left to `Header::stamp_publish` just before send.
 //!
@@ -16,7 +16,7 @@
 //! `_pad` fields.
 //!
 //! One module per message group, as in `trifocal_msgs`; everything is re-exported here. The
-//! enum <-> code tables are written once each ([`wire_codes`]), both directions from one list.
+//! enum <-> code tables are written once each (`wire_codes!`), both directions from one list.
 
 use trifocal_geometry::tensor::Element;
 use trifocal_msgs as msgs;
