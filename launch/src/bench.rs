@@ -20,7 +20,7 @@ use serde::Serialize;
 use trifocal_msgs::{self as msgs, Message, monotonic_ns};
 use trifocal_pipeline::output::write_hgrm;
 use trifocal_pipeline::runner::{latency_histogram, run_in_process};
-use trifocal_pipeline::scenario::{Affinity, Scenario, TimingMode};
+use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::domain::Domain;
 use trifocal_runtime::ipc::{Publisher, Subscriber};
 use trifocal_runtime::process;
@@ -171,16 +171,11 @@ pub fn run(opts: &BenchOptions) -> Result<(), String> {
         results.push(in_process(&base)?);
     }
 
-    let placements: Vec<(&'static str, Affinity)> = {
-        let pin = |c, t, k, p| Affinity {
-            camera: Some(c),
-            tensor: Some(t),
-            control: Some(k),
-            plant: Some(p),
-        };
-        let mut v = vec![("none", Affinity::default()), ("one-core", pin(0, 0, 0, 0))];
+    // CPU of (camera, tensor, control, plant).
+    let placements: Vec<(&'static str, Option<[usize; 4]>)> = {
+        let mut v = vec![("none", None), ("one-core", Some([0, 0, 0, 0]))];
         if cpus > 1 {
-            v.push(("spread", pin(0, 1, 0, 1)));
+            v.push(("spread", Some([0, 1, 0, 1])));
         }
         v
     };
@@ -197,7 +192,14 @@ pub fn run(opts: &BenchOptions) -> Result<(), String> {
         );
         let mut scenario = base.clone();
         scenario.timing.mode = TimingMode::Realtime;
-        scenario.services.affinity = affinity;
+        if let Some(cpus) = affinity {
+            for (service, cpu) in ["camera", "tensor", "control", "plant"]
+                .into_iter()
+                .zip(cpus)
+            {
+                scenario.services.spec_mut(service).cpu = Some(cpu);
+            }
+        }
         let dir = out.join(format!("pipeline-{placement}"));
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
         let domain = format!("bench{}_{i}", std::process::id());

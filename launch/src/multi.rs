@@ -563,12 +563,12 @@ pub fn run_multi_process(
     let cpus = service::available_cpus();
     if let Some((name, cpu)) = scenario
         .services
-        .affinity
-        .pinned()
+        .iter()
+        .filter_map(|(name, s)| Some((name, s.cpu?)))
         .find(|&(_, c)| c >= cpus)
     {
         return Err(LaunchError::Setup(format!(
-            "services.affinity.{name} = {cpu}: this machine has CPUs 0 to {}",
+            "services.{name}.cpu = {cpu}: this machine has CPUs 0 to {}",
             cpus - 1
         )));
     }
@@ -594,13 +594,18 @@ pub fn run_multi_process(
             .node("launcher")
             .map_err(|e| LaunchError::Setup(e.to_string()))?;
         let ports = Ports::new(&node, scenario.timing.mode == TimingMode::Lockstep)?;
-        let affinity = &scenario.services.affinity;
+        let cpu = |name: &str| scenario.services.get(name).and_then(|s| s.cpu);
+        let camera = scenario
+            .services
+            .get("camera")
+            .and_then(|s| s.command.as_ref()?.first().cloned())
+            .unwrap_or_else(|| "trifocal-camera".to_owned());
         let mut services = Vec::new();
         let plan: [(&'static str, &str, Option<usize>); 4] = [
-            ("plant", "trifocal-plant", affinity.plant),
-            ("control", "trifocal-control", affinity.control),
-            ("tensor", "trifocal-tensor", affinity.tensor),
-            ("camera", scenario.services.camera.as_str(), affinity.camera),
+            ("plant", "trifocal-plant", cpu("plant")),
+            ("control", "trifocal-control", cpu("control")),
+            ("tensor", "trifocal-tensor", cpu("tensor")),
+            ("camera", camera.as_str(), cpu("camera")),
         ];
         let spawned_at = Instant::now();
         let mut spawned = Ok(());
@@ -700,7 +705,10 @@ fn supervise(
     ports: &Ports,
     services: &mut [Service],
 ) -> Result<(Option<Failure>, Recorder), LaunchError> {
-    let synthetic = scenario.services.camera == trifocal_pipeline::scenario::SYNTHETIC_CAMERA;
+    let synthetic = scenario
+        .services
+        .get("camera")
+        .is_none_or(|s| s.command.is_none());
     let deadline = Instant::now() + CONNECT_TIMEOUT;
     let mut recorder = Recorder::new(scenario);
     loop {

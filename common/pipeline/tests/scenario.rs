@@ -780,3 +780,123 @@ proptest! {
         prop_assert_eq!(back, s);
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// The process graph's declarations
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn services_tables_and_the_short_form() {
+    let s = Scenario::from_toml_str(
+        &tail(
+            "[services.camera]\ncommand = [\"python3\", \"cam.py\"]\nargs = [\"--device\", \"0\"]\n\
+             env = { CAM_GAIN = \"2\" }\ncpu = 1\nsubscribes = []\n\n\
+             [services.observer]\ncommand = \"my-observer\"\nsubscribes = [\"telemetry\"]",
+        ),
+        "l2.toml",
+    )
+    .unwrap();
+    let camera = s.services.get("camera").unwrap();
+    assert_eq!(
+        camera.command.as_deref(),
+        Some(&["python3".to_owned(), "cam.py".to_owned()][..])
+    );
+    assert_eq!(camera.args, ["--device", "0"]);
+    assert_eq!(camera.env["CAM_GAIN"], "2");
+    assert_eq!(camera.cpu, Some(1));
+    assert_eq!(camera.subscribes, Some(vec![]));
+    assert_eq!(camera.publishes, None); // the built-in camera's
+    let observer = s.services.get("observer").unwrap();
+    assert_eq!(observer.command, Some(vec!["my-observer".to_owned()]));
+    assert_eq!(observer.subscribes, Some(vec!["telemetry".to_owned()]));
+    // Written out and read back as it was.
+    let back = Scenario::from_toml_str(&s.to_toml_string().unwrap(), "round-trip.toml").unwrap();
+    assert_eq!(back, s);
+
+    // `services.camera = "..."` is short for its command.
+    let s = with(&["services.camera=my-camera"]).unwrap();
+    assert_eq!(
+        s.services.get("camera").unwrap().command,
+        Some(vec!["my-camera".to_owned()])
+    );
+    // No [services]: nothing declared, every built-in as it is.
+    assert!(with(&[]).unwrap().services.is_empty());
+}
+
+#[test]
+fn bad_services_name_the_key() {
+    for (arg, key) in [
+        ("services.camera.command=[]", "services.camera.command"),
+        ("services.camera.command=[\"\"]", "services.camera.command"),
+        ("services.camera.cpu=1024", "services.camera.cpu"),
+        ("services.launcher.cpu=0", "services.launcher"),
+        ("services.cam.env={ \"A=B\" = \"1\" }", "services.cam.env"),
+    ] {
+        let e = set_err(&[arg], key);
+        assert!(
+            matches!(e.kind(), ScenarioErrorKind::Invalid { .. }),
+            "{arg}: {e}"
+        );
+        assert_eq!(e.key(), Some(key), "{arg}: {e}");
+    }
+    // A name that cannot name a log file.
+    err_of(&tail("[services.\"a b\"]\ncpu = 0"), "services.a b");
+    let e = set_err(&["services.camera.cpu=-1"], "services.camera.cpu");
+    assert!(
+        matches!(e.kind(), ScenarioErrorKind::WrongType { .. }),
+        "{e}"
+    );
+    let e = set_err(&["services.camera=5"], "services.camera");
+    assert!(
+        e.to_string()
+            .contains("a service table, or its command as a string"),
+        "{e}"
+    );
+    let e = set_err(&["services.camera.publish=[]"], "services.camera.publish");
+    assert!(
+        e.to_string()
+            .contains("did you mean \"services.camera.publishes\""),
+        "{e}"
+    );
+    // The old per-service CPU table says where its keys went.
+    let e = err_of(
+        &tail("[services.affinity]\ncamera = 0"),
+        "services.affinity.camera",
+    );
+    assert!(
+        e.to_string()
+            .contains("did you mean \"services.camera.cpu\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_check_of_the_callers_is_reported_like_a_range_check() {
+    let check = |s: &Scenario| match s.services.get("camera") {
+        Some(c) if c.subscribes.as_ref().is_some_and(|t| t.is_empty()) => {
+            Err(trifocal_pipeline::scenario::InvalidValue::new(
+                "services.camera.subscribes",
+                "services.camera.subscribes: the check says no",
+            )
+            .with_related("timing.mode"))
+        }
+        _ => Ok(()),
+    };
+    let text = tail("[services.camera]\nsubscribes = []");
+    let e = Scenario::from_toml_str_checked(&text, "l2.toml", &[], &check).unwrap_err();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("subscribes"))
+        .unwrap()
+        + 1;
+    assert_eq!(
+        e.to_string(),
+        format!("l2.toml: services.camera.subscribes: the check says no (line {line})")
+    );
+    // Blamed on the override of a related key.
+    let e =
+        Scenario::from_toml_str_checked(&text, "l2.toml", &sets(&["timing.mode=lockstep"]), &check)
+            .unwrap_err();
+    assert_eq!(e.set_arg(), Some("timing.mode=lockstep"));
+    Scenario::from_toml_str_checked(MINIMAL, "l2.toml", &[], &check).unwrap();
+}

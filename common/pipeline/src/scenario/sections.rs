@@ -1,0 +1,367 @@
+//! The sections of a scenario (its TOML tables) and their defaults.
+
+use serde::{Deserialize, Serialize};
+use trifocal_control::{ApproachMode, ApproachParams, PlanParams};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Points {
+    /// Number of 3D points, in [`MIN_POINTS`, `MAX_POINTS`].
+    pub count: usize,
+    /// `ring` (around the target, for omnidirectional cameras) or `band` (ahead of the target,
+    /// for a forward perspective camera).
+    pub layout: LayoutKind,
+    /// Inner ring radius, m (`ring` only).
+    pub r_min_m: f64,
+    /// Outer ring radius, m (`ring` only).
+    pub r_max_m: f64,
+    /// Near edge of the band along the target's y, m (`band` only).
+    pub y_min_m: f64,
+    /// Far edge of the band, m (`band` only).
+    pub y_max_m: f64,
+    /// Half width of the band, |x| < half_width_m, m (`band` only).
+    pub half_width_m: f64,
+    /// Lowest point height relative to the cameras' plane, m.
+    pub z_min_m: f64,
+    /// Highest point height relative to the cameras' plane, m.
+    pub z_max_m: f64,
+}
+
+/// The shape of the synthetic scene (TOML: `"ring"`, `"band"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LayoutKind {
+    /// Around the target, for omnidirectional cameras.
+    Ring,
+    /// Ahead of the target, for a forward perspective camera.
+    Band,
+}
+
+/// Imperfect tracking, injected by the synthetic camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tracking {
+    /// Probability, per feature and frame, that a feature is not reported.
+    pub dropout: f64,
+    /// Probability, per feature and frame, that a feature is reported with another point's
+    /// measurement (a wrong match).
+    pub wrong_match_rate: f64,
+    /// Robust (LO-MSAC) tensor estimation: `auto` (on when wrong matches are injected), `on`,
+    /// `off`.
+    pub robust: RobustMode,
+    /// Inlier threshold of the robust estimator, in multiples of the angular noise
+    /// (noise_px / f_px).
+    pub robust_threshold_sigma: f64,
+}
+
+/// Whether the tensor is estimated robustly (TOML: `"auto"`, `"on"`, `"off"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RobustMode {
+    /// Robust when wrong matches are injected (`tracking.wrong_match_rate > 0`).
+    Auto,
+    /// Always robust (LO-MSAC).
+    On,
+    /// Always the linear estimate.
+    Off,
+}
+
+/// The open-loop move from C1 to C2(0) that gives T(0) its baseline and the run its scale.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialMove {
+    /// Distance, m (measured by odometry).
+    pub d0_m: f64,
+    /// Speed, m/s.
+    pub speed_mps: f64,
+}
+
+/// How the virtual target view is built at t = 0.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VirtualTargetSettings {
+    /// `initial-target` (robust default) or `initial-current` (the paper's).
+    pub source: SourceKind,
+    /// Value of the tz-elements of the normalised virtual tensor.
+    pub tz_norm: f64,
+}
+
+/// Which two views the scene points are transferred from into the virtual target view (TOML:
+/// `"initial-target"`, `"initial-current"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceKind {
+    /// (initial p, target p''): baseline C1-C3, the robust default.
+    InitialTarget,
+    /// (initial p, current p'(0)): baseline d0, the paper's choice, much noisier.
+    InitialCurrent,
+}
+
+/// Control law parameters (docs/METHOD.md 3.7-3.10).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlSettings {
+    /// Horizon of the xi1 cosine, s.
+    pub tau_s: f64,
+    /// Duration of the in-place rotation of the initial-motion plan, s.
+    pub tau1_s: f64,
+    /// Gain K* of xi2d = K* psi in the initial-motion plan.
+    pub k_star: f64,
+    /// Eq. 10 only for K0 in [k0_min, k0_max].
+    pub k0_min: f64,
+    /// See `k0_min`.
+    pub k0_max: f64,
+    /// Eq. 10 needs |psi0| above this, deg.
+    pub psi0_min_deg: f64,
+    /// Rotations below this are skipped, deg.
+    pub min_rotation_deg: f64,
+    /// Super-twisting proportional (square-root) gains (channel 1 = xi1/v, channel 2 = xi2/w).
+    pub k1: [f64; 2],
+    /// Super-twisting integral gains (channel 1, channel 2).
+    pub k2: [f64; 2],
+    /// Time constant of the psi low-pass, s.
+    pub psi_filter_s: f64,
+    /// End fade of xi2d between these fractions of |t2(0)|: 0 below `fade_lo`, 1 above
+    /// `fade_hi`.
+    pub fade_lo: f64,
+    /// See `fade_lo`.
+    pub fade_hi: f64,
+}
+
+/// The approach phase for starts beside the target (docs/METHOD.md, "Starts beside the
+/// target"; degrees here, radians in [`ApproachParams`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ApproachSettings {
+    /// `auto` (when |psi0| > `trigger_psi_deg`), `on` (always) or `off` (the published method).
+    pub mode: ApproachMode,
+    /// psiA, deg.
+    pub trigger_psi_deg: f64,
+    /// psiW: the waypoints' angle from the target's axis, deg.
+    pub waypoint_psi_deg: f64,
+    /// rW: their distance from the target, m.
+    pub waypoint_distance_m: f64,
+    /// vA: top speed, m/s.
+    pub v_max_mps: f64,
+    /// wA: top turn rate, deg/s.
+    pub w_max_dps: f64,
+    /// kvA: speed per metre to the waypoint, 1/s.
+    pub kv: f64,
+    /// kwA: turn rate per unit of heading error, 1/s.
+    pub kw: f64,
+    /// tolA: the waypoint is reached within this distance, m.
+    pub waypoint_tolerance_m: f64,
+    /// psiE: the go stage ends inside the cone |psi| < psiE on the waypoint's side, deg.
+    pub enter_psi_deg: f64,
+    /// stallA: no 5 cm of progress within this time is a stall, s.
+    pub stall_s: f64,
+    /// accA: |dv/dt| bound, m/s^2.
+    pub a_max_mps2: f64,
+    /// alA: |dw/dt| bound, deg/s^2.
+    pub alpha_max_dps2: f64,
+    /// The turn ends within this heading error, deg.
+    pub turn_tolerance_deg: f64,
+    /// After the hand-over at t_B the xi1 cosine runs over [t_B, max(tau, t_B + min_law_s)], s.
+    pub min_law_s: f64,
+    /// Largest |phi| the approach plans for, deg (180 = any; a perspective camera needs less to
+    /// keep its scene in view).
+    pub heading_limit_deg: f64,
+}
+
+/// Saturation of the commands (degrees here, radians in [`Limits`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitSettings {
+    /// |v| bound, m/s.
+    pub v_max_mps: f64,
+    /// |w| bound, deg/s.
+    pub w_max_dps: f64,
+    /// |dv/dt| bound, m/s^2.
+    pub a_max_mps2: f64,
+    /// |dw/dt| bound, deg/s^2.
+    pub alpha_max_dps2: f64,
+}
+
+/// Loop timing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timing {
+    /// Loop period Ts, s.
+    pub period_s: f64,
+    /// `lockstep` (simulated time, as fast as the stages go, deterministic) or `realtime`
+    /// (the camera ticks every `period_s` of wall-clock time, the plant integrates in real
+    /// time). Multi-process runs only: the in-process runner is always lockstep.
+    pub mode: TimingMode,
+    /// Lockstep: the plant ends the run with an error when no command arrives for this long, s.
+    pub command_timeout_s: f64,
+}
+
+/// See [`Timing::mode`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TimingMode {
+    Lockstep,
+    Realtime,
+}
+
+/// The processes of a multi-process run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Faults {
+    /// Frames (by seq) sent with every bearing set to NaN.
+    pub nan_frames: Vec<u64>,
+    /// Frames (by seq) sent with no features.
+    pub empty_frames: Vec<u64>,
+}
+
+/// When a run counts as converged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tolerance {
+    /// Largest final distance to the target, m.
+    pub position_m: f64,
+    /// Largest final heading error, deg.
+    pub orientation_deg: f64,
+}
+
+impl Default for Points {
+    fn default() -> Self {
+        Self {
+            count: 60,
+            layout: LayoutKind::Ring,
+            r_min_m: 4.0,
+            r_max_m: 22.0,
+            y_min_m: 4.0,
+            y_max_m: 30.0,
+            half_width_m: 14.0,
+            z_min_m: -0.5,
+            z_max_m: 3.0,
+        }
+    }
+}
+
+impl Default for Tracking {
+    fn default() -> Self {
+        Self {
+            dropout: 0.0,
+            wrong_match_rate: 0.0,
+            robust: RobustMode::Auto,
+            robust_threshold_sigma: 5.0,
+        }
+    }
+}
+
+impl Default for InitialMove {
+    fn default() -> Self {
+        Self {
+            d0_m: 1.0,
+            speed_mps: 0.1,
+        }
+    }
+}
+
+impl Default for VirtualTargetSettings {
+    fn default() -> Self {
+        Self {
+            source: SourceKind::InitialTarget,
+            tz_norm: 1.0,
+        }
+    }
+}
+
+impl Default for ControlSettings {
+    fn default() -> Self {
+        Self {
+            tau_s: 90.0,
+            tau1_s: 18.0,
+            k_star: 2.0,
+            k0_min: PlanParams::default().k0_min,
+            k0_max: 10.0,
+            psi0_min_deg: 2.0,
+            min_rotation_deg: 3.0,
+            k1: [0.03, 0.05],
+            k2: [0.001, 0.002],
+            psi_filter_s: 3.0,
+            fade_lo: 0.025,
+            fade_hi: 0.05,
+        }
+    }
+}
+
+impl Default for ApproachSettings {
+    fn default() -> Self {
+        let p = ApproachParams::default();
+        Self {
+            mode: p.mode,
+            trigger_psi_deg: p.psi_trigger.to_degrees(),
+            waypoint_psi_deg: p.psi_waypoint.to_degrees(),
+            waypoint_distance_m: p.r_waypoint,
+            v_max_mps: p.v_max,
+            w_max_dps: p.w_max.to_degrees(),
+            kv: p.kv,
+            kw: p.kw,
+            waypoint_tolerance_m: p.tolerance,
+            enter_psi_deg: p.psi_enter.to_degrees(),
+            stall_s: p.stall_s,
+            a_max_mps2: p.a_max,
+            alpha_max_dps2: p.alpha_max.to_degrees(),
+            turn_tolerance_deg: p.turn_tolerance.to_degrees(),
+            min_law_s: p.min_law_s,
+            heading_limit_deg: p.heading_limit.to_degrees(),
+        }
+    }
+}
+
+impl ApproachSettings {
+    /// The control crate's parameters (radians).
+    pub fn params(&self) -> ApproachParams {
+        ApproachParams {
+            mode: self.mode,
+            psi_trigger: self.trigger_psi_deg.to_radians(),
+            psi_waypoint: self.waypoint_psi_deg.to_radians(),
+            r_waypoint: self.waypoint_distance_m,
+            v_max: self.v_max_mps,
+            w_max: self.w_max_dps.to_radians(),
+            kv: self.kv,
+            kw: self.kw,
+            tolerance: self.waypoint_tolerance_m,
+            psi_enter: self.enter_psi_deg.to_radians(),
+            stall_s: self.stall_s,
+            a_max: self.a_max_mps2,
+            alpha_max: self.alpha_max_dps2.to_radians(),
+            turn_tolerance: self.turn_tolerance_deg.to_radians(),
+            min_law_s: self.min_law_s,
+            heading_limit: self.heading_limit_deg.to_radians(),
+        }
+    }
+}
+
+impl Default for LimitSettings {
+    fn default() -> Self {
+        Self {
+            v_max_mps: 0.5,
+            w_max_dps: 30.0,
+            a_max_mps2: 0.5,
+            alpha_max_dps2: 60.0,
+        }
+    }
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self {
+            period_s: 0.3,
+            mode: TimingMode::Lockstep,
+            command_timeout_s: 10.0,
+        }
+    }
+}
+
+impl Default for Tolerance {
+    fn default() -> Self {
+        Self {
+            position_m: 0.05,
+            orientation_deg: 1.0,
+        }
+    }
+}

@@ -1,0 +1,262 @@
+//! The range checks of every key ([`Scenario::validate`]): each error starts with the dotted key
+//! and says what the range is, e.g. `camera.zeta = 1.5 is outside [0, 1]`.
+
+use super::{InvalidValue, MAX_POINTS, MIN_POINTS, Scenario};
+
+pub(super) fn fmt_list(values: &[f64]) -> String {
+    let items: Vec<String> = values.iter().map(f64::to_string).collect();
+    format!("[{}]", items.join(", "))
+}
+
+fn finite(key: &str, v: f64) -> Result<(), InvalidValue> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(InvalidValue::new(
+            key,
+            format!("{key} = {v} must be a finite number"),
+        ))
+    }
+}
+
+/// `lo <= v <= hi`.
+fn closed(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), InvalidValue> {
+    finite(key, v)?;
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(InvalidValue::new(
+            key,
+            format!("{key} = {v} is outside [{lo}, {hi}]"),
+        ))
+    }
+}
+
+/// `lo < v <= hi`.
+fn left_open(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), InvalidValue> {
+    finite(key, v)?;
+    if v > lo && v <= hi {
+        Ok(())
+    } else {
+        Err(InvalidValue::new(
+            key,
+            format!("{key} = {v} is outside ({lo}, {hi}]"),
+        ))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), InvalidValue> {
+    finite(key, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(InvalidValue::new(key, format!("{key} = {v} must be > 0")))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), InvalidValue> {
+    finite(key, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(InvalidValue::new(key, format!("{key} = {v} must be >= 0")))
+    }
+}
+
+/// `a < b` (or `a <= b` when `or_equal`); both finite. The error names `a`, with `b` related.
+fn ordered((ka, a): (&str, f64), (kb, b): (&str, f64), or_equal: bool) -> Result<(), InvalidValue> {
+    finite(ka, a)?;
+    finite(kb, b)?;
+    let ok = if or_equal { a <= b } else { a < b };
+    if ok {
+        Ok(())
+    } else {
+        let op = if or_equal { "<=" } else { "<" };
+        Err(InvalidValue::new(ka, format!("{ka} = {a} must be {op} {kb} = {b}")).with_related(kb))
+    }
+}
+
+impl Scenario {
+    /// Checks every range; the first problem found is returned, its message naming the dotted
+    /// key (`camera.zeta = 1.5 is outside [0, 1]`). See `docs/SCENARIOS.md` for the ranges.
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        // Top level.
+        let [x, y, phi] = self.start;
+        let start = fmt_list(&self.start);
+        if !self.start.iter().all(|v| v.is_finite()) {
+            return Err(InvalidValue::new(
+                "start",
+                format!("start = {start} must be finite"),
+            ));
+        }
+        if x.abs() < 1e-6 && y.abs() < 1e-6 {
+            return Err(InvalidValue::new(
+                "start",
+                format!("start = {start} is at the target: nothing to do"),
+            ));
+        }
+        if phi.abs() >= 90.0 {
+            return Err(InvalidValue::new(
+                "start",
+                format!(
+                    "start = {start}: the heading phi = {phi} deg must be within (-90, 90) deg \
+                     (the control law is singular at |phi| = 90 deg)"
+                ),
+            ));
+        }
+        closed("noise_px", self.noise_px, 0.0, 10.0)?;
+        left_open("t_end_s", self.t_end_s, 0.0, 3600.0)?;
+
+        // Camera: the calibration's own checks, keyed `camera.<field>`.
+        self.camera.validate().map_err(|e| {
+            let key = match e.field() {
+                Some(field) => format!("camera.{field}"),
+                None => "camera".to_owned(),
+            };
+            InvalidValue::new(&key, format!("camera.{e}"))
+        })?;
+
+        // Scene.
+        let p = &self.points;
+        if !(MIN_POINTS..=MAX_POINTS).contains(&p.count) {
+            return Err(InvalidValue::new(
+                "points.count",
+                format!(
+                    "points.count = {} is outside [{MIN_POINTS}, {MAX_POINTS}] (the run needs \
+                     at least {MIN_POINTS} visible points)",
+                    p.count
+                ),
+            ));
+        }
+        positive("points.r_min_m", p.r_min_m)?;
+        ordered(
+            ("points.r_min_m", p.r_min_m),
+            ("points.r_max_m", p.r_max_m),
+            false,
+        )?;
+        ordered(
+            ("points.y_min_m", p.y_min_m),
+            ("points.y_max_m", p.y_max_m),
+            false,
+        )?;
+        positive("points.half_width_m", p.half_width_m)?;
+        ordered(
+            ("points.z_min_m", p.z_min_m),
+            ("points.z_max_m", p.z_max_m),
+            false,
+        )?;
+
+        // Tracking.
+        let t = &self.tracking;
+        closed("tracking.dropout", t.dropout, 0.0, 0.5)?;
+        closed("tracking.wrong_match_rate", t.wrong_match_rate, 0.0, 0.5)?;
+        positive("tracking.robust_threshold_sigma", t.robust_threshold_sigma)?;
+
+        // Initial move.
+        left_open("initial_move.d0_m", self.initial_move.d0_m, 0.0, 10.0)?;
+        left_open(
+            "initial_move.speed_mps",
+            self.initial_move.speed_mps,
+            0.0,
+            2.0,
+        )?;
+
+        // Virtual target.
+        let tz = self.virtual_target.tz_norm;
+        finite("virtual_target.tz_norm", tz)?;
+        if tz == 0.0 {
+            return Err(InvalidValue::new(
+                "virtual_target.tz_norm",
+                "virtual_target.tz_norm = 0 must be non-zero (the virtual camera would be the \
+                 real target)"
+                    .to_owned(),
+            ));
+        }
+
+        // Control.
+        let c = &self.control;
+        non_negative("control.tau1_s", c.tau1_s)?;
+        ordered(
+            ("control.tau1_s", c.tau1_s),
+            ("control.tau_s", c.tau_s),
+            false,
+        )?;
+        positive("control.k_star", c.k_star)?;
+        positive("control.k0_min", c.k0_min)?;
+        ordered(
+            ("control.k0_min", c.k0_min),
+            ("control.k0_max", c.k0_max),
+            true,
+        )?;
+        closed("control.psi0_min_deg", c.psi0_min_deg, 0.0, 45.0)?;
+        closed("control.min_rotation_deg", c.min_rotation_deg, 0.0, 45.0)?;
+        for (key, gains) in [("control.k1", c.k1), ("control.k2", c.k2)] {
+            if !gains.iter().all(|g| g.is_finite() && *g >= 0.0) {
+                return Err(InvalidValue::new(
+                    key,
+                    format!("{key} = {} must be finite and >= 0", fmt_list(&gains)),
+                ));
+            }
+        }
+        positive("control.psi_filter_s", c.psi_filter_s)?;
+        non_negative("control.fade_lo", c.fade_lo)?;
+        ordered(
+            ("control.fade_lo", c.fade_lo),
+            ("control.fade_hi", c.fade_hi),
+            false,
+        )?;
+        closed("control.fade_hi", c.fade_hi, 0.0, 1.0)?;
+
+        // Approach.
+        let a = &self.approach;
+        closed("approach.trigger_psi_deg", a.trigger_psi_deg, 0.0, 90.0)?;
+        left_open("approach.waypoint_psi_deg", a.waypoint_psi_deg, 0.0, 45.0)?;
+        positive("approach.waypoint_distance_m", a.waypoint_distance_m)?;
+        positive("approach.v_max_mps", a.v_max_mps)?;
+        positive("approach.w_max_dps", a.w_max_dps)?;
+        positive("approach.kv", a.kv)?;
+        positive("approach.kw", a.kw)?;
+        positive("approach.waypoint_tolerance_m", a.waypoint_tolerance_m)?;
+        left_open("approach.enter_psi_deg", a.enter_psi_deg, 0.0, 45.0)?;
+        positive("approach.stall_s", a.stall_s)?;
+        positive("approach.a_max_mps2", a.a_max_mps2)?;
+        positive("approach.alpha_max_dps2", a.alpha_max_dps2)?;
+        left_open(
+            "approach.turn_tolerance_deg",
+            a.turn_tolerance_deg,
+            0.0,
+            10.0,
+        )?;
+        ordered(
+            ("control.tau1_s", c.tau1_s),
+            ("approach.min_law_s", a.min_law_s),
+            false,
+        )?;
+        left_open(
+            "approach.heading_limit_deg",
+            a.heading_limit_deg,
+            0.0,
+            180.0,
+        )?;
+
+        // Limits.
+        let l = &self.limits;
+        positive("limits.v_max_mps", l.v_max_mps)?;
+        positive("limits.w_max_dps", l.w_max_dps)?;
+        positive("limits.a_max_mps2", l.a_max_mps2)?;
+        positive("limits.alpha_max_dps2", l.alpha_max_dps2)?;
+
+        // Timing and tolerance.
+        left_open("timing.period_s", self.timing.period_s, 0.0, 10.0)?;
+        left_open(
+            "timing.command_timeout_s",
+            self.timing.command_timeout_s,
+            0.0,
+            3600.0,
+        )?;
+        self.services.validate()?;
+        positive("tolerance.position_m", self.tolerance.position_m)?;
+        positive("tolerance.orientation_deg", self.tolerance.orientation_deg)?;
+        Ok(())
+    }
+}
