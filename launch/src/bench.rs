@@ -22,7 +22,7 @@ use trifocal_pipeline::output::write_hgrm;
 use trifocal_pipeline::runner::{latency_histogram, run_in_process};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::domain::Domain;
-use trifocal_runtime::ipc::{Publisher, Subscriber};
+use trifocal_runtime::ipc::{Port, Publisher, Subscriber};
 use trifocal_runtime::process;
 use trifocal_runtime::service::{self, Wake, load_histogram, wait_on, write_histogram};
 
@@ -285,8 +285,8 @@ fn in_process(scenario: &Scenario) -> Result<BenchResult, String> {
 }
 
 fn stages(l: &trifocal_pipeline::runner::Latency) -> Vec<StageOut> {
-    l.stages()
-        .into_iter()
+    l.stages
+        .iter()
         .map(|(stage, h)| StageOut {
             stage: stage.to_string(),
             p50_us: us(h.value_at_quantile(0.5)),

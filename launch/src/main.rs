@@ -15,6 +15,7 @@ use trifocal_pipeline::output::{Summary, write_hgrm, write_steps_csv};
 use trifocal_pipeline::runner::{RunRecord, run_in_process, run_in_process_with_progress};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_pipeline::sweep::{self, StartDistribution};
+use trifocal_runtime::graph::Graph;
 
 /// Exit status of a run that finished but did not converge (or failed on the way).
 const EXIT_NOT_CONVERGED: u8 = 3;
@@ -396,7 +397,8 @@ fn run(
     overrides: &[String],
     out: Option<PathBuf>,
 ) -> Result<bool, RunFailed> {
-    let scenario = Scenario::load_with_overrides(path, overrides).map_err(|e| e.to_string())?;
+    let scenario = Scenario::load_checked(path, overrides, &Graph::check_scenario)
+        .map_err(|e| e.to_string())?;
     let name = scenario_name(path);
     if let Some(w) = scenario.domain_warning() {
         eprintln!("warning: {w}");
@@ -465,11 +467,8 @@ pub(crate) fn write_run_dir(
     let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
     write("summary.json", json.as_bytes())?;
     let l = &record.latency;
-    for (stage, h) in l
-        .stages()
-        .into_iter()
-        .chain([("end_to_end", &l.end_to_end)])
-    {
+    let stages = l.stages.iter().map(|(name, h)| (name.as_str(), h));
+    for (stage, h) in stages.chain([("end_to_end", &l.end_to_end)]) {
         let mut text = Vec::new();
         write_hgrm(&mut text, h).map_err(|e| e.to_string())?;
         write(&format!("latency_{stage}.hgrm"), &text)?;

@@ -139,13 +139,12 @@ pub struct ErrorOut {
     pub orientation_deg: f64,
 }
 
+/// End to end, and each stage (or process) by name.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LatencyOut {
     pub end_to_end: Percentiles,
-    pub camera: Percentiles,
-    pub tensor: Percentiles,
-    pub control: Percentiles,
-    pub plant: Percentiles,
+    #[serde(flatten)]
+    pub stages: std::collections::BTreeMap<String, Percentiles>,
 }
 
 /// What the method recovered at t = 0.
@@ -246,7 +245,7 @@ pub struct SteadyOut {
 pub struct CpuOut {
     /// CPU time (user + system) per process, s.
     pub per_process_s: std::collections::BTreeMap<String, f64>,
-    /// The four services together, s.
+    /// The services together (every process but the launcher), s.
     pub services_s: f64,
     /// Wall time the services lived (first spawn to the last one reaped), s.
     pub wall_s: f64,
@@ -311,10 +310,12 @@ impl Summary {
             approach: ApproachOut::of(&run.steps, scenario.timing.period_s),
             latency_us: LatencyOut {
                 end_to_end: Percentiles::of(&run.latency.end_to_end),
-                camera: Percentiles::of(&run.latency.camera),
-                tensor: Percentiles::of(&run.latency.tensor),
-                control: Percentiles::of(&run.latency.control),
-                plant: Percentiles::of(&run.latency.plant),
+                stages: run
+                    .latency
+                    .stages
+                    .iter()
+                    .map(|(name, h)| (name.clone(), Percentiles::of(h)))
+                    .collect(),
             },
             budget_s,
             within_budget,

@@ -64,37 +64,31 @@ pub enum RunError {
     TooFewVisible { got: usize, need: usize },
 }
 
-/// Per-stage processing times (ns) of a run, and the end-to-end time from the start of the
-/// camera's render to the command.
+/// The stages of the pipeline, in order: their names in `summary.json`, the `.hgrm` files, the
+/// multi-process run's built-in services.
+pub const STAGES: [&str; 4] = ["camera", "tensor", "control", "plant"];
+
+/// Processing times (ns) of a run: each stage's (in process) or each process's (multi-process,
+/// those that saved one), and the end-to-end time from a frame's capture to its command.
 #[derive(Clone, Debug)]
 pub struct Latency {
-    pub camera: Histogram<u64>,
-    pub tensor: Histogram<u64>,
-    pub control: Histogram<u64>,
-    pub plant: Histogram<u64>,
     pub end_to_end: Histogram<u64>,
+    /// By stage or process name, in pipeline (start) order.
+    pub stages: Vec<(String, Histogram<u64>)>,
 }
 
 impl Latency {
+    /// No stage yet.
     pub fn new() -> Self {
-        let h = latency_histogram;
         Self {
-            camera: h(),
-            tensor: h(),
-            control: h(),
-            plant: h(),
-            end_to_end: h(),
+            end_to_end: latency_histogram(),
+            stages: Vec::new(),
         }
     }
 
-    /// The stages by name, in pipeline order.
-    pub fn stages(&self) -> [(&'static str, &Histogram<u64>); 4] {
-        [
-            ("camera", &self.camera),
-            ("tensor", &self.tensor),
-            ("control", &self.control),
-            ("plant", &self.plant),
-        ]
+    /// The histogram of a stage, if it has one.
+    pub fn stage(&self, name: &str) -> Option<&Histogram<u64>> {
+        self.stages.iter().find(|(n, _)| n == name).map(|(_, h)| h)
     }
 }
 
@@ -357,7 +351,9 @@ pub fn run_in_process_with_progress(
     let mut plant = Plant::new(scenario.start_pose());
     let mut length = RunLength::new(scenario);
 
-    let mut latency = Latency::new();
+    let [mut camera_ns, mut tensor_ns, mut control_ns, mut plant_ns] =
+        STAGES.map(|_| latency_histogram());
+    let mut end_to_end = latency_histogram();
     let mut images = Images {
         target: target_frame.features().to_vec(),
         ..Images::default()
@@ -415,11 +411,11 @@ pub fn run_in_process_with_progress(
         }
         plant.step(&out.command, ts);
         let moved = Instant::now();
-        record(&mut latency.camera, rendered - capture);
-        record(&mut latency.tensor, estimated - rendered);
-        record(&mut latency.control, controlled - estimated);
-        record(&mut latency.plant, moved - controlled);
-        record(&mut latency.end_to_end, controlled - capture);
+        record(&mut camera_ns, rendered - capture);
+        record(&mut tensor_ns, estimated - rendered);
+        record(&mut control_ns, controlled - estimated);
+        record(&mut plant_ns, moved - controlled);
+        record(&mut end_to_end, controlled - capture);
 
         match length.after_step(seq, out.phase, out.telemetry.t_s, plant.pose()) {
             StepVerdict::Continue => {}
@@ -430,6 +426,11 @@ pub fn run_in_process_with_progress(
             }
         }
     }
+    let stages = [camera_ns, tensor_ns, control_ns, plant_ns];
+    let latency = Latency {
+        end_to_end,
+        stages: STAGES.into_iter().map(String::from).zip(stages).collect(),
+    };
     Ok(RunRecord {
         steps,
         final_pose: plant.pose(),

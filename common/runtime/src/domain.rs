@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use iceoryx2::node::NodeCleanupFailure;
 use iceoryx2::prelude::*;
 
-use crate::ipc::{IpcError, IpcNode};
+use crate::ipc::{IpcError, IpcFault, IpcNode};
 
 /// iceoryx2 logs to stderr on its own; keep it to errors unless `IOX2_LOG_LEVEL` says
 /// otherwise (e.g. `IOX2_LOG_LEVEL=Debug`), so a run's output stays ours.
@@ -103,13 +103,8 @@ impl Domain {
     /// A node of this domain. It handles SIGINT and SIGTERM: WaitSets of the process return
     /// `TerminationRequest` / `Interrupt` instead of the process dying mid-write.
     pub fn node(&self, name: &str) -> Result<IpcNode, IpcError> {
-        let on = |what| {
-            move |e: &dyn std::fmt::Debug| IpcError {
-                what,
-                service: name.to_string(),
-                reason: format!("{e:?}"),
-            }
-        };
+        let on =
+            |what| move |e: &dyn std::fmt::Debug| IpcError::new(what, name, e, IpcFault::Other);
         let node_name = NodeName::new(name).map_err(|e| on("invalid node name")(&e))?;
         NodeBuilder::new()
             .name(&node_name)
@@ -129,22 +124,26 @@ impl Domain {
                     Ok(_) => removed += 1,
                     // Another process cleaned it in the meantime: fine.
                     Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp) => {}
-                    Err(e) => failures.push(format!("{e:?}")),
+                    Err(e) => failures.push(e),
                 }
             }
             CallbackProgression::Continue
         })
-        .map_err(|e| IpcError {
-            what: "cannot list the nodes of domain",
-            service: self.name.clone(),
-            reason: format!("{e:?}"),
+        .map_err(|e| {
+            IpcError::new(
+                "cannot list the nodes of domain",
+                &self.name,
+                &e,
+                IpcFault::Other,
+            )
         })?;
         if let Some(first) = failures.first() {
-            return Err(IpcError {
-                what: "cannot remove the stale resources of a dead node in domain",
-                service: self.name.clone(),
-                reason: first.clone(),
-            });
+            return Err(IpcError::new(
+                "cannot remove the stale resources of a dead node in domain",
+                &self.name,
+                first,
+                IpcFault::Other,
+            ));
         }
         Ok(removed)
     }

@@ -6,10 +6,16 @@
 
 use std::fmt::Debug;
 
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::listener::{Listener, ListenerCreateError};
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use trifocal_msgs::{Message, Topic, event_id};
@@ -17,41 +23,162 @@ use trifocal_msgs::{Message, Topic, event_id};
 /// The iceoryx2 node type every process of a run uses.
 pub type IpcNode = Node<ipc::Service>;
 
+/// What an iceoryx2 error means for a run, read from its type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IpcFault {
+    /// The topic exists with another payload type, size or alignment.
+    IncompatibleTypes,
+    /// The topic or its event service exists with other settings (history, buffers, ports).
+    IncompatibleSettings,
+    /// The topic has no room for another port.
+    NoRoom,
+    /// Anything else: iceoryx2's own name of the error says what.
+    Other,
+}
+
+impl IpcFault {
+    /// What the fault means, for a user.
+    fn meaning(self) -> &'static str {
+        match self {
+            IpcFault::IncompatibleTypes => {
+                ": the topic exists with another payload type, size or alignment (another \
+                 version of the contract, or a foreign process on our topic name)"
+            }
+            IpcFault::IncompatibleSettings => {
+                ": the topic exists with other settings (another version of the contract, or a \
+                 foreign process on our topic name)"
+            }
+            IpcFault::NoRoom => {
+                ": the topic has no room for another port (another run in this domain?)"
+            }
+            IpcFault::Other => "",
+        }
+    }
+}
+
 /// An iceoryx2 call that failed: what we tried, on which service, and iceoryx2's reason.
 #[derive(Debug, thiserror::Error)]
-#[error("{what} `{service}`: {reason}")]
+#[error("{what} `{service}`: {reason}{}", fault.meaning())]
 pub struct IpcError {
     pub what: &'static str,
     pub service: String,
+    /// iceoryx2's name of the error.
     pub reason: String,
+    pub fault: IpcFault,
+}
+
+/// An iceoryx2 error whose type tells an [`IpcFault`].
+trait Classified: Debug {
+    fn fault(&self) -> IpcFault;
+}
+
+impl Classified for PublishSubscribeOpenOrCreateError {
+    fn fault(&self) -> IpcFault {
+        use PublishSubscribeOpenError as E;
+        match self {
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(e) => match e {
+                E::IncompatibleTypes => IpcFault::IncompatibleTypes,
+                E::IncompatibleMessagingPattern
+                | E::IncompatibleAttributes
+                | E::IncompatibleOverflowBehavior
+                | E::DoesNotSupportRequestedMinBufferSize
+                | E::DoesNotSupportRequestedMinHistorySize
+                | E::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+                | E::DoesNotSupportRequestedAmountOfPublishers
+                | E::DoesNotSupportRequestedAmountOfSubscribers
+                | E::DoesNotSupportRequestedAmountOfNodes => IpcFault::IncompatibleSettings,
+                E::ExceedsMaxNumberOfNodes => IpcFault::NoRoom,
+                _ => IpcFault::Other,
+            },
+            _ => IpcFault::Other,
+        }
+    }
+}
+
+impl Classified for EventOpenOrCreateError {
+    fn fault(&self) -> IpcFault {
+        use EventOpenError as E;
+        match self {
+            EventOpenOrCreateError::EventOpenError(e) => match e {
+                E::IncompatibleMessagingPattern
+                | E::IncompatibleAttributes
+                | E::IncompatibleDeadline
+                | E::IncompatibleNotifierCreatedEvent
+                | E::IncompatibleNotifierDroppedEvent
+                | E::IncompatibleNotifierDeadEvent
+                | E::DoesNotSupportRequestedAmountOfNotifiers
+                | E::DoesNotSupportRequestedAmountOfListeners
+                | E::DoesNotSupportRequestedMaxEventId
+                | E::DoesNotSupportRequestedAmountOfNodes => IpcFault::IncompatibleSettings,
+                E::ExceedsMaxNumberOfNodes => IpcFault::NoRoom,
+                _ => IpcFault::Other,
+            },
+            _ => IpcFault::Other,
+        }
+    }
+}
+
+impl Classified for PublisherCreateError {
+    fn fault(&self) -> IpcFault {
+        match self {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => IpcFault::NoRoom,
+            _ => IpcFault::Other,
+        }
+    }
+}
+
+impl Classified for SubscriberCreateError {
+    fn fault(&self) -> IpcFault {
+        match self {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => IpcFault::NoRoom,
+            _ => IpcFault::Other,
+        }
+    }
+}
+
+impl Classified for NotifierCreateError {
+    fn fault(&self) -> IpcFault {
+        match self {
+            NotifierCreateError::ExceedsMaxSupportedNotifiers => IpcFault::NoRoom,
+            _ => IpcFault::Other,
+        }
+    }
+}
+
+impl Classified for ListenerCreateError {
+    fn fault(&self) -> IpcFault {
+        match self {
+            ListenerCreateError::ExceedsMaxSupportedListeners => IpcFault::NoRoom,
+            _ => IpcFault::Other,
+        }
+    }
 }
 
 impl IpcError {
-    fn on<'a, E: Debug>(what: &'static str, service: &'a str) -> impl FnOnce(E) -> IpcError + 'a {
-        move |e| IpcError {
+    /// An error of `what` on `service`, iceoryx2's `reason` as it names it.
+    pub fn new(what: &'static str, service: &str, reason: &dyn Debug, fault: IpcFault) -> Self {
+        IpcError {
             what,
             service: service.to_string(),
-            reason: describe(&format!("{e:?}")),
+            reason: format!("{reason:?}"),
+            fault,
         }
     }
 
-    /// True when the topic exists with another payload type (or layout).
-    pub fn is_incompatible_type(&self) -> bool {
-        self.reason.contains("IncompatibleTypes")
+    /// For `map_err`: an error whose type says nothing more than its name.
+    pub(crate) fn on<'a, E: Debug>(
+        what: &'static str,
+        service: &'a str,
+    ) -> impl FnOnce(E) -> IpcError + 'a {
+        move |e| IpcError::new(what, service, &e, IpcFault::Other)
     }
-}
 
-/// iceoryx2's error names are precise but terse; say what the common ones mean.
-fn describe(debug: &str) -> String {
-    if debug.contains("IncompatibleTypes") {
-        format!(
-            "{debug}: the topic exists with another payload type, size or alignment (another \
-             version of the contract, or a foreign process on our topic name)"
-        )
-    } else if debug.contains("ExceedsMax") {
-        format!("{debug}: the topic has no room for another port (another run in this domain?)")
-    } else {
-        debug.to_string()
+    /// For `map_err`: an error whose type tells what it means.
+    fn classified<'a, E: Classified>(
+        what: &'static str,
+        service: &'a str,
+    ) -> impl FnOnce(E) -> IpcError + 'a {
+        move |e| IpcError::new(what, service, &e, e.fault())
     }
 }
 
@@ -76,7 +203,7 @@ fn open_topic<M: Message>(node: &IpcNode, topic: &Topic) -> Result<PubSub<M>, Ip
         .max_publishers(topic.max_publishers)
         .max_subscribers(topic.max_subscribers)
         .open_or_create()
-        .map_err(IpcError::on("cannot open topic", topic.service))
+        .map_err(IpcError::classified("cannot open topic", topic.service))
 }
 
 fn open_event(
@@ -87,7 +214,18 @@ fn open_event(
     node.service_builder(&name)
         .event()
         .open_or_create()
-        .map_err(IpcError::on("cannot open event service", topic.event))
+        .map_err(IpcError::classified(
+            "cannot open event service",
+            topic.event,
+        ))
+}
+
+/// A port on one topic of the contract: a [`Publisher`] or a [`Subscriber`].
+pub trait Port {
+    /// The topic it is on.
+    fn topic(&self) -> Topic;
+    /// (publishers, subscribers) connected to the topic now, every process's.
+    fn connections(&self) -> (usize, usize);
 }
 
 fn connections<M: Message>(service: &PubSub<M>) -> (usize, usize) {
@@ -109,11 +247,17 @@ impl<M: Message> Publisher<M> {
         let publisher = service
             .publisher_builder()
             .create()
-            .map_err(IpcError::on("cannot create a publisher on", topic.service))?;
+            .map_err(IpcError::classified(
+                "cannot create a publisher on",
+                topic.service,
+            ))?;
         let notifier = open_event(node, &topic)?
             .notifier_builder()
             .create()
-            .map_err(IpcError::on("cannot create a notifier on", topic.event))?;
+            .map_err(IpcError::classified(
+                "cannot create a notifier on",
+                topic.event,
+            ))?;
         Ok(Self {
             service,
             publisher,
@@ -153,9 +297,14 @@ impl<M: Message> Publisher<M> {
             M::TOPIC.service,
         ))
     }
+}
 
-    /// (publishers, subscribers) connected to the topic now, every process's.
-    pub fn connections(&self) -> (usize, usize) {
+impl<M: Message> Port for Publisher<M> {
+    fn topic(&self) -> Topic {
+        M::TOPIC
+    }
+
+    fn connections(&self) -> (usize, usize) {
         connections(&self.service)
     }
 }
@@ -190,7 +339,10 @@ impl<M: Message> Subscriber<M> {
             let listener = open_event(node, &topic)?
                 .listener_builder()
                 .create()
-                .map_err(IpcError::on("cannot create a listener on", topic.event))?;
+                .map_err(IpcError::classified(
+                    "cannot create a listener on",
+                    topic.event,
+                ))?;
             Some(listener)
         } else {
             None
@@ -200,7 +352,10 @@ impl<M: Message> Subscriber<M> {
             .subscriber_builder()
             .buffer_size(buffer.clamp(1, topic.buffer))
             .create()
-            .map_err(IpcError::on("cannot create a subscriber on", topic.service))?;
+            .map_err(IpcError::classified(
+                "cannot create a subscriber on",
+                topic.service,
+            ))?;
         Ok(Self {
             service,
             subscriber,
@@ -253,9 +408,14 @@ impl<M: Message> Subscriber<M> {
         }
         Ok(())
     }
+}
 
-    /// (publishers, subscribers) connected to the topic now, every process's.
-    pub fn connections(&self) -> (usize, usize) {
+impl<M: Message> Port for Subscriber<M> {
+    fn topic(&self) -> Topic {
+        M::TOPIC
+    }
+
+    fn connections(&self) -> (usize, usize) {
         connections(&self.service)
     }
 }

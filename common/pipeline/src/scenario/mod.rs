@@ -50,6 +50,8 @@ mod services;
 mod validate;
 
 pub use error::{InvalidValue, ScenarioError, ScenarioErrorKind};
+pub use load::ExtraCheck;
+pub use schema::closest;
 pub use sections::*;
 pub use services::{ServiceSpec, Services};
 

@@ -112,8 +112,8 @@ pub(super) fn describe(value: &Value) -> String {
     }
 }
 
-/// The closest of `names` to `name`, if it is close enough to be a typo.
-pub(super) fn closest<'a>(name: &str, names: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+/// The closest of `names` to `name`, if it is close enough to be a typo (for "did you mean").
+pub fn closest<'a>(name: &str, names: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
     let limit = 2.max(name.chars().count() / 4);
     names
         .into_iter()

@@ -1,0 +1,408 @@
+//! The run's process graph: the built-in services of the contract (`trifocal_msgs::ports`)
+//! merged with the scenario's `[services.<name>]` declarations. The launcher derives everything
+//! from it: what it spawns (program, arguments, environment, CPU), which ports must be connected
+//! before the start, and which files of the run directory each process writes.
+//!
+//! [`Graph::new`] checks what the scenario alone cannot: topic names, a command for every
+//! process of the user's own, no topic without a publisher or with too many, and the lockstep
+//! rule for cameras (docs/CONTRACT.md, "Lockstep and the camera").
+
+use trifocal_msgs::ports::{BUILTIN_SERVICES, BuiltinService, LAUNCHER};
+use trifocal_msgs::{ALL_TOPICS, FeatureFrame, GroundTruthPose, Message, Topic};
+use trifocal_pipeline::scenario::{InvalidValue, Scenario, ServiceSpec, TimingMode, closest};
+
+/// One process of the run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ServiceNode {
+    /// Its name: `[services.<name>]`, its log `logs/<name>.jsonl`, its latency file.
+    pub name: String,
+    /// The program and its arguments, before the launcher's own (`--domain NAME --scenario
+    /// FILE --run-dir DIR`).
+    pub argv: Vec<String>,
+    /// Environment variables set for it.
+    pub env: Vec<(String, String)>,
+    /// The CPU it is pinned to.
+    pub cpu: Option<usize>,
+    pub publishes: Vec<Topic>,
+    pub subscribes: Vec<Topic>,
+    /// The built-in service of this name, whatever its command.
+    pub builtin: Option<BuiltinService>,
+}
+
+/// The processes of a run, in start order: the built-in ones (plant first), then the user's in
+/// name order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Graph {
+    services: Vec<ServiceNode>,
+}
+
+/// Which side of a topic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Side {
+    Publishes,
+    Subscribes,
+}
+
+impl Side {
+    fn key(self) -> &'static str {
+        match self {
+            Side::Publishes => "publishes",
+            Side::Subscribes => "subscribes",
+        }
+    }
+}
+
+impl ServiceNode {
+    fn topics(&self, side: Side) -> &[Topic] {
+        match side {
+            Side::Publishes => &self.publishes,
+            Side::Subscribes => &self.subscribes,
+        }
+    }
+}
+
+/// `services.<name>.<field>`.
+fn key(name: &str, field: &str) -> String {
+    format!("services.{name}.{field}")
+}
+
+/// The topics of a declared list, or the built-in ones when it is absent.
+fn topics(
+    name: &str,
+    side: Side,
+    declared: Option<&[String]>,
+    builtin: &[Topic],
+) -> Result<Vec<Topic>, InvalidValue> {
+    let Some(names) = declared else {
+        return Ok(builtin.to_vec());
+    };
+    let key = key(name, side.key());
+    let mut out: Vec<Topic> = Vec::with_capacity(names.len());
+    for topic_name in names {
+        let Some(topic) = Topic::by_name(topic_name) else {
+            let all: Vec<&str> = ALL_TOPICS.iter().map(|t| t.name).collect();
+            let hint = closest(topic_name, all.iter().copied())
+                .map(|t| format!("did you mean \"{t}\"? "))
+                .unwrap_or_default();
+            return Err(InvalidValue::new(
+                &key,
+                format!(
+                    "{key}: \"{topic_name}\" is not a topic of the contract; {hint}(topics: {})",
+                    all.join(", ")
+                ),
+            ));
+        };
+        if out.contains(&topic) {
+            return Err(InvalidValue::new(
+                &key,
+                format!("{key}: \"{topic_name}\" is listed twice"),
+            ));
+        }
+        out.push(topic);
+    }
+    Ok(out)
+}
+
+fn node(name: &str, spec: Option<&ServiceSpec>) -> Result<ServiceNode, InvalidValue> {
+    let builtin = BuiltinService::by_name(name);
+    let argv = match (spec.and_then(|s| s.command.clone()), builtin) {
+        (Some(argv), _) => argv,
+        (None, Some(_)) => vec![format!("trifocal-{name}")],
+        (None, None) => {
+            let key = key(name, "command");
+            let names: Vec<&str> = BUILTIN_SERVICES.iter().map(|s| s.name).collect();
+            return Err(InvalidValue::new(
+                &key,
+                format!(
+                    "{key} is missing: a process of your own needs a command (the built-in \
+                     services, which have one, are {})",
+                    names.join(", ")
+                ),
+            )
+            .with_related(format!("services.{name}")));
+        }
+    };
+    let ports = builtin.map(|b| b.ports);
+    let declared = |side: Side| {
+        let list = spec.and_then(|s| match side {
+            Side::Publishes => s.publishes.as_deref(),
+            Side::Subscribes => s.subscribes.as_deref(),
+        });
+        let default = ports.map_or(&[][..], |p| match side {
+            Side::Publishes => p.publishes,
+            Side::Subscribes => p.subscribes,
+        });
+        topics(name, side, list, default)
+    };
+    Ok(ServiceNode {
+        name: name.to_owned(),
+        argv: [argv, spec.map(|s| s.args.clone()).unwrap_or_default()].concat(),
+        env: spec
+            .map(|s| s.env.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+            .unwrap_or_default(),
+        cpu: spec.and_then(|s| s.cpu),
+        publishes: declared(Side::Publishes)?,
+        subscribes: declared(Side::Subscribes)?,
+        builtin,
+    })
+}
+
+impl Graph {
+    /// The graph of a (validated) scenario, checked.
+    pub fn new(scenario: &Scenario) -> Result<Graph, InvalidValue> {
+        let declared = &scenario.services;
+        let mut services = Vec::new();
+        for b in BUILTIN_SERVICES {
+            services.push(node(b.name, declared.get(b.name))?);
+        }
+        for (name, spec) in declared.iter() {
+            if BuiltinService::by_name(name).is_none() {
+                services.push(node(name, Some(spec))?);
+            }
+        }
+        let graph = Graph { services };
+        graph.check(scenario.timing.mode)?;
+        Ok(graph)
+    }
+
+    /// For [`Scenario::load_checked`]: the scenario's graph must be sound.
+    pub fn check_scenario(scenario: &Scenario) -> Result<(), InvalidValue> {
+        Graph::new(scenario).map(drop)
+    }
+
+    pub fn services(&self) -> &[ServiceNode] {
+        &self.services
+    }
+
+    /// The service of that name.
+    pub fn service(&self, name: &str) -> Option<&ServiceNode> {
+        self.services.iter().find(|s| s.name == name)
+    }
+
+    /// The processes on one side of a topic, the launcher included (as `launcher`).
+    pub fn users(&self, topic: Topic, side: Side) -> Vec<&str> {
+        let launcher = match side {
+            Side::Publishes => LAUNCHER.publishes,
+            Side::Subscribes => LAUNCHER.subscribes,
+        };
+        self.services
+            .iter()
+            .filter(|s| s.topics(side).contains(&topic))
+            .map(|s| s.name.as_str())
+            .chain(launcher.contains(&topic).then_some("launcher"))
+            .collect()
+    }
+
+    /// (publishers, subscribers) of a topic once every process of the run has connected, the
+    /// launcher's ports included: the start condition.
+    pub fn expected(&self, topic: Topic) -> (usize, usize) {
+        (
+            self.users(topic, Side::Publishes).len(),
+            self.users(topic, Side::Subscribes).len(),
+        )
+    }
+
+    fn check(&self, mode: TimingMode) -> Result<(), InvalidValue> {
+        for topic in ALL_TOPICS {
+            let publishers = self.users(topic, Side::Publishes);
+            let subscribers = self.users(topic, Side::Subscribes);
+            // Blame the declaration that changed the topic's usual publisher.
+            let usual = BUILTIN_SERVICES
+                .iter()
+                .find(|b| b.ports.publishes.contains(&topic))
+                .map_or("camera", |b| b.name);
+            if publishers.is_empty() {
+                let key = key(usual, "publishes");
+                return Err(InvalidValue::new(
+                    &key,
+                    format!(
+                        "{key}: nothing publishes {}, which {} subscribe(s) to (the {usual} \
+                         service publishes it unless its publishes list leaves it out)",
+                        topic.name,
+                        subscribers.join(", ")
+                    ),
+                ));
+            }
+            for (side, users, max) in [
+                (Side::Publishes, &publishers, topic.max_publishers),
+                (Side::Subscribes, &subscribers, topic.max_subscribers),
+            ] {
+                if users.len() > max {
+                    let last = users.iter().rfind(|u| **u != "launcher").unwrap_or(&usual);
+                    let key = key(last, side.key());
+                    return Err(InvalidValue::new(
+                        &key,
+                        format!(
+                            "{key}: {} allows {max} {}, the graph has {} ({})",
+                            topic.name,
+                            match side {
+                                Side::Publishes => "publisher(s)",
+                                Side::Subscribes => "subscriber(s)",
+                            },
+                            users.len(),
+                            users.join(", ")
+                        ),
+                    ));
+                }
+            }
+        }
+        if mode == TimingMode::Lockstep {
+            let frames = FeatureFrame::TOPIC;
+            let poses = GroundTruthPose::TOPIC;
+            for camera in self
+                .services
+                .iter()
+                .filter(|s| s.publishes.contains(&frames))
+            {
+                if !camera.subscribes.contains(&poses) {
+                    let key = key(&camera.name, "subscribes");
+                    return Err(InvalidValue::new(
+                        &key,
+                        format!(
+                            "timing.mode = \"lockstep\" needs a camera woken by the plant: \
+                             {key} leaves out ground_truth_pose, so `{}` cannot render frame n \
+                             from GroundTruthPose n (docs/CONTRACT.md, \"Lockstep and the \
+                             camera\"); set timing.mode = \"realtime\" for a camera that ticks \
+                             on its own clock, or subscribe it to ground_truth_pose",
+                            camera.name
+                        ),
+                    )
+                    .with_related("timing.mode"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The latency files of the run: every service's own (`latency_<name>.hdr`, written by
+    /// the service harness) and the end-to-end latency the plant measures.
+    pub fn histograms(&self) -> impl Iterator<Item = &str> {
+        self.services
+            .iter()
+            .map(|s| s.name.as_str())
+            .chain([END_TO_END])
+    }
+}
+
+/// Name of the end-to-end latency histogram (the plant's, beside its own).
+pub const END_TO_END: &str = "end_to_end";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario(sets: &[&str]) -> Result<Scenario, String> {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../launch/scenarios/l2-hypercatadioptric.toml"
+        ))
+        .unwrap();
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Scenario::from_toml_str_checked(&text, "l2.toml", &sets, &Graph::check_scenario)
+            .map_err(|e| e.to_string())
+    }
+
+    fn graph(sets: &[&str]) -> Graph {
+        Graph::new(&scenario(sets).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn the_default_graph_is_the_contracts() {
+        let g = graph(&[]);
+        let names: Vec<&str> = g.services().iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["plant", "control", "tensor", "camera"]);
+        for s in g.services() {
+            assert_eq!(s.argv, [format!("trifocal-{}", s.name)]);
+            let b = s.builtin.unwrap();
+            assert_eq!(
+                (&s.publishes[..], &s.subscribes[..]),
+                (b.ports.publishes, b.ports.subscribes)
+            );
+        }
+        // The start condition of the four services, as CONTRACT.md's table has it.
+        let expected = |name: &str| g.expected(Topic::by_name(name).unwrap());
+        assert_eq!(expected("feature_frame"), (1, 3));
+        assert_eq!(expected("target_view"), (1, 2));
+        assert_eq!(expected("reference_views"), (1, 2));
+        assert_eq!(expected("tensor_estimate"), (1, 2));
+        assert_eq!(expected("velocity_command"), (1, 2));
+        assert_eq!(expected("odometry"), (1, 2));
+        assert_eq!(expected("ground_truth_pose"), (1, 2));
+        assert_eq!(expected("telemetry"), (1, 1));
+        assert_eq!(expected("run_control"), (1, 1));
+        assert_eq!(expected("run_failure"), (3, 1));
+        let files: Vec<&str> = g.histograms().collect();
+        assert_eq!(
+            files,
+            ["plant", "control", "tensor", "camera", "end_to_end"]
+        );
+    }
+
+    #[test]
+    fn declarations_change_and_add_processes() {
+        let g = graph(&[
+            "services.camera.command=[\"python3\", \"cam.py\"]",
+            "services.camera.args=[\"--gain\", \"2\"]",
+            "services.camera.cpu=1",
+            "services.observer={ command = \"watch-it\", subscribes = [\"telemetry\", \"odometry\"], env = { A = \"1\" } }",
+        ]);
+        let camera = g.service("camera").unwrap();
+        assert_eq!(camera.argv, ["python3", "cam.py", "--gain", "2"]);
+        assert_eq!(camera.cpu, Some(1));
+        // Its ports stay the built-in camera's, whatever its command.
+        assert_eq!(camera.subscribes, [GroundTruthPose::TOPIC]);
+        let observer = g.service("observer").unwrap();
+        assert_eq!(observer.builtin, None);
+        assert_eq!(observer.env, [("A".to_owned(), "1".to_owned())]);
+        assert_eq!(g.services().last().unwrap().name, "observer");
+        let telemetry = Topic::by_name("telemetry").unwrap();
+        assert_eq!(g.expected(telemetry), (1, 2));
+        assert_eq!(
+            g.users(telemetry, Side::Subscribes),
+            ["observer", "launcher"]
+        );
+        assert_eq!(g.expected(Topic::by_name("odometry").unwrap()), (1, 3));
+        // A realtime camera that reads no pose: nobody waits for its subscription.
+        let g = graph(&["timing.mode=realtime", "services.camera.subscribes=[]"]);
+        assert_eq!(g.expected(GroundTruthPose::TOPIC), (1, 1));
+    }
+
+    #[test]
+    fn bad_graphs_are_refused_with_the_key() {
+        for (sets, needle) in [
+            (
+                &["services.camera.subscribes=[\"ground_truth_poses\"]"][..],
+                "services.camera.subscribes: \"ground_truth_poses\" is not a topic of the \
+                 contract; did you mean \"ground_truth_pose\"?",
+            ),
+            (
+                &["services.camera.publishes=[\"feature_frame\", \"feature_frame\"]"],
+                "listed twice",
+            ),
+            (
+                &["services.watch.subscribes=[\"telemetry\"]"],
+                "services.watch.command is missing",
+            ),
+            (
+                &["services.camera.publishes=[\"feature_frame\"]"],
+                "services.camera.publishes: nothing publishes target_view, which control, \
+                 launcher subscribe(s) to",
+            ),
+            (
+                &[
+                    "services.cam2={ command = \"x\", publishes = [\"feature_frame\"], subscribes = [\"ground_truth_pose\"] }",
+                ],
+                "services.cam2.publishes: feature_frame allows 1 publisher(s), the graph has 2 (camera, cam2)",
+            ),
+            (
+                &["services.camera.subscribes=[]"],
+                "timing.mode = \"lockstep\" needs a camera woken by the plant: \
+                 services.camera.subscribes leaves out ground_truth_pose",
+            ),
+        ] {
+            let e = scenario(sets).unwrap_err();
+            assert!(e.contains(needle), "{sets:?}: {e}");
+            assert!(e.starts_with("l2.toml: --set "), "{e}");
+        }
+    }
+}

@@ -1,0 +1,250 @@
+//! The multi-process run: the launcher claims an iceoryx2 domain, cleans what dead runs left,
+//! spawns the processes of the run's graph ([`children`]), waits until every port is
+//! connected, starts the plant, records the run from the topics and supervises the children
+//! ([`supervise`]), stops them, and leaves nothing of the run in shared memory. The record it
+//! returns is the same `RunRecord` the in-process runner produces, so the run directory is
+//! written by the same code in both modes.
+
+mod children;
+mod ports;
+mod supervise;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use trifocal_pipeline::runner::{Latency, ProcessUse, RunError, RunRecord, STAGES};
+use trifocal_pipeline::scenario::{Scenario, TimingMode};
+use trifocal_runtime::domain::{Domain, DomainError, DomainLock, clean_stale_domains};
+use trifocal_runtime::graph::{END_TO_END, Graph};
+use trifocal_runtime::ipc::IpcError;
+use trifocal_runtime::service::{self, histogram_path, load_histogram};
+
+/// Why a multi-process run did not produce a record.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error(transparent)]
+    Scenario(#[from] trifocal_pipeline::scenario::InvalidValue),
+    #[error(transparent)]
+    Domain(#[from] DomainError),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("{what} {}: {source}", path.display())]
+    Io {
+        what: &'static str,
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot start the {name} service `{program}`: {source}")]
+    Spawn {
+        name: String,
+        program: String,
+        source: std::io::Error,
+    },
+    #[error("services.{name}.cpu = {cpu}: this machine has CPUs 0 to {}", cpus - 1)]
+    NoSuchCpu {
+        name: String,
+        cpu: usize,
+        cpus: usize,
+    },
+    #[error(
+        "the services did not connect within {timeout:?}: {}; a process must open every topic \
+         its [services.<name>] publishes / subscribes lists (or the built-in ones) name",
+        missing.join("; ")
+    )]
+    NotConnected {
+        timeout: Duration,
+        missing: Vec<String>,
+    },
+    #[error("waiting for the run: {0}")]
+    Wait(String),
+    #[error("a malformed message: {0}")]
+    Malformed(String),
+    #[error(transparent)]
+    Run(#[from] RunError),
+    #[error(
+        "service `{name}` (pid {pid}) died during the run: {status}; the other services were \
+         stopped (the robot with them)"
+    )]
+    ServiceDied {
+        name: String,
+        pid: u32,
+        status: String,
+    },
+    #[error("the run stalled at frame {frame_seq}: {detail}")]
+    Stalled { frame_seq: u64, detail: String },
+    #[error("interrupted: every service was stopped")]
+    Interrupted,
+}
+
+impl LaunchError {
+    pub(crate) fn io(what: &'static str, path: &Path, source: std::io::Error) -> Self {
+        LaunchError::Io {
+            what,
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
+
+impl From<service::ServiceError> for LaunchError {
+    fn from(e: service::ServiceError) -> Self {
+        LaunchError::Wait(e.to_string())
+    }
+}
+
+/// Runs `scenario` as separate processes in `domain`, writing the services' logs and latency
+/// files into `run_dir`.
+pub fn run_multi_process(
+    scenario: &Scenario,
+    domain_name: &str,
+    run_dir: &Path,
+) -> Result<RunRecord, LaunchError> {
+    let wall = Instant::now();
+    // Ctrl-C from here on is recorded, not fatal: the run stops its services and cleans up.
+    trifocal_runtime::domain::install_signal_handler();
+    trifocal_runtime::domain::quiet_iceoryx2_logs();
+    let graph = Graph::new(scenario)?;
+    let domain = Domain::new(domain_name)?;
+    let cleanup = clean_stale_domains(&domain)?;
+    for w in &cleanup.warnings {
+        eprintln!("warning: {w}");
+    }
+    if cleanup.dead_nodes > 0 {
+        eprintln!(
+            "removed the stale resources of {} dead iceoryx2 node(s) left by earlier runs",
+            cleanup.dead_nodes
+        );
+    }
+    let lock = DomainLock::acquire(&domain)?;
+    let cpus = service::available_cpus();
+    if let Some(s) = graph.services().iter().find(|s| s.cpu >= Some(cpus)) {
+        return Err(LaunchError::NoSuchCpu {
+            name: s.name.clone(),
+            cpu: s.cpu.unwrap_or_default(),
+            cpus,
+        });
+    }
+
+    // The services read the resolved scenario; iox2 run from the run directory sees the domain.
+    let text = scenario
+        .to_toml_string()
+        .map_err(|e| LaunchError::Wait(format!("cannot serialise the scenario: {e}")))?;
+    let write = |path: &Path, bytes: &str| {
+        std::fs::write(path, bytes).map_err(|e| LaunchError::io("cannot write", path, e))
+    };
+    write(&run_dir.join("scenario.toml"), &text)?;
+    let config_dir = run_dir.join("config");
+    std::fs::create_dir_all(&config_dir)
+        .map_err(|e| LaunchError::io("cannot create", &config_dir, e))?;
+    write(&config_dir.join("iceoryx2.toml"), &domain.iox2_config())?;
+    // What an earlier run in this directory left would pass for this run's.
+    for name in graph.histograms() {
+        let _ = std::fs::remove_file(histogram_path(run_dir, name));
+        let _ = std::fs::remove_file(service::steady_state_path(run_dir, name));
+    }
+
+    // No `?` in here: whatever happens, the domain is cleaned below.
+    let result = (|| {
+        let node = domain.node("launcher")?;
+        let ports = ports::Ports::new(&node, scenario.timing.mode == TimingMode::Lockstep)?;
+        let spawned_at = Instant::now();
+        let mut running = Vec::new();
+        let mut spawned = Ok(());
+        for s in graph.services() {
+            match children::spawn(s, &domain, run_dir) {
+                Ok(c) => running.push(c),
+                Err(e) => {
+                    spawned = Err(e);
+                    break;
+                }
+            }
+        }
+        let result =
+            spawned.and_then(|()| supervise::supervise(scenario, &graph, &ports, &mut running));
+        children::stop(&mut running);
+        let wall_s = spawned_at.elapsed().as_secs_f64();
+        result.map(|(failure, run)| {
+            let mut per_process: Vec<(String, f64)> = running
+                .iter()
+                .filter_map(|c| Some((c.name.clone(), c.status?.1)))
+                .collect();
+            per_process.push((
+                "launcher".to_string(),
+                trifocal_runtime::process::own_cpu_s(),
+            ));
+            let steady_state = running
+                .iter()
+                .filter_map(|c| {
+                    let (frames, allocations, sent) = service::load_steady_state(run_dir, &c.name)?;
+                    Some((c.name.clone(), frames, allocations, sent))
+                })
+                .collect();
+            let processes = ProcessUse {
+                per_process,
+                steady_state,
+                wall_s,
+            };
+            (failure, run, processes)
+        })
+    })();
+
+    // Every node of the run is gone: remove what the killed ones left, then the domain's
+    // global_mgmt file, and forget the domain.
+    let _ = domain.remove_dead_nodes();
+    if domain.release_if_unused() {
+        lock.forget();
+    }
+    let (failure, run, processes) = result?;
+    let run = run.finish();
+    if run.dropped > 0 {
+        eprintln!(
+            "note: {} frames were skipped by control (realtime)",
+            run.dropped
+        );
+    }
+    // Counted from the recorded steps (every one of them), not from the frames the launcher
+    // happened to see.
+    let skipped = run
+        .steps
+        .iter()
+        .filter(|s| s.phase == trifocal_pipeline::control_stage::StepPhase::Skipped)
+        .count();
+    if skipped > 0 {
+        eprintln!("note: {skipped} invalid frames were counted and skipped");
+    }
+    Ok(RunRecord {
+        final_pose: run.final_pose,
+        steps: run.steps,
+        failure,
+        images: run.images,
+        latency: read_latency(&graph, run_dir),
+        virtual_target: run.virtual_target,
+        wall_s: wall.elapsed().as_secs_f64(),
+        processes: Some(processes),
+    })
+}
+
+/// The histograms the processes saved: every one of the graph's that wrote one (a process of
+/// the user's own need not), and the end to end the plant measured.
+fn read_latency(graph: &Graph, run_dir: &Path) -> Latency {
+    let mut latency = Latency::new();
+    for name in graph.histograms() {
+        let path = histogram_path(run_dir, name);
+        if !path.exists() {
+            continue;
+        }
+        match load_histogram(&path) {
+            Ok(h) if name == END_TO_END => latency.end_to_end = h,
+            Ok(h) => latency.stages.push((name.to_owned(), h)),
+            Err(e) => eprintln!("warning: no latency for {name}: {e}"),
+        }
+    }
+    // The pipeline's stages in its order, as in process; the user's processes after them.
+    latency.stages.sort_by_key(|(name, _)| {
+        STAGES
+            .iter()
+            .position(|s| s == name)
+            .unwrap_or(STAGES.len())
+    });
+    latency
+}

@@ -1,0 +1,107 @@
+//! The launcher's own ports (`trifocal_msgs::ports::LAUNCHER`): a subscriber on every topic it
+//! records, the start order it publishes, and the start condition they let it count.
+
+use trifocal_msgs::{self as msgs, Message};
+use trifocal_runtime::assemble::RunAssembler;
+use trifocal_runtime::graph::{Graph, Side};
+use trifocal_runtime::ipc::{IpcError, IpcNode, Port, Publisher, Subscriber};
+
+pub(super) struct Ports {
+    pub(super) telemetry: Subscriber<msgs::Telemetry>,
+    pub(super) commands: Subscriber<msgs::VelocityCommand>,
+    pub(super) poses: Subscriber<msgs::GroundTruthPose>,
+    pub(super) failures: Subscriber<msgs::RunFailure>,
+    pub(super) references: Subscriber<msgs::ReferenceViews>,
+    pub(super) target_view: Subscriber<msgs::TargetView>,
+    pub(super) frames: Subscriber<msgs::FeatureFrame>,
+    pub(super) estimates: Subscriber<msgs::TensorEstimate>,
+    /// Read by nobody: only there to count the odometry topic's ports before the start.
+    odometry: Subscriber<msgs::Odometry>,
+    pub(super) run_control: Publisher<msgs::RunControl>,
+    /// Woken by every per-frame sample (lockstep), or reading them on the supervision tick.
+    pub(super) evented: bool,
+}
+
+impl Ports {
+    /// `evented`: wake the launcher for every sample (lockstep, which runs too fast for a
+    /// periodic drain); otherwise (realtime) the per-frame topics are read on the supervision
+    /// tick, so that no service on the loop's critical path spends a wake-up on the launcher.
+    pub(super) fn new(node: &IpcNode, evented: bool) -> Result<Self, IpcError> {
+        fn per_frame<M: Message>(
+            node: &IpcNode,
+            buffer: usize,
+            evented: bool,
+        ) -> Result<Subscriber<M>, IpcError> {
+            if evented {
+                Subscriber::new(node, buffer)
+            } else {
+                Subscriber::polled(node, buffer)
+            }
+        }
+        let all = msgs::RECORDER_BUFFER;
+        Ok(Self {
+            telemetry: per_frame(node, all, evented)?,
+            commands: per_frame(node, all, evented)?,
+            poses: per_frame(node, all, evented)?,
+            failures: Subscriber::new(node, msgs::RunFailure::TOPIC.buffer)?,
+            references: Subscriber::new(node, msgs::ReferenceViews::TOPIC.buffer)?,
+            target_view: Subscriber::new(node, 1)?,
+            frames: per_frame(node, msgs::FeatureFrame::TOPIC.buffer, evented)?,
+            estimates: per_frame(node, msgs::TensorEstimate::TOPIC.buffer, evented)?,
+            odometry: Subscriber::polled(node, 1)?,
+            run_control: Publisher::new(node)?,
+            evented,
+        })
+    }
+
+    /// One port on every topic of the contract.
+    fn all(&self) -> [&dyn Port; 10] {
+        [
+            &self.frames,
+            &self.target_view,
+            &self.references,
+            &self.estimates,
+            &self.commands,
+            &self.odometry,
+            &self.poses,
+            &self.telemetry,
+            &self.run_control,
+            &self.failures,
+        ]
+    }
+
+    /// The topics whose ports are not all connected yet, in words: every publisher and
+    /// subscriber of the graph (the launcher's included), foreign processes' too.
+    pub(super) fn missing(&self, graph: &Graph) -> Vec<String> {
+        self.all()
+            .into_iter()
+            .filter_map(|port| {
+                let topic = port.topic();
+                let (p, s) = port.connections();
+                let (wp, ws) = graph.expected(topic);
+                (p < wp || s < ws).then(|| {
+                    format!(
+                        "{}: {p}/{wp} publishers ({}), {s}/{ws} subscribers ({})",
+                        topic.name,
+                        graph.users(topic, Side::Publishes).join(", "),
+                        graph.users(topic, Side::Subscribes).join(", "),
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// Hands every queued sample to the assembler, failures first (whatever a stage sent
+    /// before its failure is then queued already), and lets it record the steps.
+    pub(super) fn drain_into(&self, run: &mut RunAssembler) -> Result<(), IpcError> {
+        self.failures.drain(|m| run.failure(m))?;
+        self.telemetry.drain(|m| run.telemetry(m))?;
+        self.commands.drain(|m| run.command(m))?;
+        self.poses.drain(|m| run.pose(m))?;
+        self.references.drain(|m| run.reference_views(m))?;
+        self.target_view.drain(|m| run.target_view(m))?;
+        self.frames.drain(|m| run.frame(m))?;
+        self.estimates.drain(|m| run.estimate(m))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,130 @@
+//! Supervision: wait until every port of the graph is connected, send the start order, then
+//! record the run from its topics and watch the children until the run ends, a child dies,
+//! the run stalls or Ctrl-C arrives.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::CallbackProgression;
+use trifocal_msgs::{Header, monotonic_ns, run_command, source};
+use trifocal_pipeline::runner::Failure;
+use trifocal_pipeline::scenario::Scenario;
+use trifocal_runtime::assemble::{Outcome, RunAssembler};
+use trifocal_runtime::graph::Graph;
+
+use super::LaunchError;
+use super::children::{self, Child};
+use super::ports::Ports;
+
+/// How long the services get to connect every port.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+/// How often the launcher looks at its children while the run goes on.
+const SUPERVISION_PERIOD: Duration = Duration::from_millis(50);
+
+/// How the topics said the run ended, as the launcher's result.
+fn ended(outcome: Outcome) -> Result<Option<Failure>, LaunchError> {
+    match outcome {
+        Outcome::Finished(failure) => Ok(failure),
+        Outcome::CannotStart(e) => Err(LaunchError::Run(e)),
+        Outcome::Stalled { frame_seq, detail } => Err(LaunchError::Stalled { frame_seq, detail }),
+        Outcome::Malformed(m) => Err(LaunchError::Malformed(m)),
+    }
+}
+
+/// Connects, starts and records the run until it ends: how it ended, and its record.
+pub(super) fn supervise(
+    scenario: &Scenario,
+    graph: &Graph,
+    ports: &Ports,
+    children: &mut [Child],
+) -> Result<(Option<Failure>, RunAssembler), LaunchError> {
+    let deadline = Instant::now() + CONNECT_TIMEOUT;
+    let mut run = RunAssembler::new(scenario);
+    loop {
+        if trifocal_runtime::domain::termination_requested() {
+            return Err(LaunchError::Interrupted);
+        }
+        children::check(children)?;
+        // A service that cannot start publishes why before it exits (e.g. too few points).
+        ports.drain_into(&mut run)?;
+        if let Some(outcome) = run.advance() {
+            return ended(outcome).map(|f| (f, run));
+        }
+        let missing = ports.missing(graph);
+        if missing.is_empty() {
+            break;
+        }
+        if Instant::now() > deadline {
+            return Err(LaunchError::NotConnected {
+                timeout: CONNECT_TIMEOUT,
+                missing,
+            });
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    ports.run_control.send(|m| {
+        m.header = Header::new(0, monotonic_ns(), source::LAUNCHER);
+        m.command = run_command::START;
+    })?;
+
+    let waitset = trifocal_runtime::service::waitset()?;
+    let attach = |l| {
+        waitset
+            .attach_notification(l)
+            .map_err(|e| LaunchError::Wait(format!("{e:?}")))
+    };
+    let mut guards = vec![
+        attach(ports.failures.listener())?,
+        attach(ports.references.listener())?,
+        attach(ports.target_view.listener())?,
+    ];
+    if ports.evented {
+        guards.push(attach(ports.telemetry.listener())?);
+        guards.push(attach(ports.commands.listener())?);
+        guards.push(attach(ports.poses.listener())?);
+        guards.push(attach(ports.frames.listener())?);
+        guards.push(attach(ports.estimates.listener())?);
+    }
+    let _tick = waitset
+        .attach_interval(SUPERVISION_PERIOD)
+        .map_err(|e| LaunchError::Wait(format!("{e:?}")))?;
+    // The launcher's own watchdog, beyond the plant's: no new step for this long.
+    let silence =
+        Duration::from_secs_f64(scenario.timing.command_timeout_s) + Duration::from_secs(5);
+    let mut last_progress = (0usize, Instant::now());
+    let mut result: Option<Result<Option<Failure>, LaunchError>> = None;
+    let waited = waitset.wait_and_process(|_| {
+        let step = (|| {
+            ports.drain_into(&mut run)?;
+            if let Some(outcome) = run.advance() {
+                return ended(outcome).map(Some);
+            }
+            children::check(children)?;
+            if run.steps_recorded() != last_progress.0 {
+                last_progress = (run.steps_recorded(), Instant::now());
+            } else if last_progress.1.elapsed() > silence {
+                return Err(LaunchError::Stalled {
+                    frame_seq: run.next_seq(),
+                    detail: format!("no step was recorded for {silence:?}"),
+                });
+            }
+            Ok(None)
+        })();
+        match step {
+            Ok(None) => CallbackProgression::Continue,
+            Ok(Some(failure)) => {
+                result = Some(Ok(failure));
+                CallbackProgression::Stop
+            }
+            Err(e) => {
+                result = Some(Err(e));
+                CallbackProgression::Stop
+            }
+        }
+    });
+    drop(guards);
+    match (result, waited) {
+        (Some(r), _) => r.map(|f| (f, run)),
+        (None, Ok(_)) => Err(LaunchError::Interrupted),
+        (None, Err(e)) => Err(LaunchError::Wait(format!("{e:?}"))),
+    }
+}
