@@ -24,7 +24,7 @@ use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::domain::Domain;
 use trifocal_runtime::ipc::{Port, Publisher, Subscriber};
 use trifocal_runtime::process;
-use trifocal_runtime::service::{self, Wake, load_histogram, wait_on, write_histogram};
+use trifocal_runtime::service::{Wake, load_histogram, wait_on, write_histogram};
 
 use crate::multi;
 
@@ -163,7 +163,7 @@ pub fn run(opts: &BenchOptions) -> Result<(), String> {
     let scenario_path = opts.scenario.as_path();
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let base = bench_scenario(scenario_path, frames)?;
-    let cpus = service::available_cpus();
+    let cpus = trifocal_runtime::process::available_cpus();
     let mut results = Vec::new();
 
     if part("in-process") {
@@ -406,7 +406,7 @@ fn hop(
         let domain = domain.clone();
         let socket = socket.clone();
         move || -> Result<f64, String> {
-            service::pin_to_cpu(0).map_err(|e| e.to_string())?;
+            trifocal_runtime::process::pin_to_cpu(0).map_err(|e| e.to_string())?;
             let started = process::thread_cpu_s();
             match transport {
                 Transport::Iceoryx2 => send_iceoryx2(&domain, count, period)?,
@@ -542,7 +542,8 @@ pub fn peer(
     out: &Path,
 ) -> Result<(), String> {
     trifocal_runtime::domain::quiet_iceoryx2_logs();
-    service::pin_to_cpu(cpu).map_err(|e| format!("cannot pin to CPU {cpu}: {e}"))?;
+    trifocal_runtime::process::pin_to_cpu(cpu)
+        .map_err(|e| format!("cannot pin to CPU {cpu}: {e}"))?;
     let period_ns = period.as_nanos() as u64;
     let mut h = latency_histogram();
     let mut record = |stamp: u64| {
@@ -701,7 +702,7 @@ fn machine() -> String {
     let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
     format!(
         "{} x {model}, Linux {}",
-        service::available_cpus(),
+        trifocal_runtime::process::available_cpus(),
         kernel.trim()
     )
 }

@@ -4,77 +4,139 @@
 //! `VelocityCommand` (docs/CONTRACT.md, "One lockstep step").
 
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
 use trifocal_msgs::{self as msgs, Header, source, tensor_status};
 use trifocal_pipeline::control_stage::ControlStage;
 use trifocal_pipeline::frame::{FeatureFrame, ViewSet};
-use trifocal_pipeline::runner::{Failure, control_stage};
-use trifocal_pipeline::scenario::TimingMode;
+use trifocal_pipeline::runner::{Failure, RunError, control_stage};
+use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::convert::{
     command_to_msg, estimate_from_msg, failure_to_msg, frame_from_msg, odometry_from_msg,
     references_to_msg, target_view_from_msg, telemetry_to_msg, too_few_visible_to_msg,
 };
 use trifocal_runtime::ipc::{Publisher, Subscriber};
-use trifocal_runtime::service::{
-    self, ServiceContext, ServiceError, SteadyState, Wake, latency_histogram, record_ns,
-};
+use trifocal_runtime::service::{self, Service, ServiceContext, ServiceError, Wake, Work};
 
 /// Counts heap allocations, to prove the steady state makes none (`steady_<service>.txt`).
 #[global_allocator]
 static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 fn main() -> ExitCode {
-    service::main("control", run)
+    service::main::<Control>()
 }
 
-fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
-    let scenario = &ctx.scenario;
-    let lockstep = scenario.timing.mode == TimingMode::Lockstep;
-    let node = ctx.domain.node("control")?;
-    // Only estimates wake control (below); the others are read then, and cost their
-    // publishers no wake-up.
-    let target_views = Subscriber::<msgs::TargetView>::polled(&node, 1)?;
-    let frames = Subscriber::<msgs::FeatureFrame>::polled(&node, 2)?;
-    let estimates = Subscriber::<msgs::TensorEstimate>::new(&node, 4)?;
-    let odometry = Subscriber::<msgs::Odometry>::polled(&node, 4)?;
-    let references = Publisher::<msgs::ReferenceViews>::new(&node)?;
-    let telemetry = Publisher::<msgs::Telemetry>::new(&node)?;
-    let commands = Publisher::<msgs::VelocityCommand>::new(&node)?;
-    let failures = Publisher::<msgs::RunFailure>::new(&node)?;
+/// Rechecks for the frame of an estimate that came first, and for how long.
+const RECHECK: Duration = Duration::from_millis(1);
+const MAX_RECHECKS: u32 = 100;
 
-    let mut stage: Option<ControlStage> = None;
-    let mut frame = FeatureFrame::new(0, 0.0);
-    let mut frame_header: Option<Header> = None;
-    let mut estimate: Option<msgs::TensorEstimate> = None;
-    let mut odo: Option<msgs::Odometry> = None;
-    let mut latency = latency_histogram();
-    let mut steady = SteadyState::new(scenario);
-    let mut ended = false;
-    let mut steps = 0u64;
-    let mut bad_input = None;
+struct Control {
+    scenario: Scenario,
+    lockstep: bool,
+    // Only estimates wake control; the others are read then, and cost their publishers no
+    // wake-up.
+    target_views: Subscriber<msgs::TargetView>,
+    frames: Subscriber<msgs::FeatureFrame>,
+    estimates: Subscriber<msgs::TensorEstimate>,
+    odometry: Subscriber<msgs::Odometry>,
+    references: Publisher<msgs::ReferenceViews>,
+    telemetry: Publisher<msgs::Telemetry>,
+    commands: Publisher<msgs::VelocityCommand>,
+    failures: Publisher<msgs::RunFailure>,
+    /// Built from the target view.
+    stage: Option<ControlStage>,
+    frame: FeatureFrame,
+    frame_header: Option<Header>,
+    estimate: Option<msgs::TensorEstimate>,
+    odo: Option<msgs::Odometry>,
+    /// A stage ended the run: nothing more to command.
+    ended: bool,
+    steps: u64,
+    recheck: Option<Instant>,
+    rechecks: u32,
+    /// The last frame handled.
+    done: Option<u64>,
+}
 
-    // Woken by estimates only. Frame n is in our queue before its estimate exists (the tensor
-    // service receives it after the camera's send has delivered it to us); odometry n before
-    // frame n (the plant publishes it before the pose the camera renders frame n from); the
-    // target view before frame 0. So one wake-up per frame, on the loop's critical path.
-    //
-    // The one exception: the tensor service can take frame n while the camera's send is still
-    // delivering it to the other subscribers, and answer before frame n is in our queue. Then
-    // an estimate waits for its frame, and a short recheck picks the frame up.
-    let mut recheck = None;
-    let mut rechecks = 0;
-    let mut done: Option<u64> = None; // the last frame handled
-    // The first pass does not wait: an estimate may be queued already.
-    let mut first = true;
-    while std::mem::take(&mut first)
-        || service::wait_on(estimates.listener(), recheck)? != Wake::Stop
-    {
-        recheck = None;
+impl Service for Control {
+    const NAME: &'static str = "control";
+
+    fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        let node = ctx.node()?;
+        Ok(Self {
+            scenario: ctx.scenario.clone(),
+            lockstep: ctx.scenario.timing.mode == TimingMode::Lockstep,
+            target_views: Subscriber::polled(&node, 1)?,
+            frames: Subscriber::polled(&node, 2)?,
+            estimates: Subscriber::new(&node, 4)?,
+            odometry: Subscriber::polled(&node, 4)?,
+            references: Publisher::new(&node)?,
+            telemetry: Publisher::new(&node)?,
+            commands: Publisher::new(&node)?,
+            failures: Publisher::new(&node)?,
+            stage: None,
+            frame: FeatureFrame::new(0, 0.0),
+            frame_header: None,
+            estimate: None,
+            odo: None,
+            ended: false,
+            steps: 0,
+            recheck: None,
+            rechecks: 0,
+            done: None,
+        })
+    }
+
+    /// Woken by estimates only. Frame n is in our queue before its estimate exists (the tensor
+    /// service receives it after the camera's send has delivered it to us); odometry n before
+    /// frame n (the plant publishes it before the pose the camera renders frame n from); the
+    /// target view before frame 0. So one wake-up per frame, on the loop's critical path.
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.estimates.listener()
+    }
+
+    /// The one exception: the tensor service can take frame n while the camera's send is
+    /// still delivering it to the other subscribers, and answer before frame n is in our
+    /// queue. Then an estimate waits for its frame, and a short recheck picks the frame up.
+    fn deadline(&self) -> Option<Instant> {
+        self.recheck
+    }
+
+    fn wake(&mut self, _: Wake, work: &mut Work) -> Result<(), ServiceError> {
+        self.recheck = None;
         // History (the reference views) for subscribers that connected since the last wake-up.
-        references.update_connections()?;
-        // The target view has history: drain it on every wake-up, whatever woke us.
-        target_views.drain(|m| {
+        self.references.update_connections()?;
+        self.read_inputs()?;
+        // An estimate newer than every frame in hand: its frame is on its way. Recheck every
+        // millisecond, for at most 100 ms (a frame lost in realtime never comes).
+        let waiting = self.estimate.as_ref().is_some_and(|e| {
+            self.done.is_none_or(|d| e.header.seq > d)
+                && self.frame_header.is_none_or(|h| h.seq < e.header.seq)
+        });
+        if waiting && !self.ended && self.rechecks < MAX_RECHECKS {
+            self.rechecks += 1;
+            self.recheck = Some(Instant::now() + RECHECK);
+        } else {
+            self.rechecks = 0;
+        }
+        self.step(work)
+    }
+
+    fn stop(&mut self, _: &mut Work) -> Result<(), ServiceError> {
+        tracing::info!(steps = self.steps, "control stopping");
+        Ok(())
+    }
+}
+
+impl Control {
+    /// Everything queued: the target view (history: drained on every wake-up, whatever woke
+    /// us), frames, estimates, odometry.
+    fn read_inputs(&mut self) -> Result<(), ServiceError> {
+        let mut bad_input = None;
+        let (stage, scenario) = (&mut self.stage, &self.scenario);
+        self.target_views.drain(|m| {
             if stage.is_some() {
                 return; // one teach per run (contract v1)
             }
@@ -86,109 +148,103 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                         skipped = counts.skipped(),
                         "target view"
                     );
-                    stage = Some(control_stage(scenario, view));
+                    *stage = Some(control_stage(scenario, view));
                 }
                 Err(e) => bad_input = Some(format!("target view: {e}")),
             }
         })?;
-        frames.drain(|m| {
-            if let Err(e) = frame_from_msg(m, &mut frame) {
+        let (frame, frame_header) = (&mut self.frame, &mut self.frame_header);
+        self.frames.drain(|m| {
+            if let Err(e) = frame_from_msg(m, frame) {
                 // A broken publisher (len beyond the capacity): an empty frame, skipped as an
                 // invalid one, as the tensor service answers it.
                 tracing::debug!(seq = m.header.seq, "frame skipped: {e}");
             }
-            frame_header = Some(m.header);
+            *frame_header = Some(m.header);
         })?;
-        estimates.drain(|m| estimate = Some(*m))?;
-        odometry.drain(|m| odo = Some(*m))?;
-        // An estimate newer than every frame in hand: its frame is on its way (see above).
-        // Recheck every millisecond, for at most 100 ms (a frame lost in realtime never comes).
-        let waiting = estimate.as_ref().is_some_and(|e| {
-            done.is_none_or(|d| e.header.seq > d)
-                && frame_header.is_none_or(|h| h.seq < e.header.seq)
-        });
-        if waiting && !ended && rechecks < 100 {
-            rechecks += 1;
-            recheck = Some(std::time::Instant::now() + std::time::Duration::from_millis(1));
-        } else {
-            rechecks = 0;
+        let estimate = &mut self.estimate;
+        self.estimates.drain(|m| *estimate = Some(*m))?;
+        let odo = &mut self.odo;
+        self.odometry.drain(|m| *odo = Some(*m))?;
+        match bad_input {
+            Some(e) => Err(e.into()),
+            None => Ok(()),
         }
-        if let Some(e) = bad_input.take() {
-            return Err(e.into());
-        }
+    }
+
+    /// The step of the frame whose inputs are all in, if any.
+    fn step(&mut self, work: &mut Work) -> Result<(), ServiceError> {
         let (Some(control), Some(header), Some(est), Some(reading)) = (
-            stage.as_mut(),
-            frame_header,
-            estimate.as_ref(),
-            odo.as_ref(),
+            self.stage.as_mut(),
+            self.frame_header,
+            self.estimate.as_ref(),
+            self.odo.as_ref(),
         ) else {
-            continue;
+            return Ok(());
         };
         let seq = header.seq;
-        if ended || est.header.seq != seq || (lockstep && reading.header.seq != seq) {
-            continue; // not all of this frame's inputs yet
+        if self.ended || est.header.seq != seq || (self.lockstep && reading.header.seq != seq) {
+            return Ok(()); // not all of this frame's inputs yet
         }
-        steady.frame(seq);
-        let start = Instant::now();
-        frame_header = None;
-        done = Some(seq);
+        let begun = work.begin(seq);
+        self.frame_header = None;
+        self.done = Some(seq);
         let out_header = Header::new(seq, header.capture_ns, source::CONTROL);
-        let tensor = match estimate_from_msg(est, frame.time_s) {
+        let tensor = match estimate_from_msg(est, self.frame.time_s) {
             Ok(t) => t,
             Err(code) if code.0 == tensor_status::INVALID_FRAME => None,
             Err(code) => {
                 // The tensor service has reported what ends the run; nothing to command.
                 tracing::debug!(seq, "no estimate: {code}");
-                continue;
+                return Ok(());
             }
         };
-        if !lockstep
+        if !self.lockstep
             && control.expected_refs().is_some()
             && tensor.is_none_or(|t| Some(t.refs_seq) != control.expected_refs())
         {
             // Realtime: this frame was estimated before the new reference views reached the
             // tensor service. Skip it; the plant keeps the last command.
             tracing::debug!(seq, "estimate from other reference views, frame skipped");
-            continue;
+            return Ok(());
         }
         let distance_m = odometry_from_msg(reading).distance_m;
-        match control.step(&frame, distance_m, tensor.as_ref()) {
+        match control.step(&self.frame, distance_m, tensor.as_ref()) {
             Ok(out) => {
                 if let Some(refs) = &out.references {
                     let mut converted = Ok(());
-                    references.send(|m| converted = references_to_msg(refs, out_header, m))?;
+                    self.references
+                        .send(|m| converted = references_to_msg(refs, out_header, m))?;
                     converted?;
                     tracing::info!(refs_seq = refs.seq, kind = ?refs.kind, points = refs.target.len(), "reference views published");
                 }
                 // Reference views (above) before the command, so they reach the tensor service
                 // before the frame the command leads to; the command before the telemetry,
-                // which only the recorder reads: it is off the loop's critical path.
-                commands.send(|m| command_to_msg(&out.command, out_header, m))?;
-                telemetry.send(|m| telemetry_to_msg(&out.telemetry, out.phase, out_header, m))?;
-                steps += 1;
+                // which only the launcher reads: it is off the loop's critical path.
+                self.commands
+                    .send(|m| command_to_msg(&out.command, out_header, m))?;
+                self.telemetry
+                    .send(|m| telemetry_to_msg(&out.telemetry, out.phase, out_header, m))?;
+                self.steps += 1;
             }
             Err(e) => {
-                ended = true;
+                self.ended = true;
                 match Failure::from_control(e) {
                     Ok(failure) => {
                         tracing::warn!("the run ends: {failure}");
-                        failures.send(|m| failure_to_msg(&failure, out_header, m))?;
+                        self.failures
+                            .send(|m| failure_to_msg(&failure, out_header, m))?;
                     }
-                    Err(cannot_start) => {
-                        tracing::error!("{cannot_start}");
-                        let trifocal_pipeline::runner::RunError::TooFewVisible { got, need } =
-                            cannot_start
-                        else {
-                            return Err(cannot_start.into());
-                        };
-                        failures.send(|m| too_few_visible_to_msg(got, need, out_header, m))?;
+                    Err(RunError::TooFewVisible { got, need }) => {
+                        tracing::error!("{}", RunError::TooFewVisible { got, need });
+                        self.failures
+                            .send(|m| too_few_visible_to_msg(got, need, out_header, m))?;
                     }
+                    Err(cannot_start) => return Err(cannot_start.into()),
                 }
             }
         }
-        record_ns(&mut latency, start.elapsed().as_nanos() as u64);
+        work.end(begun);
+        Ok(())
     }
-    tracing::info!(steps, "control stopping");
-    steady.save(ctx.run_dir.as_deref(), "control")?;
-    service::save_histogram(ctx.run_dir.as_deref(), "control", &latency)
 }

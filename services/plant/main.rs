@@ -9,6 +9,8 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
 use trifocal_msgs::{self as msgs, Header, monotonic_ns, run_command, source};
 use trifocal_pipeline::frame::VelocityCommand;
 use trifocal_pipeline::plant::Plant;
@@ -16,9 +18,10 @@ use trifocal_pipeline::scenario::TimingMode;
 use trifocal_runtime::convert::{
     OdometryReading, command_from_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
 };
+use trifocal_runtime::graph::END_TO_END;
 use trifocal_runtime::ipc::{Publisher, Subscriber};
 use trifocal_runtime::service::{
-    self, ServiceContext, ServiceError, SteadyState, Wake, latency_histogram, record_ns,
+    self, Service, ServiceContext, ServiceError, Wake, Work, record_ns,
 };
 
 /// Counts heap allocations, to prove the steady state makes none (`steady_<service>.txt`).
@@ -26,7 +29,7 @@ use trifocal_runtime::service::{
 static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 fn main() -> ExitCode {
-    service::main("plant", run)
+    service::main::<PlantService>()
 }
 
 const STOP: VelocityCommand = VelocityCommand {
@@ -35,152 +38,206 @@ const STOP: VelocityCommand = VelocityCommand {
     w: 0.0,
 };
 
-fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
-    let scenario = &ctx.scenario;
-    let ts = scenario.timing.period_s;
-    let lockstep = scenario.timing.mode == TimingMode::Lockstep;
-    let node = ctx.domain.node("plant")?;
-    let commands = Subscriber::<msgs::VelocityCommand>::new(&node, 4)?;
-    let orders = Subscriber::<msgs::RunControl>::new(&node, 1)?;
-    let odometry = Publisher::<msgs::Odometry>::new(&node)?;
-    let poses = Publisher::<msgs::GroundTruthPose>::new(&node)?;
-    let failures = Publisher::<msgs::RunFailure>::new(&node)?;
+/// Commands handled per wake-up (the subscriber's buffer).
+const PENDING: usize = 4;
 
-    let mut plant = Plant::new(scenario.start_pose());
-    let mut applied = STOP;
-    let mut started = false;
-    let mut expected = 0u64; // lockstep: the frame whose command comes next
-    let mut last_ns = 0u64; // realtime: the instant the plant state holds at
-    let mut stalled = false;
-    let mut stage = latency_histogram();
-    let mut end_to_end = latency_histogram();
-    let mut steady = SteadyState::new(scenario);
+struct PlantService {
+    ts: f64,
+    lockstep: bool,
+    commands: Subscriber<msgs::VelocityCommand>,
+    orders: Subscriber<msgs::RunControl>,
+    odometry: Publisher<msgs::Odometry>,
+    poses: Publisher<msgs::GroundTruthPose>,
+    failures: Publisher<msgs::RunFailure>,
+    plant: Plant,
+    applied: VelocityCommand,
+    /// The launcher's start order has come.
+    started: bool,
+    /// Lockstep: the frame whose command comes next.
+    expected: u64,
+    /// Realtime: the instant the plant state holds at.
+    last_ns: u64,
+    last_command: Instant,
+    /// No command for this long: the watchdog.
+    silence: Duration,
+    stalled: bool,
+    pending: [Option<msgs::VelocityCommand>; PENDING],
+}
 
-    // The state of frame `seq`: odometry (stamped with the command's capture) and the pose.
-    let publish = |plant: &Plant, applied: &VelocityCommand, seq: u64, cmd_capture_ns, at_ns| {
+impl PlantService {
+    /// The state of frame `seq`: odometry (stamped with the command's capture) and the pose.
+    fn publish(&self, seq: u64, cmd_capture_ns: u64, at_ns: u64) -> Result<(), ServiceError> {
         let reading = OdometryReading {
-            distance_m: plant.odometry_m(),
-            v_mps: applied.v,
-            w_radps: applied.w,
+            distance_m: self.plant.odometry_m(),
+            v_mps: self.applied.v,
+            w_radps: self.applied.w,
         };
-        odometry.send(|m| {
+        self.odometry.send(|m| {
             odometry_to_msg(&reading, Header::new(seq, cmd_capture_ns, source::PLANT), m)
         })?;
-        poses.send(|m| {
+        self.poses.send(|m| {
             pose_to_msg(
-                &plant.pose(),
-                applied,
+                &self.plant.pose(),
+                &self.applied,
                 Header::new(seq, at_ns, source::PLANT),
                 m,
             )
-        })
-    };
+        })?;
+        Ok(())
+    }
 
-    let silence = if lockstep {
-        Duration::from_secs_f64(scenario.timing.command_timeout_s)
-    } else {
-        Duration::from_secs_f64(2.0 * ts)
-    };
-    // Until the launcher's start order (history 1: it may be there already).
-    let mut start = false;
-    while !start {
-        orders.drain(|m| start |= m.command == run_command::START)?;
-        if !start && service::wait_on(orders.listener(), None)? == Wake::Stop {
-            break;
+    /// Until the launcher's start order (history 1: it may be there already).
+    fn await_start(&mut self) -> Result<(), ServiceError> {
+        let mut start = false;
+        self.orders
+            .drain(|m| start |= m.command == run_command::START)?;
+        if start {
+            self.started = true;
+            self.last_ns = monotonic_ns();
+            tracing::info!("start");
+            self.commands.drain(|_| {})?; // nothing before the start counts
+            self.publish(0, 0, self.last_ns)?;
+            self.last_command = Instant::now();
         }
+        Ok(())
     }
-    if start {
-        started = true;
-        last_ns = monotonic_ns();
-        tracing::info!("start");
-        commands.drain(|_| {})?; // nothing before the start counts
-        publish(&plant, &applied, 0, 0, last_ns)?;
+
+    /// No command within the watchdog's silence.
+    fn silent(&mut self) -> Result<(), ServiceError> {
+        self.last_command = Instant::now(); // the next warning after another silence
+        if self.lockstep {
+            if !self.stalled {
+                self.stalled = true;
+                let (frame, silence) = (self.expected, self.silence);
+                tracing::error!(frame, "no command within {silence:?}: the run is stalled");
+                let header = Header::new(frame, 0, source::PLANT);
+                self.failures
+                    .send(|m| stalled_to_msg(frame, silence.as_secs_f64(), header, m))?;
+            }
+        } else if self.applied != STOP {
+            let now = monotonic_ns();
+            self.plant
+                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
+            self.last_ns = now;
+            tracing::warn!("no command for {:?}: robot stopped", self.silence);
+            self.applied = STOP;
+            self.publish(self.expected, 0, now)?;
+        }
+        Ok(())
     }
-    let mut last_command = Instant::now();
-    let mut pending = [None; 4];
-    // Started: commands until SIGTERM.
-    if started {
-        loop {
-            match service::wait_on(commands.listener(), Some(last_command + silence))? {
-                Wake::Stop => break,
-                Wake::Deadline => {
-                    last_command = Instant::now(); // the next warning after another silence
-                    if lockstep {
-                        if !stalled {
-                            stalled = true;
-                            tracing::error!(
-                                frame = expected,
-                                "no command within {silence:?}: the run is stalled"
-                            );
-                            let header = Header::new(expected, 0, source::PLANT);
-                            failures.send(|m| {
-                                stalled_to_msg(expected, silence.as_secs_f64(), header, m)
-                            })?;
-                        }
-                    } else if applied != STOP {
-                        let now = monotonic_ns();
-                        plant.step(&applied, (now - last_ns) as f64 * 1e-9);
-                        last_ns = now;
-                        tracing::warn!("no command for {silence:?}: robot stopped");
-                        applied = STOP;
-                        publish(&plant, &applied, expected, 0, now)?;
-                    }
+
+    fn apply_commands(&mut self, work: &mut Work) -> Result<(), ServiceError> {
+        let mut n = 0;
+        let pending = &mut self.pending;
+        self.commands.drain(|m| {
+            if n < pending.len() {
+                pending[n] = Some(*m);
+                n += 1;
+            }
+        })?;
+        for i in 0..n {
+            let Some(m) = self.pending[i] else { continue };
+            let begun = work.begin(m.header.seq);
+            let received = monotonic_ns();
+            self.last_command = Instant::now();
+            let command = command_from_msg(&m);
+            if self.lockstep {
+                if command.frame_seq != self.expected {
+                    tracing::warn!(
+                        got = command.frame_seq,
+                        expected = self.expected,
+                        "unexpected command ignored"
+                    );
                     continue;
                 }
-                Wake::Events => {}
+                self.plant.step(&command, self.ts);
+                self.applied = command;
+                self.expected += 1;
+            } else {
+                self.plant
+                    .step(&self.applied, (received - self.last_ns) as f64 * 1e-9);
+                self.last_ns = received;
+                self.applied = command;
+                self.expected = command.frame_seq + 1;
             }
-            let mut n = 0;
-            commands.drain(|m| {
-                if n < pending.len() {
-                    pending[n] = Some(*m);
-                    n += 1;
-                }
-            })?;
-            for m in pending[..n].iter().flatten() {
-                steady.frame(m.header.seq);
-                let received = monotonic_ns();
-                last_command = Instant::now();
-                let command = command_from_msg(m);
-                if lockstep {
-                    if command.frame_seq != expected {
-                        tracing::warn!(
-                            got = command.frame_seq,
-                            expected,
-                            "unexpected command ignored"
-                        );
-                        continue;
-                    }
-                    plant.step(&command, ts);
-                    applied = command;
-                    expected += 1;
-                    publish(&plant, &applied, expected, m.header.capture_ns, received)?;
-                } else {
-                    plant.step(&applied, (received - last_ns) as f64 * 1e-9);
-                    last_ns = received;
-                    applied = command;
-                    expected = command.frame_seq + 1;
-                    publish(&plant, &applied, expected, m.header.capture_ns, received)?;
-                }
-                // Every frame's age is measured: the camera ticks on its own clock, never
-                // waiting for the loop, so a slow frame hides none behind it (no coordinated
-                // omission to correct for).
-                record_ns(
-                    &mut end_to_end,
-                    received.saturating_sub(m.header.capture_ns),
-                );
-                record_ns(&mut stage, monotonic_ns() - received);
-            }
+            self.publish(self.expected, m.header.capture_ns, received)?;
+            // Every frame's age is measured: the camera ticks on its own clock, never waiting
+            // for the loop, so a slow frame hides none behind it (no coordinated omission to
+            // correct for).
+            record_ns(
+                work.histogram(END_TO_END),
+                received.saturating_sub(m.header.capture_ns),
+            );
+            work.end(begun);
+        }
+        Ok(())
+    }
+}
+
+impl Service for PlantService {
+    const NAME: &'static str = "plant";
+
+    fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        let scenario = &ctx.scenario;
+        let ts = scenario.timing.period_s;
+        let lockstep = scenario.timing.mode == TimingMode::Lockstep;
+        let node = ctx.node()?;
+        Ok(Self {
+            ts,
+            lockstep,
+            commands: Subscriber::new(&node, PENDING)?,
+            orders: Subscriber::new(&node, 1)?,
+            odometry: Publisher::new(&node)?,
+            poses: Publisher::new(&node)?,
+            failures: Publisher::new(&node)?,
+            plant: Plant::new(scenario.start_pose()),
+            applied: STOP,
+            started: false,
+            expected: 0,
+            last_ns: 0,
+            last_command: Instant::now(),
+            silence: if lockstep {
+                Duration::from_secs_f64(scenario.timing.command_timeout_s)
+            } else {
+                Duration::from_secs_f64(2.0 * ts)
+            },
+            stalled: false,
+            pending: [None; PENDING],
+        })
+    }
+
+    /// The start order until it comes, then commands.
+    fn listener(&self) -> &Listener<ipc::Service> {
+        if self.started {
+            self.commands.listener()
+        } else {
+            self.orders.listener()
         }
     }
 
-    // Leaving: the robot stops.
-    if started && !lockstep {
-        let now = monotonic_ns();
-        plant.step(&applied, (now - last_ns) as f64 * 1e-9);
-        publish(&plant, &STOP, expected, 0, now)?;
+    /// Started: the watchdog.
+    fn deadline(&self) -> Option<Instant> {
+        self.started.then(|| self.last_command + self.silence)
     }
-    tracing::info!(commands = expected, "robot stopped, plant stopping");
-    steady.save(ctx.run_dir.as_deref(), "plant")?;
-    service::save_histogram(ctx.run_dir.as_deref(), "plant", &stage)?;
-    service::save_histogram(ctx.run_dir.as_deref(), "end_to_end", &end_to_end)
+
+    fn wake(&mut self, wake: Wake, work: &mut Work) -> Result<(), ServiceError> {
+        match (self.started, wake) {
+            (false, _) => self.await_start(),
+            (true, Wake::Deadline) => self.silent(),
+            (true, _) => self.apply_commands(work),
+        }
+    }
+
+    /// Leaving: the robot stops.
+    fn stop(&mut self, _: &mut Work) -> Result<(), ServiceError> {
+        if self.started && !self.lockstep {
+            let now = monotonic_ns();
+            self.plant
+                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
+            self.applied = STOP;
+            self.publish(self.expected, 0, now)?;
+        }
+        tracing::info!(commands = self.expected, "robot stopped, plant stopping");
+        Ok(())
+    }
 }

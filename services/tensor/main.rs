@@ -4,85 +4,107 @@
 //! without a usable feature is answered `INVALID_FRAME`, counted and skipped.
 
 use std::process::ExitCode;
-use std::time::Instant;
 
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
 use trifocal_geometry::camera::Camera;
 use trifocal_msgs::{self as msgs, Header, source};
 use trifocal_pipeline::frame::{FeatureFrame, ReferenceViews};
 use trifocal_pipeline::runner::{Failure, tensor_stage};
+use trifocal_pipeline::tensor_stage::TensorStage;
 use trifocal_runtime::convert::{
     estimate_to_msg, failure_to_msg, frame_from_msg, references_from_msg,
 };
 use trifocal_runtime::ipc::{Publisher, Subscriber};
-use trifocal_runtime::service::{
-    self, ServiceContext, ServiceError, SteadyState, Wake, latency_histogram, record_ns,
-};
+use trifocal_runtime::service::{self, Service, ServiceContext, ServiceError, Wake, Work};
 
 /// Counts heap allocations, to prove the steady state makes none (`steady_<service>.txt`).
 #[global_allocator]
 static GLOBAL: alloc_count::CountingAllocator = alloc_count::CountingAllocator;
 
 fn main() -> ExitCode {
-    service::main("tensor", run)
+    service::main::<Tensor>()
 }
 
-fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
-    let scenario = &ctx.scenario;
-    let node = ctx.domain.node("tensor")?;
-    let frames = Subscriber::<msgs::FeatureFrame>::new(&node, 2)?;
-    // Read before every frame; never a wake-up of its own.
-    let references = Subscriber::<msgs::ReferenceViews>::polled(&node, 4)?;
-    let estimates = Publisher::<msgs::TensorEstimate>::new(&node)?;
-    let failures = Publisher::<msgs::RunFailure>::new(&node)?;
+struct Tensor {
+    frames: Subscriber<msgs::FeatureFrame>,
+    /// Read before every frame; never a wake-up of its own.
+    references: Subscriber<msgs::ReferenceViews>,
+    estimates: Publisher<msgs::TensorEstimate>,
+    failures: Publisher<msgs::RunFailure>,
+    stage: TensorStage,
+    refs: ReferenceViews,
+    frame: FeatureFrame,
+    answered: u64,
+    invalid: u64,
+    rejected_features: usize,
+    failed: bool,
+}
 
-    let mut stage = tensor_stage(scenario, &Camera::new(&scenario.camera)?);
-    let mut refs = ReferenceViews::empty();
-    let mut frame = FeatureFrame::new(0, 0.0);
-    let mut latency = latency_histogram();
-    let mut steady = SteadyState::new(scenario);
-    let (mut answered, mut invalid, mut rejected_features) = (0u64, 0u64, 0usize);
-    let mut failed = false;
+impl Service for Tensor {
+    const NAME: &'static str = "tensor";
 
-    let mut error = None;
-    // Woken by frames only: reference views for frame n + 1 are queued before it exists.
-    // The first pass does not wait: a frame may be queued already.
-    let mut first = true;
-    while std::mem::take(&mut first) || service::wait_on(frames.listener(), None)? == Wake::Events {
-        // Reference views before every frame: a set control published while handling frame n
-        // is queued before frame n + 1 exists, even when frame n + 1 arrives while this loop
-        // is still running.
-        frames.clear_wakeups()?;
+    fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        let scenario = &ctx.scenario;
+        let node = ctx.node()?;
+        Ok(Self {
+            frames: Subscriber::new(&node, 2)?,
+            references: Subscriber::polled(&node, 4)?,
+            estimates: Publisher::new(&node)?,
+            failures: Publisher::new(&node)?,
+            stage: tensor_stage(scenario, &Camera::new(&scenario.camera)?),
+            refs: ReferenceViews::empty(),
+            frame: FeatureFrame::new(0, 0.0),
+            answered: 0,
+            invalid: 0,
+            rejected_features: 0,
+            failed: false,
+        })
+    }
+
+    /// Woken by frames only: reference views for frame n + 1 are queued before it exists.
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.frames.listener()
+    }
+
+    fn wake(&mut self, _: Wake, work: &mut Work) -> Result<(), ServiceError> {
+        self.frames.clear_wakeups()?;
+        let mut error = None;
         loop {
-            references.drain(|m| match references_from_msg(m, &mut refs) {
-                Ok(()) => stage.set_references(refs.clone()),
-                Err(e) => error = Some(format!("reference views {}: {e}", m.refs_seq)),
-            })?;
+            // Reference views before every frame: a set control published while handling
+            // frame n is queued before frame n + 1 exists, even when frame n + 1 arrives while
+            // this loop is still running.
+            let (stage, refs) = (&mut self.stage, &mut self.refs);
+            self.references
+                .drain(|m| match references_from_msg(m, refs) {
+                    Ok(()) => stage.set_references(refs.clone()),
+                    Err(e) => error = Some(format!("reference views {}: {e}", m.refs_seq)),
+                })?;
             if error.is_some() {
                 break;
             }
-            let took = frames.take_one(|m| {
-                steady.frame(m.header.seq);
-                let start = Instant::now();
+            let took = self.frames.take_one(|m| {
+                let begun = work.begin(m.header.seq);
                 let header = Header::new(m.header.seq, m.header.capture_ns, source::TENSOR);
                 // A broken publisher's frame (len beyond the capacity) converts to an empty,
                 // invalid frame, answered as such.
-                let counts = frame_from_msg(m, &mut frame).unwrap_or_else(|e| {
+                let counts = frame_from_msg(m, &mut self.frame).unwrap_or_else(|e| {
                     tracing::debug!(seq = m.header.seq, "invalid frame: {e}");
                     Default::default()
                 });
-                rejected_features += counts.skipped();
-                let result = stage.step(&frame);
-                let held = stage.references().map(|r| (r.seq, r.kind));
+                self.rejected_features += counts.skipped();
+                let result = self.stage.step(&self.frame);
+                let held = self.stage.references().map(|r| (r.seq, r.kind));
                 if let Err(e) = &result {
                     match Failure::from_tensor(*e) {
                         None => {
-                            invalid += 1;
+                            self.invalid += 1;
                             tracing::debug!(seq = m.header.seq, "{e}");
                         }
-                        Some(failure) if !failed => {
-                            failed = true;
+                        Some(failure) if !self.failed => {
+                            self.failed = true;
                             tracing::warn!("the run ends: {failure}");
-                            let sent = failures.send(|f| failure_to_msg(&failure, header, f));
+                            let sent = self.failures.send(|f| failure_to_msg(&failure, header, f));
                             if let Err(e) = sent {
                                 error = Some(e.to_string());
                             }
@@ -90,30 +112,33 @@ fn run(ctx: &ServiceContext) -> Result<(), ServiceError> {
                         Some(_) => {}
                     }
                 }
-                let sent = estimates.send(|out| {
+                let sent = self.estimates.send(|out| {
                     estimate_to_msg(&result, held, header, out);
                     out.rejected += counts.skipped() as u32;
                 });
                 if let Err(e) = sent {
                     error = Some(e.to_string());
                 }
-                answered += 1;
-                record_ns(&mut latency, start.elapsed().as_nanos() as u64);
+                self.answered += 1;
+                work.end(begun);
             })?;
             if !took || error.is_some() {
                 break;
             }
         }
-        if let Some(e) = error.take() {
-            return Err(e.into());
+        match error {
+            Some(e) => Err(e.into()),
+            None => Ok(()),
         }
     }
-    tracing::info!(
-        frames = answered,
-        invalid_frames = invalid,
-        rejected_features,
-        "tensor stopping"
-    );
-    steady.save(ctx.run_dir.as_deref(), "tensor")?;
-    service::save_histogram(ctx.run_dir.as_deref(), "tensor", &latency)
+
+    fn stop(&mut self, _: &mut Work) -> Result<(), ServiceError> {
+        tracing::info!(
+            frames = self.answered,
+            invalid_frames = self.invalid,
+            rejected_features = self.rejected_features,
+            "tensor stopping"
+        );
+        Ok(())
+    }
 }

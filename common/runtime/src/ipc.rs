@@ -419,3 +419,11 @@ impl<M: Message> Port for Subscriber<M> {
         connections(&self.service)
     }
 }
+
+/// A WaitSet (the launcher's, which waits on several topics and a timer; signals handled:
+/// SIGTERM / SIGINT end the wait).
+pub fn waitset() -> Result<iceoryx2::waitset::WaitSet<ipc::Service>, IpcError> {
+    WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(IpcError::on("cannot create a WaitSet for", "the launcher"))
+}

@@ -5,10 +5,13 @@
 //! - [`ipc`], the contract's topics as iceoryx2 publishers and subscribers with wake-ups;
 //! - [`domain`], iceoryx2 domains, their registry and the cleanup of stale resources;
 //! - [`graph`], the run's process graph: the contract's services and the scenario's own;
-//! - [`service`], a service binary's command line, logging and latency files;
-//! - [`process`], child processes and CPU time for the launcher and the bench.
+//! - [`service`], the service harness: a service binary's command line, logging, loop, latency
+//!   and steady-state files, written once;
+//! - [`camera`], the camera harness on top: a camera is its capture code;
+//! - [`process`], child processes, CPU time and CPU pinning for the launcher and the bench.
 
 pub mod assemble;
+pub mod camera;
 pub mod convert;
 pub mod domain;
 pub mod graph;

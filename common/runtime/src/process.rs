@@ -1,6 +1,6 @@
-//! Child processes and CPU time, for the launcher and the latency harness: reaping a child
-//! with its resource usage (wait4: microsecond resolution, where /proc counts 10 ms ticks) and
-//! the CPU time of this process or thread.
+//! Processes and CPUs, for the launcher and the latency harness: reaping a child with its
+//! resource usage (wait4: microsecond resolution, where /proc counts 10 ms ticks), the CPU time
+//! of this process or thread, and pinning to a CPU.
 
 use std::os::unix::process::ExitStatusExt;
 use std::process::ExitStatus;
@@ -46,4 +46,27 @@ fn rusage_s(who: libc::c_int) -> f64 {
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
     unsafe { libc::getrusage(who, &mut usage) };
     cpu_s(&usage)
+}
+
+/// Pins the calling thread (and the process it will exec into) to one CPU. Async-signal-safe:
+/// usable between fork and exec.
+pub fn pin_to_cpu(cpu: usize) -> std::io::Result<()> {
+    // SAFETY: cpu_set_t is plain data; CPU_SET checks nothing beyond the set's size, which
+    // `cpu < CPU_SETSIZE` guarantees.
+    unsafe {
+        if cpu >= libc::CPU_SETSIZE as usize {
+            return Err(std::io::Error::from_raw_os_error(libc::EINVAL));
+        }
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+/// CPUs this process may run on.
+pub fn available_cpus() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }

@@ -9,7 +9,6 @@ use std::time::{Duration, Instant};
 
 use trifocal_runtime::domain::Domain;
 use trifocal_runtime::graph::ServiceNode;
-use trifocal_runtime::service;
 
 use super::LaunchError;
 
@@ -130,7 +129,7 @@ pub(super) fn spawn(
                 return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
             }
             if let Some(cpu) = cpu {
-                service::pin_to_cpu(cpu)?;
+                trifocal_runtime::process::pin_to_cpu(cpu)?;
             }
             Ok(())
         });

@@ -116,7 +116,7 @@ pub fn run_multi_process(
         );
     }
     let lock = DomainLock::acquire(&domain)?;
-    let cpus = service::available_cpus();
+    let cpus = trifocal_runtime::process::available_cpus();
     if let Some(s) = graph.services().iter().find(|s| s.cpu >= Some(cpus)) {
         return Err(LaunchError::NoSuchCpu {
             name: s.name.clone(),

@@ -66,7 +66,7 @@ pub(super) fn supervise(
         m.command = run_command::START;
     })?;
 
-    let waitset = trifocal_runtime::service::waitset()?;
+    let waitset = trifocal_runtime::ipc::waitset()?;
     let attach = |l| {
         waitset
             .attach_notification(l)

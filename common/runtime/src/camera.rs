@@ -1,0 +1,214 @@
+//! The camera harness: everything a camera process does but seeing. A camera is a
+//! [`FrameSource`], the code that turns a pose into features (a simulated scene, rendered
+//! images and a tracker, ...); [`CameraService`] does the rest, as docs/CONTRACT.md asks of any
+//! camera process:
+//! - publishes the target view once at start-up and delivers its history to late subscribers
+//!   on every wake-up;
+//! - stamps every frame's header (seq from 0 without gaps, the exposure's `capture_ns`, the
+//!   source id) and publishes it;
+//! - lockstep: frame n when the plant's `GroundTruthPose` n arrives, at simulated time n Ts;
+//! - realtime: a fixed grid of ticks every `timing.period_s` from the plant's first pose (no
+//!   drift; ticks the process slept through are skipped, not fired in a burst), each frame
+//!   exposed at the pose the robot has then (`pose_at`).
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
+use trifocal_geometry::tensor::PlanarPose;
+use trifocal_msgs::{self as msgs, Header, Message, monotonic_ns};
+use trifocal_pipeline::frame::FeatureFrame;
+use trifocal_pipeline::scenario::TimingMode;
+
+use crate::convert::{frame_to_msg, pose_at, pose_from_msg, target_view_to_msg};
+use crate::ipc::{Publisher, Subscriber};
+use crate::service::{Service, ServiceContext, ServiceError, Wake, Work};
+
+/// One exposure the harness asks a [`FrameSource`] for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Exposure {
+    /// Frame number: 0 is the initial image, at the placement.
+    pub seq: u64,
+    /// Capture time, s: simulated (seq Ts) in lockstep, since the first frame in realtime.
+    pub time_s: f64,
+    /// CLOCK_MONOTONIC ns of the exposure.
+    pub capture_ns: u64,
+    /// Where the robot is at the exposure (the plant's ground truth: simulation).
+    pub pose: PlanarPose,
+}
+
+/// What a camera sees; the [`CameraService`] does everything else.
+pub trait FrameSource: Sized {
+    /// The service's name (log, latency files).
+    const NAME: &'static str;
+    /// `Header::source` of its samples (`trifocal_msgs::source`).
+    const SOURCE: u32;
+
+    /// Sets the source up for a run.
+    fn new(ctx: &ServiceContext) -> Result<Self, ServiceError>;
+
+    /// The teach image p'' into `view` (seen from the target pose), published once.
+    fn target_view(&mut self, view: &mut FeatureFrame) -> Result<(), ServiceError>;
+
+    /// Exposes one frame into `frame`; `frame` is reset to the exposure's seq and time first.
+    fn capture(
+        &mut self,
+        exposure: &Exposure,
+        frame: &mut FeatureFrame,
+    ) -> Result<(), ServiceError>;
+}
+
+/// A camera process around a [`FrameSource`].
+pub struct CameraService<S: FrameSource> {
+    source: S,
+    frames: Publisher<msgs::FeatureFrame>,
+    target: Publisher<msgs::TargetView>,
+    poses: Subscriber<msgs::GroundTruthPose>,
+    frame: FeatureFrame,
+    ts: f64,
+    realtime: bool,
+    period: Duration,
+    /// Realtime: the next exposure, on a fixed grid from the plant's first pose.
+    next_tick: Option<Instant>,
+    missed_ticks: u64,
+    next_seq: u64,
+    latest: Option<msgs::GroundTruthPose>,
+    first_capture_ns: Option<u64>,
+    /// Lockstep: the poses of one wake-up, in order (fixed capacity: no allocation per frame).
+    pending: Vec<msgs::GroundTruthPose>,
+}
+
+impl<S: FrameSource> CameraService<S> {
+    fn shoot(&mut self, exposure: Exposure, work: &mut Work) -> Result<(), ServiceError> {
+        let begun = work.begin(exposure.seq);
+        self.frame.reset(exposure.seq, exposure.time_s);
+        self.source.capture(&exposure, &mut self.frame)?;
+        let header = Header::new(exposure.seq, exposure.capture_ns, S::SOURCE);
+        let frame = &self.frame;
+        self.frames.send(|m| frame_to_msg(frame, header, m))?;
+        work.end(begun);
+        tracing::trace!(seq = exposure.seq, features = frame.len(), "frame");
+        self.next_seq += 1;
+        Ok(())
+    }
+}
+
+impl<S: FrameSource> Service for CameraService<S> {
+    const NAME: &'static str = S::NAME;
+
+    fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        let scenario = &ctx.scenario;
+        let node = ctx.node()?;
+        let frames = Publisher::new(&node)?;
+        let target = Publisher::<msgs::TargetView>::new(&node)?;
+        let poses = Subscriber::new(&node, 4)?;
+        let mut source = S::new(ctx)?;
+        let mut view = FeatureFrame::new(0, 0.0);
+        source.target_view(&mut view)?;
+        let header = Header::new(0, monotonic_ns(), S::SOURCE);
+        let mut converted = Ok(());
+        target.send(|m| converted = target_view_to_msg(view.features(), header, m))?;
+        converted?;
+        tracing::info!(points = view.len(), "target view published");
+        Ok(Self {
+            source,
+            frames,
+            target,
+            poses,
+            frame: FeatureFrame::new(0, 0.0),
+            ts: scenario.timing.period_s,
+            realtime: scenario.timing.mode == TimingMode::Realtime,
+            period: Duration::from_secs_f64(scenario.timing.period_s),
+            next_tick: None,
+            missed_ticks: 0,
+            next_seq: 0,
+            latest: None,
+            first_capture_ns: None,
+            pending: Vec::with_capacity(msgs::GroundTruthPose::TOPIC.buffer.min(64)),
+        })
+    }
+
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.poses.listener()
+    }
+
+    fn deadline(&self) -> Option<Instant> {
+        self.next_tick
+    }
+
+    fn wake(&mut self, wake: Wake, work: &mut Work) -> Result<(), ServiceError> {
+        // History (the target view) for subscribers that connected since the last wake-up.
+        self.target.update_connections()?;
+        match wake {
+            Wake::Events => {
+                self.pending.clear();
+                let (pending, latest) = (&mut self.pending, &mut self.latest);
+                self.poses.drain(|p| {
+                    if pending.len() < pending.capacity() {
+                        pending.push(*p);
+                    }
+                    *latest = Some(*p);
+                })?;
+                if self.realtime {
+                    // The first pose (the plant has started): tick from now on.
+                    if self.latest.is_some() {
+                        self.next_tick.get_or_insert_with(Instant::now);
+                    }
+                    return Ok(());
+                }
+                // Lockstep: frame n from the pose of frame n, at simulated time n Ts.
+                for i in 0..self.pending.len() {
+                    let p = self.pending[i];
+                    if p.header.seq == self.next_seq {
+                        let seq = self.next_seq;
+                        let exposure = Exposure {
+                            seq,
+                            time_s: seq as f64 * self.ts,
+                            capture_ns: monotonic_ns(),
+                            pose: pose_from_msg(&p),
+                        };
+                        self.shoot(exposure, work)?;
+                    }
+                }
+            }
+            Wake::Deadline => {
+                // Realtime: expose now, from the latest pose moved on to this instant.
+                let (Some(p), Some(_)) = (self.latest, self.next_tick) else {
+                    return Ok(());
+                };
+                let capture_ns = monotonic_ns();
+                let first = *self.first_capture_ns.get_or_insert(capture_ns);
+                let exposure = Exposure {
+                    seq: self.next_seq,
+                    time_s: (capture_ns - first) as f64 * 1e-9,
+                    capture_ns,
+                    pose: pose_at(&p, capture_ns),
+                };
+                self.shoot(exposure, work)?;
+                // A fixed grid, not "period after the last frame": no drift. Ticks the
+                // process slept through are skipped, not fired in a burst.
+                if let Some(tick) = self.next_tick.as_mut() {
+                    *tick += self.period;
+                    let now = Instant::now();
+                    while *tick <= now {
+                        *tick += self.period;
+                        self.missed_ticks += 1;
+                    }
+                }
+            }
+            Wake::Stop => {}
+        }
+        Ok(())
+    }
+
+    fn stop(&mut self, _work: &mut Work) -> Result<(), ServiceError> {
+        if self.missed_ticks > 0 {
+            tracing::warn!(
+                missed_ticks = self.missed_ticks,
+                "ticks were missed (the camera could not keep up)"
+            );
+        }
+        tracing::info!(frames = self.next_seq, "camera stopping");
+        Ok(())
+    }
+}
