@@ -251,7 +251,7 @@ pub fn run(opts: &BenchOptions) -> Result<(), String> {
         .iter()
         .map(|r| (r.name.clone(), percentile_curve(&r.histogram)))
         .collect();
-    crate::plots::write_latency_plot(out, &curves)?;
+    trifocal_pipeline::report::write_latency_plot(out, &curves)?;
     print_table(&report);
     println!("  results: {}", out.display());
     Ok(())
@@ -308,7 +308,8 @@ fn pipeline(
         "multi-process",
         &record,
     );
-    crate::write_run_dir(dir, &summary.scenario, scenario, &summary, &record)?;
+    trifocal_pipeline::report::write_run_dir(dir, &summary.scenario, scenario, &summary, &record)
+        .map_err(|e| e.to_string())?;
     let cpu = record.processes.as_ref().map_or(0.0, |p| {
         p.per_process
             .iter()

@@ -8,11 +8,11 @@ use std::process::ExitCode;
 
 mod bench;
 mod multi;
-mod plots;
 
 use clap::{Parser, Subcommand};
-use trifocal_pipeline::output::{Summary, write_hgrm, write_steps_csv};
-use trifocal_pipeline::runner::{RunRecord, run_in_process, run_in_process_with_progress};
+use trifocal_pipeline::output::Summary;
+use trifocal_pipeline::report::write_run_dir;
+use trifocal_pipeline::runner::{run_in_process, run_in_process_with_progress};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_pipeline::sweep::{self, StartDistribution};
 use trifocal_runtime::graph::Graph;
@@ -444,37 +444,9 @@ fn run(
         }
     };
     let summary = Summary::new(&name, &scenario, mode.label(), &record);
-    write_run_dir(&out, &name, &scenario, &summary, &record)?;
+    write_run_dir(&out, &name, &scenario, &summary, &record).map_err(|e| e.to_string())?;
     print_summary(&summary, &out);
     Ok(summary.converged)
-}
-
-/// steps.csv, summary.json, one .hgrm per stage and end to end, the plots.
-pub(crate) fn write_run_dir(
-    out: &Path,
-    name: &str,
-    scenario: &Scenario,
-    summary: &Summary,
-    record: &RunRecord,
-) -> Result<(), String> {
-    let write = |file: &str, bytes: &[u8]| {
-        let p = out.join(file);
-        std::fs::write(&p, bytes).map_err(|e| format!("cannot write {}: {e}", p.display()))
-    };
-    let mut csv = Vec::new();
-    write_steps_csv(&mut csv, &record.steps).map_err(|e| e.to_string())?;
-    write("steps.csv", &csv)?;
-    let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
-    write("summary.json", json.as_bytes())?;
-    let l = &record.latency;
-    let stages = l.stages.iter().map(|(name, h)| (name.as_str(), h));
-    for (stage, h) in stages.chain([("end_to_end", &l.end_to_end)]) {
-        let mut text = Vec::new();
-        write_hgrm(&mut text, h).map_err(|e| e.to_string())?;
-        write(&format!("latency_{stage}.hgrm"), &text)?;
-    }
-    let camera = scenario.camera_model().map_err(|e| e.to_string())?;
-    plots::write_plots(out, record, &camera, name).map(|_| ())
 }
 
 fn print_summary(s: &Summary, out: &Path) {

@@ -9,6 +9,7 @@ pub mod control_stage;
 pub mod frame;
 pub mod output;
 pub mod plant;
+pub mod report;
 pub mod runner;
 pub mod scenario;
 pub mod sweep;
