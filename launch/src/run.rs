@@ -1,0 +1,153 @@
+//! `trifocal-servo run`: one scenario, in this process or as the services of its graph, and its
+//! run directory.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use trifocal_pipeline::output::Summary;
+use trifocal_pipeline::report::write_run_dir;
+use trifocal_pipeline::runner::run_in_process_with_progress;
+use trifocal_pipeline::scenario::{Scenario, TimingMode};
+use trifocal_runtime::graph::Graph;
+
+use crate::multi;
+
+/// How `run` executes the stages.
+pub enum Mode {
+    InProcess,
+    MultiProcess { domain: String },
+}
+
+impl Mode {
+    fn label(&self) -> &'static str {
+        match self {
+            Mode::InProcess => "in-process",
+            Mode::MultiProcess { .. } => "multi-process",
+        }
+    }
+}
+
+/// A scenario file with its overrides, checked whole: its ranges and its process graph. Every
+/// verb reads scenarios this way, so a file a run refuses is refused by a sweep too.
+pub fn load_scenario(path: &Path, overrides: &[String]) -> anyhow::Result<Scenario> {
+    Ok(Scenario::load_checked(
+        path,
+        overrides,
+        &Graph::check_scenario,
+    )?)
+}
+
+/// The scenario's name: its file's stem.
+pub fn scenario_name(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scenario".into())
+}
+
+/// Runs a scenario and writes its run directory; `Ok(converged)`.
+pub fn run(
+    path: &Path,
+    mode: &Mode,
+    overrides: &[String],
+    out: Option<PathBuf>,
+) -> anyhow::Result<bool> {
+    let scenario = load_scenario(path, overrides)?;
+    let name = scenario_name(path);
+    if let Some(w) = scenario.domain_warning() {
+        eprintln!("warning: {w}");
+    }
+    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&name));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+
+    let record = match mode {
+        Mode::InProcess => {
+            if scenario.timing.mode == TimingMode::Realtime {
+                eprintln!(
+                    "warning: timing.mode = realtime applies to multi-process runs; in-process runs are lockstep"
+                );
+            }
+            eprintln!("running {name} in-process ...");
+            let terminal = std::io::stderr().is_terminal();
+            let t_end = scenario.t_end_s;
+            let mut shown = f64::NEG_INFINITY;
+            let record = run_in_process_with_progress(&scenario, |t| {
+                // A progress line on a terminal, redrawn every simulated 10 s.
+                if terminal && t - shown >= 10.0 {
+                    shown = t;
+                    eprint!("\r  t = {t:5.1} s of {t_end} s");
+                }
+            })
+            .with_context(|| path.display().to_string())?;
+            if terminal {
+                eprintln!();
+            }
+            record
+        }
+        Mode::MultiProcess { domain } => {
+            let timing = match scenario.timing.mode {
+                TimingMode::Lockstep => "lockstep",
+                TimingMode::Realtime => "realtime",
+            };
+            eprintln!("running {name} as services ({timing}, domain `{domain}`) ...");
+            multi::run_multi_process(&scenario, domain, &out)
+                .with_context(|| path.display().to_string())?
+        }
+    };
+    let summary = Summary::new(&name, &scenario, mode.label(), &record);
+    write_run_dir(&out, &name, &scenario, &summary, &record)?;
+    print_summary(&summary, &out);
+    Ok(summary.converged)
+}
+
+fn print_summary(s: &Summary, out: &Path) {
+    println!(
+        "{} ({}, {} px, seed {}): {} steps, final pose ({:.4} m, {:.4} m, {:.3} deg)",
+        s.scenario,
+        s.camera,
+        s.noise_px,
+        s.seed,
+        s.steps,
+        s.final_pose.x_m,
+        s.final_pose.y_m,
+        s.final_pose.phi_deg
+    );
+    println!(
+        "  final error {:.4} m, {:.3} deg: {}",
+        s.final_error.position_m,
+        s.final_error.orientation_deg,
+        if s.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        }
+    );
+    if let Some(f) = &s.failure {
+        println!("  failure: {f}");
+    }
+    if let Some(a) = &s.approach {
+        let handover = a
+            .handover_s
+            .map_or("never".to_owned(), |t| format!("at t = {t:.1} s"));
+        println!(
+            "  approach: {:.1} s to the waypoint ({:.2} m driven), {:.1} s turning; the law took \
+             over {handover}",
+            a.go_s, a.path_m, a.turn_s
+        );
+    }
+    println!(
+        "  max |v| {:.3} m/s, max |w| {:.2} deg/s; end-to-end p50 {:.1} us, max {:.1} us (budget {} s)",
+        s.max_abs_v_mps,
+        s.max_abs_w_dps,
+        s.latency_us.end_to_end.p50,
+        s.latency_us.end_to_end.max,
+        s.budget_s
+    );
+    if let Some(cpu) = &s.cpu {
+        println!(
+            "  CPU of the services {:.3} s over their {:.3} s of life ({:.2}% of one core)",
+            cpu.services_s, cpu.wall_s, cpu.services_percent_of_one_core
+        );
+    }
+    println!("  run directory: {}", out.display());
+}
