@@ -149,6 +149,12 @@ fn bad_scenarios_exit_2_naming_the_key() {
         ("points.cuont=3", "points.cuont"),
         ("noise_px=abc", "noise_px"),
         ("start=[0, 0, 0]", "start"),
+        // The process graph is checked with the file, in process too.
+        (
+            "services.camera.subscribes=[\"ground_truth\"]",
+            "services.camera.subscribes",
+        ),
+        ("services.watch.cpu=0", "services.watch.command"),
     ] {
         let o = run(&[
             "run",
