@@ -18,7 +18,7 @@ use iceoryx2::prelude::*;
 use trifocal_msgs::{self as msgs, Header, Message, Topic, event_id, monotonic_ns};
 
 mod support;
-use support::{Sandbox, read, summary};
+use support::{Sandbox, read, short_realtime_run, summary};
 
 const ROLE: &str = "TRIFOCAL_TEST_ROLE";
 
@@ -184,25 +184,8 @@ fn a_foreign_camera_on_ground_truth_runs_in_lockstep_as_the_synthetic_one() {
 fn a_foreign_camera_gets_pose_0_in_realtime() {
     let sandbox = Sandbox::new("fcamrt");
     let camera = declare("camera", "camera", "");
-    let args = [
-        "--set",
-        &camera,
-        "--set",
-        "timing.mode=realtime",
-        "--set",
-        "timing.period_s=0.02",
-        "--set",
-        "t_end_s=2",
-        "--set",
-        "initial_move.speed_mps=0.5",
-    ];
-    let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
-    // 2 s of law cannot converge (tau is 90 s): exit 3, but every step recorded.
-    assert_eq!(status.code(), Some(3), "{text}");
-    let s = summary(&sandbox.out("rt"));
-    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
-    let steps = s["steps"].as_u64().unwrap();
-    assert!((200..=215).contains(&steps), "{steps} steps: {text}");
+    // Frame 0 needs pose 0: the launcher waited for the camera's subscription.
+    short_realtime_run(&sandbox, &["--set", &camera]);
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 

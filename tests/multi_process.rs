@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod support;
-use support::{Sandbox, WATCHDOG, finish, read, scenario, summary};
+use support::{Sandbox, WATCHDOG, finish, read, scenario, short_realtime_run, summary};
 
 /// Pids of the processes whose parent is `parent`, with their command names.
 fn children_of(parent: u32) -> Vec<(u32, String)> {
@@ -312,24 +312,8 @@ fn a_foreign_payload_type_on_a_topic_is_a_clear_error() {
 #[test]
 fn a_realtime_run_records_every_frame() {
     let sandbox = Sandbox::new("rt");
-    let args = [
-        "--set",
-        "timing.mode=\"realtime\"",
-        "--set",
-        "timing.period_s=0.02",
-        "--set",
-        "t_end_s=2",
-        "--set",
-        "initial_move.speed_mps=0.5",
-    ];
-    let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
-    // 2 s of law is far too short to converge (tau is 90 s): exit 3, "not converged".
-    assert_eq!(status.code(), Some(3), "{text}");
-    let s = summary(&sandbox.out("rt"));
-    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
+    let s = short_realtime_run(&sandbox, &[]);
     let steps = s["steps"].as_u64().unwrap();
-    // 2 s at 20 ms after an initial move of 1 m at 0.5 m/s.
-    assert!((200..=215).contains(&steps), "{steps} steps");
     assert!(s["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= steps);
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }

@@ -134,3 +134,28 @@ pub fn read(path: &Path) -> String {
 pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&read(&dir.join("summary.json"))).unwrap()
 }
+
+/// A short realtime run (20 ms period, 2 s of law after an initial move of 1 m at 0.5 m/s,
+/// `extra` arguments added): far too short to converge (tau is 90 s), so exit 3 with no failure,
+/// and every frame recorded. Returns its summary.
+pub fn short_realtime_run(sandbox: &Sandbox, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "--set",
+        "timing.mode=\"realtime\"",
+        "--set",
+        "timing.period_s=0.02",
+        "--set",
+        "t_end_s=2",
+        "--set",
+        "initial_move.speed_mps=0.5",
+    ];
+    args.extend_from_slice(extra);
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
+    assert_eq!(status.code(), Some(3), "{text}");
+    let s = summary(&sandbox.out("rt"));
+    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
+    let steps = s["steps"].as_u64().unwrap();
+    // 2 s at 20 ms after an initial move of 1 m at 0.5 m/s.
+    assert!((200..=215).contains(&steps), "{steps} steps: {text}");
+    s
+}
