@@ -212,9 +212,25 @@ fn main() -> ExitCode {
             eprintln!("interrupted: every service was stopped");
             return ExitCode::from(EXIT_INTERRUPTED);
         }
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", chain(&e));
         ExitCode::from(EXIT_ERROR)
     })
+}
+
+/// An error with its causes, `context: error: cause`, each said once: many errors already end
+/// with their cause's own words.
+fn chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+    }
+    out
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64), String> {

@@ -11,8 +11,9 @@
 //!
 //! Every message is a fixed-capacity `#[repr(C)]` struct of scalars and plain arrays with
 //! explicit `_pad` fields: no implicit padding (checked at compile time by
-//! [`PlainOldDataWithoutPadding`]), 8-byte alignment, and a size asserted below, so the same
-//! layout can be declared in C or C++ and published by a process not written in Rust. All-zero
+//! [`PlainOldDataWithoutPadding`]), 8-byte alignment, and a size asserted at compile time (in
+//! the table of [`topics`]), so the same layout can be declared in C or C++ and published by a
+//! process not written in Rust. All-zero
 //! bytes are a valid value of every message ([`Zeroable`]), so a loaned sample can be zeroed in
 //! place and then filled ([`Message::zero_in_place`]) without building 12-16 KiB on the stack.
 //!

@@ -139,12 +139,22 @@ pub struct ErrorOut {
     pub orientation_deg: f64,
 }
 
-/// End to end, and each stage (or process) by name.
+/// End to end, then each stage (or process) by name, in pipeline order.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LatencyOut {
     pub end_to_end: Percentiles,
     #[serde(flatten)]
-    pub stages: std::collections::BTreeMap<String, Percentiles>,
+    pub stages: InOrder<Percentiles>,
+}
+
+/// Named values that serialise as a map in their own order (a `BTreeMap` would sort them).
+#[derive(Clone, Debug, PartialEq)]
+pub struct InOrder<T>(pub Vec<(String, T)>);
+
+impl<T: Serialize> Serialize for InOrder<T> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(self.0.iter().map(|(k, v)| (k, v)))
+    }
 }
 
 /// What the method recovered at t = 0.
@@ -310,12 +320,13 @@ impl Summary {
             approach: ApproachOut::of(&run.steps, scenario.timing.period_s),
             latency_us: LatencyOut {
                 end_to_end: Percentiles::of(&run.latency.end_to_end),
-                stages: run
-                    .latency
-                    .stages
-                    .iter()
-                    .map(|(name, h)| (name.clone(), Percentiles::of(h)))
-                    .collect(),
+                stages: InOrder(
+                    run.latency
+                        .stages
+                        .iter()
+                        .map(|(name, h)| (name.clone(), Percentiles::of(h)))
+                        .collect(),
+                ),
             },
             budget_s,
             within_budget,

@@ -819,6 +819,16 @@ fn services_tables_and_the_short_form() {
         s.services.get("camera").unwrap().command,
         Some(vec!["my-camera".to_owned()])
     );
+    // The short form in the file, a key of its table from the command line.
+    let s = Scenario::from_toml_str_with_overrides(
+        &top("services = { camera = \"my-camera\" }"),
+        "l2.toml",
+        &sets(&["services.camera.cpu=1"]),
+    )
+    .unwrap();
+    let camera = s.services.get("camera").unwrap();
+    assert_eq!(camera.command, Some(vec!["my-camera".to_owned()]));
+    assert_eq!(camera.cpu, Some(1));
     // No [services]: nothing declared, every built-in as it is.
     assert!(with(&[]).unwrap().services.is_empty());
 }
@@ -829,7 +839,6 @@ fn bad_services_name_the_key() {
         ("services.camera.command=[]", "services.camera.command"),
         ("services.camera.command=[\"\"]", "services.camera.command"),
         ("services.camera.cpu=1024", "services.camera.cpu"),
-        ("services.launcher.cpu=0", "services.launcher"),
         ("services.cam.env={ \"A=B\" = \"1\" }", "services.cam.env"),
     ] {
         let e = set_err(&[arg], key);

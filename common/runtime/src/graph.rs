@@ -27,6 +27,9 @@ pub struct ServiceNode {
     pub subscribes: Vec<Topic>,
     /// The built-in service of this name, whatever its command.
     pub builtin: Option<BuiltinService>,
+    /// It runs the built-in binary (`trifocal-<name>`, no command of the scenario's): it opens
+    /// the table's topics and writes our log, latency and steady-state files.
+    pub builtin_binary: bool,
 }
 
 /// The processes of a run, in start order: the built-in ones (plant first), then the user's in
@@ -104,7 +107,15 @@ fn topics(
 }
 
 fn node(name: &str, spec: Option<&ServiceSpec>) -> Result<ServiceNode, InvalidValue> {
+    if RESERVED.contains(&name) {
+        let key = format!("services.{name}");
+        return Err(InvalidValue::new(
+            &key,
+            format!("{key}: \"{name}\" is taken (the launcher's files use it), name it otherwise"),
+        ));
+    }
     let builtin = BuiltinService::by_name(name);
+    let builtin_binary = builtin.is_some() && spec.is_none_or(|s| s.command.is_none());
     let argv = match (spec.and_then(|s| s.command.clone()), builtin) {
         (Some(argv), _) => argv,
         (None, Some(_)) => vec![format!("trifocal-{name}")],
@@ -132,7 +143,20 @@ fn node(name: &str, spec: Option<&ServiceSpec>) -> Result<ServiceNode, InvalidVa
             Side::Publishes => p.publishes,
             Side::Subscribes => p.subscribes,
         });
-        topics(name, side, list, default)
+        let topics = topics(name, side, list, default)?;
+        if builtin_binary && topics != default {
+            let key = key(name, side.key());
+            let names: Vec<&str> = default.iter().map(|t| t.name).collect();
+            return Err(InvalidValue::new(
+                &key,
+                format!(
+                    "{key}: trifocal-{name} opens the contract's topics ([{}]), whatever the \
+                     scenario says; a list of its own is for a process with a command of its own",
+                    names.join(", ")
+                ),
+            ));
+        }
+        Ok(topics)
     };
     Ok(ServiceNode {
         name: name.to_owned(),
@@ -144,6 +168,7 @@ fn node(name: &str, spec: Option<&ServiceSpec>) -> Result<ServiceNode, InvalidVa
         publishes: declared(Side::Publishes)?,
         subscribes: declared(Side::Subscribes)?,
         builtin,
+        builtin_binary,
     })
 }
 
@@ -287,6 +312,9 @@ impl Graph {
 /// Name of the end-to-end latency histogram (the plant's, beside its own).
 pub const END_TO_END: &str = "end_to_end";
 
+/// Names no service may take: the launcher's own, and the end-to-end histogram's.
+const RESERVED: [&str; 2] = ["launcher", END_TO_END];
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -362,9 +390,14 @@ mod tests {
             ["observer", "launcher"]
         );
         assert_eq!(g.expected(Topic::by_name("odometry").unwrap()), (1, 3));
-        // A realtime camera that reads no pose: nobody waits for its subscription.
-        let g = graph(&["timing.mode=realtime", "services.camera.subscribes=[]"]);
+        // A realtime camera of one's own that reads no pose: nobody waits for its subscription.
+        let g = graph(&[
+            "timing.mode=realtime",
+            "services.camera={ command = \"my-camera\", subscribes = [] }",
+        ]);
         assert_eq!(g.expected(GroundTruthPose::TOPIC), (1, 1));
+        assert!(!g.service("camera").unwrap().builtin_binary);
+        assert!(graph(&[]).services().iter().all(|s| s.builtin_binary));
     }
 
     #[test]
@@ -384,9 +417,22 @@ mod tests {
                 "services.watch.command is missing",
             ),
             (
-                &["services.camera.publishes=[\"feature_frame\"]"],
+                &["services.camera={ command = \"x\", publishes = [\"feature_frame\"] }"],
                 "services.camera.publishes: nothing publishes target_view, which control, \
                  launcher subscribe(s) to",
+            ),
+            (
+                &["services.camera.publishes=[\"feature_frame\"]"],
+                "services.camera.publishes: trifocal-camera opens the contract's topics \
+                 ([feature_frame, target_view])",
+            ),
+            (
+                &["services.end_to_end={ command = \"x\" }"],
+                "services.end_to_end: \"end_to_end\" is taken",
+            ),
+            (
+                &["services.launcher.cpu=0"],
+                "services.launcher: \"launcher\" is taken",
             ),
             (
                 &[
@@ -395,7 +441,7 @@ mod tests {
                 "services.cam2.publishes: feature_frame allows 1 publisher(s), the graph has 2 (camera, cam2)",
             ),
             (
-                &["services.camera.subscribes=[]"],
+                &["services.camera={ command = \"x\", subscribes = [] }"],
                 "timing.mode = \"lockstep\" needs a camera woken by the plant: \
                  services.camera.subscribes leaves out ground_truth_pose",
             ),

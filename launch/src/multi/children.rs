@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use trifocal_runtime::domain::Domain;
 use trifocal_runtime::graph::ServiceNode;
+use trifocal_runtime::service::SERVICE_NAME_ENV;
 
 use super::LaunchError;
 
@@ -28,6 +29,16 @@ pub(super) struct Child {
 impl Child {
     pub(super) fn pid(&self) -> u32 {
         self.child.id()
+    }
+
+    /// Signals the process and whatever it started: it leads a process group of its own (a
+    /// script's helpers stop with it). Only for a process not reaped yet, whose group id
+    /// cannot have been reused.
+    fn signal(&self, sig: libc::c_int) {
+        // SAFETY: kill(2) on the group our own, not yet reaped, child leads.
+        unsafe {
+            libc::kill(-(self.child.id() as libc::pid_t), sig);
+        }
     }
 
     /// Reaps the process if it has exited (`block`: wait for it), with its CPU time from
@@ -106,6 +117,7 @@ pub(super) fn spawn(
         .arg(run_dir.join("scenario.toml"))
         .arg("--run-dir")
         .arg(run_dir)
+        .env(SERVICE_NAME_ENV, &node.name)
         .envs(node.env.iter().map(|(k, v)| (k, v)))
         .stdin(Stdio::null())
         .stdout(stdout);
@@ -134,10 +146,13 @@ pub(super) fn spawn(
             Ok(())
         });
     }
-    let child = command.spawn().map_err(|e| LaunchError::Spawn {
-        name: node.name.clone(),
-        program: path.display().to_string(),
-        source: e,
+    let child = command.spawn().map_err(|e| {
+        let _ = std::fs::remove_file(&stdout_path);
+        LaunchError::Spawn {
+            name: node.name.clone(),
+            program: path.display().to_string(),
+            source: e,
+        }
     })?;
     Ok(Child {
         name: node.name.clone(),
@@ -168,10 +183,7 @@ pub(super) fn check(children: &mut [Child]) -> Result<(), LaunchError> {
 /// are removed.
 pub(super) fn stop(children: &mut [Child]) {
     for c in children.iter_mut().filter(|c| c.status.is_none()) {
-        // SAFETY: kill(2) on our own child's pid.
-        unsafe {
-            libc::kill(c.pid() as libc::pid_t, libc::SIGTERM);
-        }
+        c.signal(libc::SIGTERM);
     }
     let deadline = Instant::now() + STOP_GRACE;
     for c in children.iter_mut().filter(|c| c.status.is_none()) {
@@ -190,10 +202,7 @@ pub(super) fn stop(children: &mut [Child]) {
                 std::thread::sleep(Duration::from_millis(5));
             } else {
                 eprintln!("warning: service `{}` ignored SIGTERM: killed", c.name);
-                // SAFETY: kill(2) on our own, not yet reaped, child.
-                unsafe {
-                    libc::kill(c.pid() as libc::pid_t, libc::SIGKILL);
-                }
+                c.signal(libc::SIGKILL);
                 c.reap(true);
                 break;
             }

@@ -48,7 +48,9 @@ pub enum LaunchError {
     },
     #[error(
         "the services did not connect within {timeout:?}: {}; a process must open every topic \
-         its [services.<name>] publishes / subscribes lists (or the built-in ones) name",
+         its [services.<name>] publishes / subscribes lists (or the built-in service's) name, \
+         e.g. a camera that does not read GroundTruthPose (a real one) declares subscribes = [] \
+         and runs in realtime",
         missing.join("; ")
     )]
     NotConnected {
@@ -57,6 +59,8 @@ pub enum LaunchError {
     },
     #[error("waiting for the run: {0}")]
     Wait(String),
+    #[error("{0}")]
+    Internal(String),
     #[error("a malformed message: {0}")]
     Malformed(String),
     #[error(transparent)]
@@ -83,12 +87,6 @@ impl LaunchError {
             path: path.to_path_buf(),
             source,
         }
-    }
-}
-
-impl From<service::ServiceError> for LaunchError {
-    fn from(e: service::ServiceError) -> Self {
-        LaunchError::Wait(e.to_string())
     }
 }
 
@@ -128,7 +126,7 @@ pub fn run_multi_process(
     // The services read the resolved scenario; iox2 run from the run directory sees the domain.
     let text = scenario
         .to_toml_string()
-        .map_err(|e| LaunchError::Wait(format!("cannot serialise the scenario: {e}")))?;
+        .map_err(|e| LaunchError::Internal(format!("cannot serialise the scenario: {e}")))?;
     let write = |path: &Path, bytes: &str| {
         std::fs::write(path, bytes).map_err(|e| LaunchError::io("cannot write", path, e))
     };
@@ -225,12 +223,23 @@ pub fn run_multi_process(
 }
 
 /// The histograms the processes saved: every one of the graph's that wrote one (a process of
-/// the user's own need not), and the end to end the plant measured.
+/// the user's own need not), and the end to end the plant measured (a plant of the user's own
+/// need not either).
 fn read_latency(graph: &Graph, run_dir: &Path) -> Latency {
     let mut latency = Latency::new();
     for name in graph.histograms() {
         let path = histogram_path(run_dir, name);
         if !path.exists() {
+            // Ours always save one (the plant the end-to-end one too); a process of the
+            // user's own need not.
+            let owner = if name == END_TO_END { "plant" } else { name };
+            let ours = graph.service(owner).is_some_and(|s| s.builtin_binary);
+            if ours {
+                eprintln!(
+                    "warning: no latency for {name}: {} is missing",
+                    path.display()
+                );
+            }
             continue;
         }
         match load_histogram(&path) {

@@ -1,10 +1,13 @@
 //! The launcher's own ports (`trifocal_msgs::ports::LAUNCHER`): a subscriber on every topic it
 //! records, the start order it publishes, and the start condition they let it count.
 
-use trifocal_msgs::{self as msgs, Message};
+use trifocal_msgs::ports::LAUNCHER;
+use trifocal_msgs::{self as msgs, Message, Topic};
 use trifocal_runtime::assemble::RunAssembler;
 use trifocal_runtime::graph::{Graph, Side};
 use trifocal_runtime::ipc::{IpcError, IpcNode, Port, Publisher, Subscriber};
+
+use super::LaunchError;
 
 pub(super) struct Ports {
     pub(super) telemetry: Subscriber<msgs::Telemetry>,
@@ -26,7 +29,7 @@ impl Ports {
     /// `evented`: wake the launcher for every sample (lockstep, which runs too fast for a
     /// periodic drain); otherwise (realtime) the per-frame topics are read on the supervision
     /// tick, so that no service on the loop's critical path spends a wake-up on the launcher.
-    pub(super) fn new(node: &IpcNode, evented: bool) -> Result<Self, IpcError> {
+    pub(super) fn new(node: &IpcNode, evented: bool) -> Result<Self, LaunchError> {
         fn per_frame<M: Message>(
             node: &IpcNode,
             buffer: usize,
@@ -39,7 +42,7 @@ impl Ports {
             }
         }
         let all = msgs::RECORDER_BUFFER;
-        Ok(Self {
+        let ports = Self {
             telemetry: per_frame(node, all, evented)?,
             commands: per_frame(node, all, evented)?,
             poses: per_frame(node, all, evented)?,
@@ -51,7 +54,24 @@ impl Ports {
             odometry: Subscriber::polled(node, 1)?,
             run_control: Publisher::new(node)?,
             evented,
-        })
+        };
+        // The start condition counts the launcher's ports from the contract's table: these
+        // must be the table's.
+        let open: Vec<Topic> = ports.all().iter().map(|p| p.topic()).collect();
+        let table = LAUNCHER.publishes.iter().chain(LAUNCHER.subscribes);
+        if let Some(t) = table.clone().find(|t| !open.contains(t)) {
+            return Err(LaunchError::Internal(format!(
+                "the launcher opens no port on {}, which the contract's table gives it",
+                t.name
+            )));
+        }
+        if let Some(t) = open.iter().find(|t| !table.clone().any(|u| u == *t)) {
+            return Err(LaunchError::Internal(format!(
+                "the launcher opens a port on {}, which the contract's table does not give it",
+                t.name
+            )));
+        }
+        Ok(ports)
     }
 
     /// One port on every topic of the contract.
@@ -79,12 +99,25 @@ impl Ports {
                 let topic = port.topic();
                 let (p, s) = port.connections();
                 let (wp, ws) = graph.expected(topic);
+                // A process running a command of the user's own is marked: it is the likely one
+                // to open fewer topics than it is declared for.
+                let users = |side| {
+                    let names: Vec<String> = graph
+                        .users(topic, side)
+                        .into_iter()
+                        .map(|u| match graph.service(u) {
+                            Some(s) if !s.builtin_binary => format!("{u} [your command]"),
+                            _ => u.to_owned(),
+                        })
+                        .collect();
+                    names.join(", ")
+                };
                 (p < wp || s < ws).then(|| {
                     format!(
                         "{}: {p}/{wp} publishers ({}), {s}/{ws} subscribers ({})",
                         topic.name,
-                        graph.users(topic, Side::Publishes).join(", "),
-                        graph.users(topic, Side::Subscribes).join(", "),
+                        users(Side::Publishes),
+                        users(Side::Subscribes),
                     )
                 })
             })

@@ -12,6 +12,7 @@ use super::overrides::Override;
 use super::schema::{
     closest, describe, expected, join_key, lookup, missing_key_hint, schema, unknown_key_hint,
 };
+use super::services::expand_short_forms;
 use super::{InvalidValue, Scenario, ScenarioError, ScenarioErrorKind};
 
 /// A check of the caller's that runs after the range checks (the launcher checks the process
@@ -91,6 +92,7 @@ impl Scenario {
                 message,
             };
             let ov = Override::parse(arg).map_err(bad)?;
+            expand_short_forms(&mut table);
             ov.apply(&mut table).map_err(bad)?;
             applied.push(ov);
         }
@@ -183,10 +185,8 @@ impl Blame<'_> {
                     (Some(Value::Integer(_)), Some(Value::Integer(_))) => {
                         "a non-negative integer".to_owned()
                     }
-                    // A struct's table, or what its own visitor says it also takes (a
-                    // service's command as a string).
-                    (Some(Value::Table(_)), _) if !fallback.starts_with("struct ") => fallback,
-                    (Some(r), _) => expected(r),
+                    (Some(r), _) => expected(&path, r),
+                    // Not in the schema (an environment variable's value): serde's words.
                     (None, _) => fallback,
                 },
                 found: user_value.map_or_else(|| "nothing".to_owned(), describe),

@@ -70,8 +70,15 @@ pub(super) fn lookup<'a>(table: &'a Table, key: &str) -> Option<&'a Value> {
     Some(value)
 }
 
-/// What a reference value of the schema asks for: `a number`, `an array of 3 numbers`, ...
-pub(super) fn expected(reference: &Value) -> String {
+/// What the key whose reference value in the schema is `reference` asks for: `a number`,
+/// `an array of 3 numbers`, ... (a service's entry also takes its command as a string).
+pub(super) fn expected(key: &str, reference: &Value) -> String {
+    if key
+        .strip_prefix("services.")
+        .is_some_and(|name| !name.contains('.'))
+    {
+        return "a service table, or its command as a string".to_owned();
+    }
     match reference {
         Value::Float(_) => "a number".to_owned(),
         Value::Integer(_) => "an integer".to_owned(),
@@ -139,7 +146,8 @@ pub(super) fn unknown_key_hint(key: &str, siblings: &[&str], schema: &Table) -> 
     let mut elsewhere = None;
     collect_paths(schema, "", &mut |path| {
         if elsewhere.is_none() && path.rsplit('.').next() == Some(leaf) && path != key {
-            elsewhere = Some(path.to_owned());
+            // The schema's stand-in for any service's name, as the user would write it.
+            elsewhere = Some(path.replace(&format!(".{ANY_SERVICE}."), ".<name>."));
         }
     });
     if let Some(path) = elsewhere {

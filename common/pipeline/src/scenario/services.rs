@@ -110,6 +110,21 @@ impl<'de> Deserialize<'de> for Services {
     }
 }
 
+/// Rewrites every `services.<name> = "command"` of a parsed table as its table,
+/// `{ command = "command" }`, so that an override can set a key inside it.
+pub(super) fn expand_short_forms(table: &mut toml::Table) {
+    let Some(toml::Value::Table(services)) = table.get_mut("services") else {
+        return;
+    };
+    for (_, entry) in services.iter_mut() {
+        if let toml::Value::String(program) = entry {
+            let mut table = toml::Table::new();
+            table.insert("command".to_owned(), toml::Value::String(program.clone()));
+            *entry = toml::Value::Table(table);
+        }
+    }
+}
+
 /// Longest service name.
 const MAX_NAME: usize = 40;
 
@@ -149,12 +164,6 @@ impl Services {
                         "{table}: a service's name is 1 to {MAX_NAME} letters, digits, '_' or \
                          '-' (it names its log file, logs/<name>.jsonl)"
                     ),
-                ));
-            }
-            if name == "launcher" {
-                return Err(InvalidValue::new(
-                    &table,
-                    format!("{table}: \"launcher\" is the launcher's own name, not a service's"),
                 ));
             }
             let key = |field: &str| format!("{table}.{field}");

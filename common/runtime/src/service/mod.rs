@@ -48,9 +48,15 @@ pub struct ServiceArgs {
     pub run_dir: Option<PathBuf>,
 }
 
+/// The environment variable in which the launcher passes every process the name the graph
+/// gives it (`[services.<name>]`).
+pub const SERVICE_NAME_ENV: &str = "TRIFOCAL_SERVICE";
+
 /// A service's start-up state.
 pub struct ServiceContext {
-    pub name: &'static str,
+    /// The name the graph gives it (`TRIFOCAL_SERVICE`), else [`Service::NAME`]: its node, log,
+    /// latency and steady-state files.
+    pub name: String,
     pub domain: Domain,
     pub scenario: Scenario,
     pub run_dir: Option<PathBuf>,
@@ -59,7 +65,7 @@ pub struct ServiceContext {
 impl ServiceContext {
     /// The service's iceoryx2 node, named after it.
     pub fn node(&self) -> Result<IpcNode, crate::ipc::IpcError> {
-        self.domain.node(self.name)
+        self.domain.node(&self.name)
     }
 }
 
@@ -68,7 +74,8 @@ pub type ServiceError = Box<dyn std::error::Error + Send + Sync>;
 
 /// A service of the pipeline: its ports and stage, woken by one listener.
 pub trait Service: Sized {
-    /// Its name: node, log file, latency and steady-state files.
+    /// Its name when the launcher gives it none: node, log file, latency and steady-state
+    /// files.
     const NAME: &'static str;
 
     /// Opens the ports and builds the stage.
@@ -94,7 +101,7 @@ pub trait Service: Sized {
 
 /// What the harness measures of a service's frames.
 pub struct Work {
-    name: &'static str,
+    name: String,
     latency: Histogram<u64>,
     steady: steady::SteadyState,
     /// Histograms saved beside the stage's own (the plant's end-to-end latency).
@@ -102,9 +109,9 @@ pub struct Work {
 }
 
 impl Work {
-    fn new(name: &'static str, scenario: &Scenario) -> Self {
+    fn new(name: &str, scenario: &Scenario) -> Self {
         Self {
-            name,
+            name: name.to_owned(),
             latency: latency_histogram(),
             steady: steady::SteadyState::new(scenario),
             extra: Vec::new(),
@@ -144,8 +151,8 @@ impl Work {
         let Some(dir) = run_dir else {
             return Ok(());
         };
-        files::write_steady_state(dir, self.name, counts)?;
-        write_histogram(&histogram_path(dir, self.name), &self.latency)?;
+        files::write_steady_state(dir, &self.name, counts)?;
+        write_histogram(&histogram_path(dir, &self.name), &self.latency)?;
         for (name, h) in &self.extra {
             write_histogram(&histogram_path(dir, name), h)?;
         }
@@ -160,7 +167,8 @@ pub fn main<S: Service>() -> ExitCode {
     crate::domain::install_signal_handler();
     let args = ServiceArgs::parse();
     crate::domain::quiet_iceoryx2_logs();
-    let name = S::NAME;
+    let name = std::env::var(SERVICE_NAME_ENV).unwrap_or_else(|_| S::NAME.to_owned());
+    let name = name.as_str();
     if let Err(e) = logging::init(name, args.run_dir.as_deref()) {
         eprintln!("{name}: cannot set up logging: {e}");
         return ExitCode::FAILURE;
@@ -181,7 +189,7 @@ pub fn main<S: Service>() -> ExitCode {
     }
 }
 
-fn start(name: &'static str, args: &ServiceArgs) -> Result<ServiceContext, ServiceError> {
+fn start(name: &str, args: &ServiceArgs) -> Result<ServiceContext, ServiceError> {
     let domain = Domain::new(&args.domain)?;
     let scenario = Scenario::load(&args.scenario)?;
     if let Some(dir) = &args.run_dir {
@@ -189,7 +197,7 @@ fn start(name: &'static str, args: &ServiceArgs) -> Result<ServiceContext, Servi
             .map_err(|e| format!("cannot create run directory {}: {e}", dir.display()))?;
     }
     Ok(ServiceContext {
-        name,
+        name: name.to_owned(),
         domain,
         scenario,
         run_dir: args.run_dir.clone(),
@@ -199,7 +207,7 @@ fn start(name: &'static str, args: &ServiceArgs) -> Result<ServiceContext, Servi
 /// The loop: a first pass, then one wake-up at a time until a stop is asked for.
 fn run<S: Service>(ctx: &ServiceContext) -> Result<(), ServiceError> {
     let mut service = S::new(ctx)?;
-    let mut work = Work::new(S::NAME, &ctx.scenario);
+    let mut work = Work::new(&ctx.name, &ctx.scenario);
     // The first pass does not wait: a sample may be queued already.
     let mut wake = Wake::Events;
     while wake != Wake::Stop {
