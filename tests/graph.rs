@@ -125,7 +125,13 @@ fn declare(name: &str, role: &str, extra: &str) -> String {
 
 fn a_fifth_process_declared_in_the_scenario_joins_the_run() {
     let sandbox = Sandbox::new("fifth");
-    let observer = declare("observer", "observer", ", subscribes = [\"telemetry\"]");
+    // Started through a shell that leaves a helper of its own running: the launcher stops the
+    // process's whole group.
+    let exe = std::env::current_exe().unwrap().display().to_string();
+    let observer = format!(
+        "services.observer={{ command = [\"sh\", \"-c\", {:?}, {exe:?}], env = {{ {ROLE} = \"observer\" }}, subscribes = [\"telemetry\"] }}",
+        format!("sleep {HELPER_SLEEP} >/dev/null 2>&1 & exec \"$0\" \"$@\"")
+    );
     let (status, text) = sandbox.run("l2-hypercatadioptric", "run", &["--set", &observer]);
     assert_eq!(status.code(), Some(0), "{text}");
     let dir = sandbox.out("run");
@@ -153,10 +159,35 @@ fn a_fifth_process_declared_in_the_scenario_joins_the_run() {
     assert!(read(&dir.join("logs/observer.out")).contains("observer: stopped"));
     assert!(!text.contains("warning"), "{text}");
     assert!(s["latency_us"].get("observer").is_none());
+    let start = std::time::Instant::now();
+    while !helpers_left().is_empty() {
+        if start.elapsed() > Duration::from_secs(5) {
+            for pid in helpers_left() {
+                // SAFETY: kill(2) on the helper this test started.
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+            }
+            panic!("the observer's helper outlived the run");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
     for stage in ["camera", "tensor", "control", "plant"] {
         assert!(s["latency_us"][stage]["count"].as_u64().unwrap() >= steps);
     }
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+/// How long the observer's helper would sleep: the number finds it among the processes.
+const HELPER_SLEEP: u32 = 3217;
+
+/// Pids of the processes `sleep HELPER_SLEEP` still running.
+fn helpers_left() -> Vec<libc::pid_t> {
+    let wanted = format!("sleep\0{HELPER_SLEEP}\0");
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter(|e| std::fs::read(e.path().join("cmdline")).is_ok_and(|c| c == wanted.as_bytes()))
+        .filter_map(|e| e.file_name().to_str()?.parse().ok())
+        .collect()
 }
 
 fn a_foreign_camera_on_ground_truth_runs_in_lockstep_as_the_synthetic_one() {
