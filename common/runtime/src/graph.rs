@@ -144,7 +144,8 @@ fn node(name: &str, spec: Option<&ServiceSpec>) -> Result<ServiceNode, InvalidVa
             Side::Subscribes => p.subscribes,
         });
         let topics = topics(name, side, list, default)?;
-        if builtin_binary && topics != default {
+        let same = topics.len() == default.len() && topics.iter().all(|t| default.contains(t));
+        if builtin_binary && !same {
             let key = key(name, side.key());
             let names: Vec<&str> = default.iter().map(|t| t.name).collect();
             return Err(InvalidValue::new(
@@ -398,6 +399,8 @@ mod tests {
         assert_eq!(g.expected(GroundTruthPose::TOPIC), (1, 1));
         assert!(!g.service("camera").unwrap().builtin_binary);
         assert!(graph(&[]).services().iter().all(|s| s.builtin_binary));
+        // A built-in binary's own topics, in another order, are its topics.
+        graph(&["services.tensor.subscribes=[\"reference_views\", \"feature_frame\"]"]);
     }
 
     #[test]
