@@ -1,8 +1,8 @@
 //! What a run leaves in its directory: `steps.csv`, `summary.json`, the latency histograms as
-//! `.hgrm` text, and the figures, each as PNG and SVG: the robot's path ([`path`]), its pose,
+//! `.hgrm` text, and the figures, each as PNG and SVG: the robot's path (`path`), its pose,
 //! the commanded velocities and the controlled outputs with their desired trajectories against
-//! time ([`time`]), and the image plane (initial, target, virtual target and final images,
-//! [`image`]), after the paper's Fig. 5; and the latency harness's figure ([`latency`]).
+//! time (`time`), and the image plane (initial, target, virtual target and final images,
+//! `image`), after the paper's Fig. 5; and the latency harness's figure (`latency`).
 //! In-process and multi-process runs, and a replay of a recording, write it with the same code.
 //!
 //! Text is set in the bundled DejaVu Sans (`common/pipeline/assets/fonts/`, license beside

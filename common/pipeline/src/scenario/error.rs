@@ -1,7 +1,7 @@
 //! Why a scenario was rejected: [`ScenarioError`] (the file, the key, the `--set` argument and
 //! the line) and [`InvalidValue`], what a range check reports.
 
-/// A value that fails a range check of [`Scenario::validate`]. The message starts with the
+/// A value that fails a range check of [`Scenario::validate`](super::Scenario::validate). The message starts with the
 /// dotted key, e.g. `camera.zeta = 1.5 is outside [0, 1]`.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{message}")]
@@ -160,7 +160,7 @@ pub enum ScenarioErrorKind {
         /// The `--set` argument that set it, if any.
         set: Option<String>,
     },
-    /// A value outside its range ([`Scenario::validate`]).
+    /// A value outside its range ([`Scenario::validate`](super::Scenario::validate)).
     #[error("{origin}: {}{error}{}", set_prefix(.set), line_suffix(.line))]
     Invalid {
         /// The file.

@@ -7,16 +7,16 @@
 //!
 //! 1. the text is parsed as TOML ([`ScenarioErrorKind::Syntax`], with toml's line/column
 //!    snippet);
-//! 2. each `--set KEY=VALUE` override is applied to the parsed table ([`overrides`],
+//! 2. each `--set KEY=VALUE` override is applied to the parsed table (`overrides`,
 //!    [`ScenarioErrorKind::BadOverride`] for a malformed one);
 //! 3. the table is deserialised by serde through a TOML-value deserializer whose errors keep
-//!    serde's structure ([`de`]; `serde_path_to_error` gives the dotted key):
+//!    serde's structure (`de`; `serde_path_to_error` gives the dotted key):
 //!    [`ScenarioErrorKind::UnknownKey`] (with a "did you mean" hint),
 //!    [`ScenarioErrorKind::MissingKey`], [`ScenarioErrorKind::WrongType`] (described from the
-//!    [`schema`], the table every valid scenario serialises to) and
+//!    `schema`, the table every valid scenario serialises to) and
 //!    [`ScenarioErrorKind::BadValue`] (e.g. an unknown enum variant);
 //! 4. [`Scenario::validate`] checks every range, and the caller's own check (the launcher's
-//!    process graph) runs last ([`ScenarioErrorKind::Invalid`], [`validate`]).
+//!    process graph) runs last ([`ScenarioErrorKind::Invalid`], `validate`).
 //!
 //! An error caused by an override says so (`--set KEY=VALUE: ...`); one caused by the file gives
 //! the line of the key when it is known (toml's spans).

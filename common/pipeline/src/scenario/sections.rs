@@ -168,7 +168,7 @@ pub struct ApproachSettings {
     pub heading_limit_deg: f64,
 }
 
-/// Saturation of the commands (degrees here, radians in [`Limits`]).
+/// Saturation of the commands (degrees here, radians in [`Limits`](trifocal_control::Limits)).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LimitSettings {
