@@ -152,22 +152,6 @@ pub struct FeatureFrame {
     pub features: [Feature; MAX_FEATURES],
 }
 
-impl FeatureFrame {
-    pub fn features(&self) -> &[Feature] {
-        features_of(self.len, &self.features)
-    }
-
-    /// Appends a feature; `false` (nothing stored) when full.
-    pub fn push(&mut self, f: Feature) -> bool {
-        push_feature(&mut self.len, &mut self.features, f)
-    }
-
-    /// `len` in range, not empty, every feature usable.
-    pub fn check(&self) -> Result<(), FrameFault> {
-        check_features(self.len, &self.features)
-    }
-}
-
 /// The teach image p'' taken at the target pose C3. Topic [`crate::topic::TARGET_VIEW`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
@@ -182,19 +166,29 @@ pub struct TargetView {
     pub features: [Feature; MAX_FEATURES],
 }
 
-impl TargetView {
-    pub fn features(&self) -> &[Feature] {
-        features_of(self.len, &self.features)
-    }
+/// The accessors of a message that carries `features[..len]`.
+macro_rules! feature_list {
+    ($($ty:ident),*) => {$(
+        impl $ty {
+            /// `features[..len]`, `len` clamped to the capacity.
+            pub fn features(&self) -> &[Feature] {
+                features_of(self.len, &self.features)
+            }
 
-    pub fn push(&mut self, f: Feature) -> bool {
-        push_feature(&mut self.len, &mut self.features, f)
-    }
+            /// Appends a feature; `false` (nothing stored) when full.
+            pub fn push(&mut self, f: Feature) -> bool {
+                push_feature(&mut self.len, &mut self.features, f)
+            }
 
-    pub fn check(&self) -> Result<(), FrameFault> {
-        check_features(self.len, &self.features)
-    }
+            /// `len` in range, not empty, every feature usable.
+            pub fn check(&self) -> Result<(), FrameFault> {
+                check_features(self.len, &self.features)
+            }
+        }
+    )*};
 }
+
+feature_list!(FeatureFrame, TargetView);
 
 const _: () = assert!(size_of::<Feature>() == 48 && align_of::<Feature>() == 8);
 const _: () = assert!(size_of::<IdBearing>() == 32 && align_of::<IdBearing>() == 8);
