@@ -382,10 +382,14 @@ fn camera() -> Result<(), Error> {
     let mut next = 0u64;
     let mut latest: Option<msgs::GroundTruthPose> = None;
     let mut first_ns = None;
+    let mut tick: Option<std::time::Instant> = None;
     loop {
-        // Realtime: tick every Ts once the plant has started; lockstep: woken by each pose.
+        // Realtime: tick every Ts once the plant has started, on a fixed schedule (a plain
+        // sleep of Ts would fall behind by each frame's own time); lockstep: woken by each pose.
         let woke = if realtime && latest.is_some() {
-            std::thread::sleep(Duration::from_secs_f64(ts));
+            let due = tick.expect("set at frame 0") + Duration::from_secs_f64(ts);
+            tick = Some(due);
+            std::thread::sleep(due.saturating_duration_since(std::time::Instant::now()));
             !iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
         } else {
             wait(&poses_listener)?
@@ -408,6 +412,7 @@ fn camera() -> Result<(), Error> {
         if let (true, Some(p)) = (realtime, latest) {
             let now = monotonic_ns();
             let t0 = *first_ns.get_or_insert(now);
+            tick.get_or_insert_with(std::time::Instant::now);
             // The pose at the exposure: the latest moved on with its command.
             let pose = trifocal_control::integrate(
                 trifocal_geometry::tensor::PlanarPose::new(p.x_m, p.y_m, p.phi_rad),

@@ -17,7 +17,7 @@ use crate::frame::{
     Feature, FeatureFrame, ReferenceViews, TensorStageError, VelocityCommand, ViewSet,
 };
 use crate::plant::Plant;
-use crate::scenario::{RobustMode, Scenario};
+use crate::scenario::{RobustMode, Scenario, TimingMode};
 use crate::tensor_stage::TensorStage;
 
 pub use crate::control_stage::MIN_VISIBLE_POINTS;
@@ -192,7 +192,9 @@ pub fn control_stage(scenario: &Scenario, target_view: ViewSet) -> ControlStage 
 }
 
 /// When a run ends: `t_end_s / Ts` law steps after t = 0; an initial move that does not end
-/// within its expected number of steps (+2) is a failure. Shared by the in-process runner and
+/// within its expected number of steps (+2: the virtual-target frame and t = 0) is a failure.
+/// In realtime the camera's ticks jitter and odometry lags the frames by a step, so the move
+/// may take a quarter longer (+5 frames) before that. Shared by the in-process runner and
 /// the multi-process launcher, which watch the same sequence of steps.
 #[derive(Clone, Copy, Debug)]
 pub struct RunLength {
@@ -217,9 +219,14 @@ impl RunLength {
         let ts = scenario.timing.period_s;
         Self {
             law_steps: (scenario.t_end_s / ts).round() as u64,
-            move_steps: (scenario.initial_move.d0_m / scenario.initial_move.speed_mps / ts).ceil()
-                as u64
-                + 2,
+            move_steps: {
+                let nominal = (scenario.initial_move.d0_m / scenario.initial_move.speed_mps / ts)
+                    .ceil() as u64;
+                match scenario.timing.mode {
+                    TimingMode::Lockstep => nominal + 2,
+                    TimingMode::Realtime => nominal + nominal / 4 + 5 + 2,
+                }
+            },
             t0_seq: None,
             approaching: false,
         }

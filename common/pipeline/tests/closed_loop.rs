@@ -221,3 +221,40 @@ fn dropped_features_are_tolerated() {
         r.steps.iter().map(|s| s.telemetry.features_used).collect();
     assert!(used.len() > 5);
 }
+
+/// The initial move of 1 m at 0.5 m/s takes 100 frames of 20 ms: lockstep allows the
+/// virtual-target frame and t = 0 after it; realtime (jittering ticks, odometry a step behind)
+/// a quarter more before the move counts as stuck.
+#[test]
+fn an_initial_move_that_does_not_end_is_a_failure_after_its_allowance() {
+    use trifocal_geometry::tensor::PlanarPose;
+    use trifocal_pipeline::control_stage::StepPhase;
+    use trifocal_pipeline::runner::{RunLength, StepVerdict};
+    let moving = |mode: &str| {
+        let s = scenario(
+            "l2-hypercatadioptric",
+            &[
+                &format!("timing.mode=\"{mode}\""),
+                "timing.period_s=0.02",
+                "initial_move.speed_mps=0.5",
+            ],
+        );
+        let mut length = RunLength::new(&s);
+        (0..)
+            .find(|&seq| {
+                let verdict =
+                    length.after_step(seq, StepPhase::InitialMove, f64::NAN, PlanarPose::default());
+                match verdict {
+                    StepVerdict::Continue => false,
+                    StepVerdict::Failed(Failure::Control(text)) => {
+                        assert!(text.contains("initial move did not end"), "{text}");
+                        true
+                    }
+                    other => panic!("{other:?}"),
+                }
+            })
+            .unwrap()
+    };
+    assert_eq!(moving("lockstep"), 103);
+    assert_eq!(moving("realtime"), 100 + 25 + 5 + 3);
+}
