@@ -6,7 +6,7 @@
 //! One module per message group: [`header`](mod@header) (the header and its clock),
 //! [`features`] (frames and the target view), [`tensor`] (reference views and estimates),
 //! [`motion`] (commands, odometry, ground truth), [`telemetry`], [`run`] (start order and
-//! failures); [`topics`] holds the table of topics and their settings, [`ports`] the table of
+//! failures), [`image`](mod@image) (pixels: a byte slice with an [`ImageHeader`]); [`topics`] holds the table of topics and their settings, [`ports`] the table of
 //! who publishes and subscribes what. Everything is re-exported at the crate root.
 //!
 //! Every message is a fixed-capacity `#[repr(C)]` struct of scalars and plain arrays with
@@ -37,6 +37,7 @@ pub const MAX_FEATURES: usize = 256;
 
 pub mod features;
 pub mod header;
+pub mod image;
 pub mod motion;
 pub mod ports;
 pub mod run;
@@ -46,6 +47,7 @@ pub mod topics;
 
 pub use features::*;
 pub use header::*;
+pub use image::{IMAGE_TOPICS, ImageHeader, ImageHeaderError};
 pub use motion::*;
 pub use run::*;
 pub use telemetry::*;

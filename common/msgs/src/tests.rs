@@ -432,4 +432,9 @@ fn offsets_match_the_contract() {
     assert_eq!(offset_of!(Telemetry, psi_rad), 72);
     assert_eq!(offset_of!(Telemetry, features_used), 80);
     assert_eq!(offset_of!(Telemetry, phase), 84);
+    assert_eq!(offset_of!(ImageHeader, time_s), 32);
+    assert_eq!(offset_of!(ImageHeader, width), 40);
+    assert_eq!(offset_of!(ImageHeader, height), 44);
+    assert_eq!(offset_of!(ImageHeader, stride), 48);
+    assert_eq!(offset_of!(ImageHeader, format), 52);
 }

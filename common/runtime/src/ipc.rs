@@ -18,7 +18,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use trifocal_msgs::{Message, Topic, event_id};
+use trifocal_msgs::{Header, ImageHeader, Message, Topic, event_id};
 
 /// The iceoryx2 node type every process of a run uses.
 pub type IpcNode = Node<ipc::Service>;
@@ -426,4 +426,191 @@ pub fn waitset() -> Result<iceoryx2::waitset::WaitSet<ipc::Service>, IpcError> {
     WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(IpcError::on("cannot create a WaitSet for", "the launcher"))
+}
+
+type ImageService = PortFactory<ipc::Service, [u8], ImageHeader>;
+
+fn open_image_topic(node: &IpcNode, topic: &Topic) -> Result<ImageService, IpcError> {
+    let name = ServiceName::new(topic.service).map_err(IpcError::on("name", topic.service))?;
+    node.service_builder(&name)
+        .publish_subscribe::<[u8]>()
+        .user_header::<ImageHeader>()
+        .history_size(topic.history)
+        .subscriber_max_buffer_size(topic.buffer)
+        .max_publishers(topic.max_publishers)
+        .max_subscribers(topic.max_subscribers)
+        .open_or_create()
+        .map_err(IpcError::classified("cannot open topic", topic.service))
+}
+
+/// Publishes images of one size on an image topic (`trifocal_msgs::image`): each frame is a
+/// loaned slice the caller writes the pixels into, in place, then sent and notified.
+pub struct ImagePublisher {
+    topic: Topic,
+    service: ImageService,
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ImageHeader>,
+    notifier: Notifier<ipc::Service>,
+    /// The header every frame starts from (size, stride, format).
+    shape: ImageHeader,
+}
+
+impl ImagePublisher {
+    /// A publisher of `width` x `height` mono8 images (tight stride) on `topic`. Its shared
+    /// memory holds frames of exactly that size.
+    pub fn new(node: &IpcNode, topic: Topic, width: u32, height: u32) -> Result<Self, IpcError> {
+        let shape = ImageHeader::mono8(Header::default(), 0.0, width, height);
+        shape.check(shape.payload_len()).map_err(|e| IpcError {
+            what: "cannot publish images on",
+            service: topic.service.to_string(),
+            reason: e.to_string(),
+            fault: IpcFault::Other,
+        })?;
+        let service = open_image_topic(node, &topic)?;
+        let publisher = service
+            .publisher_builder()
+            .initial_max_slice_len(shape.payload_len())
+            .create()
+            .map_err(IpcError::classified(
+                "cannot create a publisher on",
+                topic.service,
+            ))?;
+        let notifier = open_event(node, &topic)?
+            .notifier_builder()
+            .create()
+            .map_err(IpcError::classified(
+                "cannot create a notifier on",
+                topic.event,
+            ))?;
+        Ok(Self {
+            topic,
+            service,
+            publisher,
+            notifier,
+            shape,
+        })
+    }
+
+    /// Loans a frame (zeroed), lets `fill` write its header fields (seq, stamps, time) and its
+    /// pixels in place, stamps `publish_ns`, sends it and wakes the subscribers. `fill`'s error
+    /// drops the frame unsent and is returned.
+    pub fn send<E>(
+        &self,
+        fill: impl FnOnce(&mut ImageHeader, &mut [u8]) -> Result<(), E>,
+    ) -> Result<Result<(), E>, IpcError> {
+        let service = self.topic.service;
+        let mut sample = self
+            .publisher
+            .loan_slice(self.shape.payload_len())
+            .map_err(IpcError::on("cannot loan a sample on", service))?;
+        let mut header = self.shape;
+        if let Err(e) = fill(&mut header, sample.payload_mut()) {
+            return Ok(Err(e));
+        }
+        // The shape is the publisher's: a fill cannot announce another size.
+        header.width = self.shape.width;
+        header.height = self.shape.height;
+        header.stride = self.shape.stride;
+        header.format = self.shape.format;
+        header.header.stamp_publish();
+        *sample.user_header_mut() = header;
+        sample
+            .send()
+            .map_err(IpcError::on("cannot send on", service))?;
+        SENT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.notifier
+            .notify_with_custom_event_id(EventId::new(event_id::SENT))
+            .map_err(IpcError::on("cannot notify", self.topic.event))?;
+        Ok(Ok(()))
+    }
+
+    /// See [`Publisher::update_connections`].
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        self.publisher.update_connections().map_err(IpcError::on(
+            "cannot update connections of",
+            self.topic.service,
+        ))
+    }
+}
+
+impl Port for ImagePublisher {
+    fn topic(&self) -> Topic {
+        self.topic
+    }
+
+    fn connections(&self) -> (usize, usize) {
+        let d = self.service.dynamic_config();
+        (d.number_of_publishers(), d.number_of_subscribers())
+    }
+}
+
+/// Subscribes to an image topic, with the listener of its event service.
+pub struct ImageSubscriber {
+    topic: Topic,
+    service: ImageService,
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], ImageHeader>,
+    listener: Listener<ipc::Service>,
+}
+
+impl ImageSubscriber {
+    pub fn new(node: &IpcNode, topic: Topic) -> Result<Self, IpcError> {
+        // The listener first, as for `Subscriber`.
+        let listener = open_event(node, &topic)?
+            .listener_builder()
+            .create()
+            .map_err(IpcError::classified(
+                "cannot create a listener on",
+                topic.event,
+            ))?;
+        let service = open_image_topic(node, &topic)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(topic.buffer)
+            .create()
+            .map_err(IpcError::classified(
+                "cannot create a subscriber on",
+                topic.service,
+            ))?;
+        Ok(Self {
+            topic,
+            service,
+            subscriber,
+            listener,
+        })
+    }
+
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes the wake-ups and hands the newest queued image to `f` (older ones are dropped:
+    /// a tracker works on the latest frame), in place: its header and its bytes as received.
+    /// `None` when none was queued. The header is not checked: see `ImageHeader::check`.
+    pub fn latest<R>(
+        &self,
+        f: impl FnOnce(&ImageHeader, &[u8]) -> R,
+    ) -> Result<Option<R>, IpcError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(IpcError::on("cannot read wake-ups of", self.topic.event))?;
+        let mut newest = None;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(IpcError::on("cannot receive on", self.topic.service))?
+        {
+            newest = Some(sample);
+        }
+        Ok(newest.map(|s| f(s.user_header(), s.payload())))
+    }
+}
+
+impl Port for ImageSubscriber {
+    fn topic(&self) -> Topic {
+        self.topic
+    }
+
+    fn connections(&self) -> (usize, usize) {
+        let d = self.service.dynamic_config();
+        (d.number_of_publishers(), d.number_of_subscribers())
+    }
 }

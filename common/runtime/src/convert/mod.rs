@@ -23,12 +23,14 @@ use trifocal_msgs as msgs;
 use trifocal_pipeline::frame as pipeline;
 
 mod features;
+mod image;
 mod motion;
 mod run;
 mod telemetry;
 mod tensor;
 
 pub use features::*;
+pub use image::*;
 pub use motion::*;
 pub use run::*;
 pub use telemetry::*;
