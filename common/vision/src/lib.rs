@@ -1,6 +1,8 @@
 //! The image path of trifocal visual servoing, with no inter-process dependency.
 //!
 //! * [`image`]: grey images and borrowed views of them (the layout of an image message).
+//! * [`associate`]: wide-baseline matching of two views (descriptors, then the planar-motion
+//!   essential matrix in RANSAC).
 //! * [`render`]: the scenario's world (a textured room) seen through a camera model, pixel by
 //!   pixel, by casting each pixel's ray (the model's lift) into it: the ground truth that the
 //!   feature tracker is tested against.
@@ -14,5 +16,6 @@
 // pixels read like the formulas they implement.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+pub mod associate;
 pub mod image;
 pub mod render;
