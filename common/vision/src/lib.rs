@@ -3,6 +3,7 @@
 //! * [`image`]: grey images and borrowed views of them (the layout of an image message).
 //! * [`associate`]: wide-baseline matching of two views (descriptors, then the planar-motion
 //!   essential matrix in RANSAC).
+//! * [`png`](mod@png): images as PNG files, written and read.
 //! * [`render`]: the scenario's world (a textured room) seen through a camera model, pixel by
 //!   pixel, by casting each pixel's ray (the model's lift) into it: the ground truth that the
 //!   feature tracker is tested against.
@@ -18,4 +19,5 @@
 
 pub mod associate;
 pub mod image;
+pub mod png;
 pub mod render;
