@@ -152,6 +152,25 @@ fn surface_points_project_back_to_their_pixel() {
     }
 }
 
+/// Reprojection is the identity for the same pose and follows a sideways move of a
+/// perspective camera facing a wall square on: a shift of `f dx / D` pixels.
+#[test]
+fn reprojection_follows_the_camera() {
+    let world = checker_world();
+    let camera = cameras()[0].1;
+    let r = Renderer::new(camera, noise_free(), 1).unwrap();
+    let a = PlanarPose::new(0.3, 0.0, 0.0);
+    let px = DVec2::new(350.0, 280.0);
+    let same = r.reproject(&world, a, px, a).unwrap();
+    assert!((same - px).length() < 1e-3, "{same}");
+    let b = PlanarPose::new(0.5, 0.0, 0.0);
+    let moved = r.reproject(&world, a, px, b).unwrap();
+    let want = px.x - camera.f_px() * 0.2 / world.room().y_max_m;
+    assert!((moved.x - want).abs() < 1e-3 && (moved.y - px.y).abs() < 1e-3, "{moved}");
+    // Above the walls: the sky has no point to follow.
+    assert_eq!(r.reproject(&world, a, DVec2::new(400.0, 5.0), b), None);
+}
+
 #[test]
 fn the_same_seed_gives_the_same_image_and_frames_differ_by_the_noise_alone() {
     let world = checker_world();

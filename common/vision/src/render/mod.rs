@@ -285,6 +285,21 @@ impl Renderer {
         Some((hit.surface, p))
     }
 
+    /// Where the scene point seen at `pixel` from `from` appears from `to`: the ground truth of
+    /// a tracked or matched feature. `None` for the sky, or a point `to` does not see (outside
+    /// its image; the room is convex, so nothing hides it otherwise).
+    pub fn reproject(
+        &self,
+        world: &World,
+        from: PlanarPose,
+        pixel: DVec2,
+        to: PlanarPose,
+    ) -> Option<DVec2> {
+        let (_, p) = self.surface_point(world, from, pixel)?;
+        let b = trifocal_geometry::synthetic::bearing(to, 0.0, glam::DVec3::from(p))?;
+        self.camera.project(b)
+    }
+
     /// Renders `world` seen from `pose` as frame `frame` (its noise) into `out`, which must be
     /// the camera's size. Allocates nothing.
     pub fn render(
