@@ -213,6 +213,7 @@ fn bench_measures_every_configuration() {
         })
         .collect();
     assert!(kinds.contains(&("in-process", "none")), "{kinds:?}");
+    assert!(kinds.contains(&("in-process", "paced")), "{kinds:?}");
     for placement in ["none", "one-core"] {
         assert!(kinds.contains(&("pipeline", placement)), "{kinds:?}");
     }
@@ -232,6 +233,8 @@ fn bench_measures_every_configuration() {
         assert!(out.join(format!("{name}.hgrm")).is_file(), "{name}");
     }
     assert!(report["derived"]["hops_implied"].as_f64().is_some());
+    // The overhead is measured from the floor paced as the pipeline.
+    assert_eq!(report["derived"]["floor"], "in-process-paced");
     assert!(out.join("latency.png").is_file() && out.join("latency.svg").is_file());
     assert!(text(&o.stdout).contains("| pipeline-one-core | iceoryx2 | one-core |"));
 }

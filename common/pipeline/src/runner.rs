@@ -341,7 +341,26 @@ pub fn run_in_process(scenario: &Scenario) -> Result<RunRecord, RunError> {
 /// [`run_in_process`], calling `progress(t_s)` with the time since t = 0 after every law step.
 pub fn run_in_process_with_progress(
     scenario: &Scenario,
+    progress: impl FnMut(f64),
+) -> Result<RunRecord, RunError> {
+    run_loop(scenario, progress, None)
+}
+
+/// [`run_in_process`] with frames on a fixed grid of `period` of wall-clock time (sleeping in
+/// between), as a realtime pipeline's camera ticks: the same computation as the pipeline's
+/// stages after the same idle time (cold caches, a vCPU woken from sleep), the floor a realtime
+/// pipeline's latency is compared with. The simulation is still lockstep.
+pub fn run_in_process_paced(
+    scenario: &Scenario,
+    period: std::time::Duration,
+) -> Result<RunRecord, RunError> {
+    run_loop(scenario, |_| {}, Some(period))
+}
+
+fn run_loop(
+    scenario: &Scenario,
     mut progress: impl FnMut(f64),
+    pace: Option<std::time::Duration>,
 ) -> Result<RunRecord, RunError> {
     let wall = Instant::now();
     let camera = Camera::new(&scenario.camera)?;
@@ -370,7 +389,13 @@ pub fn run_in_process_with_progress(
     let mut virtual_target = None;
     let mut steps = Vec::with_capacity(length.max_steps() as usize);
 
+    let mut tick = Instant::now();
     for seq in 0.. {
+        if let Some(period) = pace {
+            // A fixed grid, as the realtime camera's: no drift from the frames' own time.
+            tick += period;
+            std::thread::sleep(tick.saturating_duration_since(Instant::now()));
+        }
         let capture = Instant::now();
         let pose = plant.pose();
         synthetic.render(pose, seq, seq as f64 * ts, &mut frame);

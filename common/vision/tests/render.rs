@@ -166,7 +166,10 @@ fn reprojection_follows_the_camera() {
     let b = PlanarPose::new(0.5, 0.0, 0.0);
     let moved = r.reproject(&world, a, px, b).unwrap();
     let want = px.x - camera.f_px() * 0.2 / world.room().y_max_m;
-    assert!((moved.x - want).abs() < 1e-3 && (moved.y - px.y).abs() < 1e-3, "{moved}");
+    assert!(
+        (moved.x - want).abs() < 1e-3 && (moved.y - px.y).abs() < 1e-3,
+        "{moved}"
+    );
     // Above the walls: the sky has no point to follow.
     assert_eq!(r.reproject(&world, a, DVec2::new(400.0, 5.0), b), None);
 }

@@ -1,13 +1,15 @@
 //! `trifocal-servo bench`: the latency harness. In one invocation, on the same machine state,
 //! with the same `FeatureFrame` payload and scene, it measures
-//! 1. the in-process chain of the four stages (the compute floor),
+//! 1. the in-process chain of the four stages (the compute floor), back to back and paced at
+//!    the pipeline's period (the floor with the same idle time between frames: cold caches, a
+//!    vCPU woken from sleep),
 //! 2. the multi-process pipeline in realtime at a fast period under each CPU placement,
 //! 3. one raw iceoryx2 hop (publisher -> subscriber woken by its event), same core and cross
 //!    core,
 //! 4. the same hop over a Unix domain socket, for reference,
 //!
-//! and derives the IPC overhead (pipeline minus in-process at each percentile), the number of
-//! hops it amounts to, and the margin to the 0.3 s loop budget. Output: a table on stdout, and
+//! and derives the IPC overhead (pipeline minus the paced in-process floor at each percentile),
+//! the number of hops it amounts to, and the margin to the 0.3 s loop budget. Output: a table on stdout, and
 //! in the output directory `latency.json`, one `.hgrm` per result and `latency.png` / `.svg`.
 
 use std::path::{Path, PathBuf};
@@ -19,7 +21,7 @@ use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use trifocal_pipeline::output::write_hgrm;
-use trifocal_pipeline::runner::run_in_process;
+use trifocal_pipeline::runner::{run_in_process, run_in_process_paced};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::process;
 
@@ -65,7 +67,8 @@ pub struct BenchResult {
     pub kind: &'static str,
     /// `function calls`, `iceoryx2` or `unix datagram socket`.
     pub transport: &'static str,
-    /// `none`, `one-core`, `spread`, `same-core`, `cross-core`.
+    /// `none`, `paced` (in-process at the pipeline's period), `one-core`, `spread`,
+    /// `same-core`, `cross-core`.
     pub placement: &'static str,
     pub count: u64,
     pub p50_us: f64,
@@ -136,7 +139,9 @@ impl BenchResult {
 pub struct Derived {
     /// The pipeline placement with the lowest p50.
     pub best_placement: String,
-    /// Pipeline (best placement) minus in-process, at p50, p90, p99, p99.9, max, us.
+    /// The in-process result the overhead is measured from (the paced one when measured).
+    pub floor: String,
+    /// Pipeline (best placement) minus the floor, at p50, p90, p99, p99.9, max, us.
     pub ipc_overhead_us: [f64; 5],
     /// The p50 overhead in units of one raw iceoryx2 hop's p50 of the same placement kind.
     pub hops_implied: f64,
@@ -173,8 +178,14 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
     let mut results = Vec::new();
 
     if part(Part::InProcess) {
-        eprintln!("[1/4] in-process chain, {frames} frames ...");
-        results.push(in_process(&base)?);
+        eprintln!("[1/4] in-process chain, {frames} frames, back to back ...");
+        results.push(in_process(&base, None)?);
+        let period = Duration::from_secs_f64(PIPELINE_PERIOD_S);
+        eprintln!(
+            "[1/4] in-process chain, {frames} frames, paced at {} ms ...",
+            PIPELINE_PERIOD_S * 1e3
+        );
+        results.push(in_process(&base, Some(period))?);
     }
 
     // CPU of (camera, tensor, control, plant).
@@ -276,15 +287,24 @@ fn bench_scenario(path: &Path, frames: u64) -> anyhow::Result<Scenario> {
     crate::run::load_scenario(path, &overrides)
 }
 
-fn in_process(scenario: &Scenario) -> anyhow::Result<BenchResult> {
+/// The in-process chain, back to back (`pace` = None) or one frame per `pace`.
+fn in_process(scenario: &Scenario, pace: Option<Duration>) -> anyhow::Result<BenchResult> {
     let before = process::own_cpu_s();
-    let record = run_in_process(scenario)?;
+    let record = match pace {
+        None => run_in_process(scenario)?,
+        Some(period) => run_in_process_paced(scenario, period)?,
+    };
     let cpu = process::own_cpu_s() - before;
+    let name = if pace.is_some() {
+        "in-process-paced"
+    } else {
+        "in-process"
+    };
     let mut r = BenchResult::new(
-        "in-process",
+        name,
         "in-process",
         "function calls",
-        "none",
+        if pace.is_some() { "paced" } else { "none" },
         record.latency.end_to_end.clone(),
         cpu,
     );
@@ -337,7 +357,12 @@ fn pipeline(
 }
 
 fn derive(results: &[BenchResult]) -> Option<Derived> {
-    let floor = results.iter().find(|r| r.kind == "in-process")?;
+    // The floor paced as the pipeline (same idle time between frames), else the back-to-back
+    // one.
+    let floor = results
+        .iter()
+        .find(|r| r.name == "in-process-paced")
+        .or_else(|| results.iter().find(|r| r.kind == "in-process"))?;
     let best = results
         .iter()
         .filter(|r| r.kind == "pipeline")
@@ -355,6 +380,7 @@ fn derive(results: &[BenchResult]) -> Option<Derived> {
     let (b, f) = (best.percentiles(), floor.percentiles());
     Some(Derived {
         best_placement: best.placement.to_string(),
+        floor: floor.name.clone(),
         ipc_overhead_us: [0, 1, 2, 3, 4].map(|i| b[i] - f[i]),
         hops_implied: (b[0] - f[0]) / hop.p50_us,
         budget_margin_at_p999: BUDGET_S * 1e6 / best.p999_us,
@@ -392,8 +418,16 @@ fn print_table(report: &Report) {
     if let Some(d) = &report.derived {
         let o = d.ipc_overhead_us;
         println!(
-            "IPC overhead (pipeline-{} minus in-process): p50 {:.1} us, p90 {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}; = {:.1} raw hops at p50; budget margin at p99.9: {:.0}x",
-            d.best_placement, o[0], o[1], o[2], o[3], o[4], d.hops_implied, d.budget_margin_at_p999
+            "IPC overhead (pipeline-{} minus {}): p50 {:.1} us, p90 {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}; = {:.1} raw hops at p50; budget margin at p99.9: {:.0}x",
+            d.best_placement,
+            d.floor,
+            o[0],
+            o[1],
+            o[2],
+            o[3],
+            o[4],
+            d.hops_implied,
+            d.budget_margin_at_p999
         );
     }
 }
