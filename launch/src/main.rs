@@ -118,6 +118,9 @@ enum Command {
         period_us: u64,
         #[arg(long)]
         out: PathBuf,
+        /// An image of WIDTHxHEIGHT instead of a feature frame.
+        #[arg(long)]
+        image: Option<String>,
     },
     /// Final errors of the paper's cases: L1-L3 x cameras x {0, 0.5 px} x {robust,
     /// paper-literal} virtual target, in-process, as a Markdown table.
@@ -195,9 +198,17 @@ fn main() -> ExitCode {
             cpu,
             period_us,
             out,
+            image,
         } => {
             let period = std::time::Duration::from_micros(period_us);
-            bench::peer(transport, &domain, &socket, count, cpu, period, &out)
+            image
+                .as_deref()
+                .map_or(Ok(bench::Payload::Frame), bench::Payload::parse_image)
+                .and_then(|payload| {
+                    bench::peer(
+                        transport, payload, &domain, &socket, count, cpu, period, &out,
+                    )
+                })
                 .map(|()| ExitCode::SUCCESS)
         }
         Command::Table { scenarios, seed } => {

@@ -12,9 +12,10 @@ pub mod pixel_format {
     pub const MONO8: u32 = 1;
 }
 
-/// Largest image a sample may carry: 2048 x 1536 pixels (mono8: 3 MiB).
-pub const MAX_IMAGE_WIDTH: u32 = 2048;
-pub const MAX_IMAGE_HEIGHT: u32 = 1536;
+/// Largest image a sample may carry: 4096 x 2048 pixels (mono8: 8 MiB); cameras of the
+/// method are 800 x 600 to 2048 x 1536.
+pub const MAX_IMAGE_WIDTH: u32 = 4096;
+pub const MAX_IMAGE_HEIGHT: u32 = 2048;
 /// Largest row stride, bytes (a row padded to 4 KiB at most).
 pub const MAX_IMAGE_STRIDE: u32 = 4096;
 
@@ -177,6 +178,14 @@ mod tests {
             (ImageHeader { format: 0, ..h }, "pixel format 0"),
             (ImageHeader { width: 0, ..h }, "0 x 600"),
             (ImageHeader { height: 4000, ..h }, "800 x 4000"),
+            (
+                ImageHeader {
+                    width: 5000,
+                    stride: 5000,
+                    ..h
+                },
+                "5000 x 600",
+            ),
             (ImageHeader { stride: 799, ..h }, "row stride 799"),
         ] {
             let e = bad.check(10_000_000).unwrap_err();
@@ -184,7 +193,7 @@ mod tests {
         }
         // The largest image fits.
         let max = ImageHeader::mono8(h.header, 0.0, MAX_IMAGE_WIDTH, MAX_IMAGE_HEIGHT);
-        assert_eq!(max.check(2048 * 1536), Ok(()));
+        assert_eq!(max.check(4096 * 2048), Ok(()));
     }
 
     #[test]

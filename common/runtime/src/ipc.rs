@@ -498,10 +498,17 @@ impl ImagePublisher {
         fill: impl FnOnce(&mut ImageHeader, &mut [u8]) -> Result<(), E>,
     ) -> Result<Result<(), E>, IpcError> {
         let service = self.topic.service;
-        let mut sample = self
+        let mut uninit = self
             .publisher
-            .loan_slice(self.shape.payload_len())
+            .loan_slice_uninit(self.shape.payload_len())
             .map_err(IpcError::on("cannot loan a sample on", service))?;
+        // Zeroed with one memset (iceoryx2's `loan_slice` writes element by element: 20 ms
+        // for 8 MiB in a debug build), so that `fill` gets initialised bytes.
+        let slots = uninit.payload_mut();
+        // SAFETY: `slots` is the loaned slice, `len` bytes long; zero bytes are valid `u8`s.
+        unsafe { core::ptr::write_bytes(slots.as_mut_ptr(), 0, slots.len()) };
+        // SAFETY: every byte was written just above.
+        let mut sample = unsafe { uninit.assume_init() };
         let mut header = self.shape;
         if let Err(e) = fill(&mut header, sample.payload_mut()) {
             return Ok(Err(e));
@@ -580,6 +587,24 @@ impl ImageSubscriber {
 
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
+    }
+
+    /// Consumes the wake-ups and hands every queued image to `f`, oldest first, in place (a
+    /// recorder, a benchmark). Returns how many there were.
+    pub fn drain(&self, mut f: impl FnMut(&ImageHeader, &[u8])) -> Result<usize, IpcError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(IpcError::on("cannot read wake-ups of", self.topic.event))?;
+        let mut n = 0;
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(IpcError::on("cannot receive on", self.topic.service))?
+        {
+            f(sample.user_header(), sample.payload());
+            n += 1;
+        }
+        Ok(n)
     }
 
     /// Consumes the wake-ups and hands the newest queued image to `f` (older ones are dropped:

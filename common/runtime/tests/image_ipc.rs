@@ -130,5 +130,5 @@ fn an_image_larger_than_the_contract_is_refused() {
     let e = ImagePublisher::new(&node, IMAGE, 0, 10).err().unwrap();
     assert!(e.to_string().contains("0 x 10"), "{e}");
     // The largest one is accepted.
-    assert!(ImagePublisher::new(&node, IMAGE, 2048, 1536).is_ok());
+    assert!(ImagePublisher::new(&node, IMAGE, 4096, 2048).is_ok());
 }

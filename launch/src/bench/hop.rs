@@ -2,7 +2,8 @@
 //! receiver process (`trifocal-servo bench-peer`) pinned to another or the same CPU, over
 //! iceoryx2 and, for reference, over a Unix datagram socket.
 
-use std::os::unix::net::UnixDatagram;
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixDatagram, UnixListener, UnixStream};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -12,7 +13,7 @@ use clap::ValueEnum;
 use trifocal_msgs::{self as msgs, Message, monotonic_ns};
 use trifocal_pipeline::runner::latency_histogram;
 use trifocal_runtime::domain::Domain;
-use trifocal_runtime::ipc::{Port, Publisher, Subscriber};
+use trifocal_runtime::ipc::{ImagePublisher, ImageSubscriber, Port, Publisher, Subscriber};
 use trifocal_runtime::process;
 use trifocal_runtime::service::{Wake, load_histogram, wait_on, write_histogram};
 
@@ -42,18 +43,70 @@ impl Transport {
     }
 }
 
-/// One raw hop: this process (a thread pinned to CPU 0) sends `count` frame-sized samples at a
+/// What a hop carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Payload {
+    /// A `FeatureFrame` of 60 features (12 KiB).
+    Frame,
+    /// A mono8 image of `width` x `height`: over iceoryx2 an image sample (a loaned slice,
+    /// written in place, read in place), over the socket a stream of the same bytes.
+    Image { width: u32, height: u32 },
+}
+
+impl Payload {
+    pub fn bytes(self) -> usize {
+        match self {
+            Payload::Frame => size_of::<msgs::FeatureFrame>(),
+            Payload::Image { width, height } => width as usize * height as usize,
+        }
+    }
+
+    /// `WIDTHxHEIGHT` for an image (the peer's `--image`), `None` for a frame.
+    fn arg(self) -> Option<String> {
+        match self {
+            Payload::Frame => None,
+            Payload::Image { width, height } => Some(format!("{width}x{height}")),
+        }
+    }
+
+    /// Parses `--image WIDTHxHEIGHT`.
+    pub fn parse_image(text: &str) -> anyhow::Result<Payload> {
+        let (w, h) = text
+            .split_once('x')
+            .ok_or_else(|| anyhow!("--image {text}: expected WIDTHxHEIGHT"))?;
+        Ok(Payload::Image {
+            width: w
+                .parse()
+                .with_context(|| format!("--image {text}: width"))?,
+            height: h
+                .parse()
+                .with_context(|| format!("--image {text}: height"))?,
+        })
+    }
+}
+
+/// One raw hop: this process (a thread pinned to CPU 0) sends `count` samples of `payload` at a
 /// fixed period to a receiver process pinned to `receiver_cpu`, which records receive time
 /// minus the send stamp.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn hop(
     transport: Transport,
+    payload: Payload,
     placement: &'static str,
     receiver_cpu: usize,
     count: u64,
     period: Duration,
     out: &Path,
 ) -> anyhow::Result<BenchResult> {
-    let tag = format!("hop-{}-{placement}", transport.arg());
+    let tag = match payload {
+        Payload::Frame => format!("hop-{}-{placement}", transport.arg()),
+        Payload::Image { .. } => format!(
+            "hop-image-{}KiB-{}-{placement}-{}ms",
+            payload.bytes() / 1024,
+            transport.arg(),
+            period.as_millis()
+        ),
+    };
     let file = out.join(format!("{tag}.hdr"));
     let domain = format!("benchhop{}", std::process::id());
     // Registered like a run's domain, so that a crash here is cleaned by the next launcher.
@@ -82,6 +135,13 @@ pub(super) fn hop(
         ])
         .arg("--out")
         .arg(&file)
+        .args(
+            payload
+                .arg()
+                .map(|a| ["--image".to_string(), a])
+                .into_iter()
+                .flatten(),
+        )
         .stdout(Stdio::null())
         .spawn()
         .context("cannot start the hop receiver")?;
@@ -91,9 +151,15 @@ pub(super) fn hop(
         move || -> anyhow::Result<f64> {
             process::pin_to_cpu(0).context("cannot pin the hop sender to CPU 0")?;
             let started = process::thread_cpu_s();
-            match transport {
-                Transport::Iceoryx2 => send_iceoryx2(&domain, count, period)?,
-                Transport::UnixSocket => send_uds(&socket, count, period)?,
+            match (transport, payload) {
+                (Transport::Iceoryx2, Payload::Frame) => send_iceoryx2(&domain, count, period)?,
+                (Transport::UnixSocket, Payload::Frame) => send_uds(&socket, count, period)?,
+                (Transport::Iceoryx2, Payload::Image { width, height }) => {
+                    send_image_iceoryx2(&domain, width, height, count, period)?
+                }
+                (Transport::UnixSocket, Payload::Image { .. }) => {
+                    send_image_stream(&socket, payload.bytes(), count, period)?
+                }
             }
             Ok(process::thread_cpu_s() - started)
         }
@@ -121,14 +187,21 @@ pub(super) fn hop(
     if hop_domain.release_if_unused() {
         lock.forget();
     }
-    Ok(BenchResult::new(
+    let label = match (transport, payload) {
+        (Transport::UnixSocket, Payload::Image { .. }) => "unix stream socket",
+        _ => transport.label(),
+    };
+    let mut result = BenchResult::new(
         tag,
         "hop",
-        transport.label(),
+        label,
         placement,
         histogram,
         sender_cpu_s + receiver_cpu_s,
-    ))
+    );
+    result.payload_bytes = payload.bytes() as u64;
+    result.period_us = period.as_micros() as u64;
+    Ok(result)
 }
 
 fn send_iceoryx2(domain: &str, count: u64, period: Duration) -> anyhow::Result<()> {
@@ -160,6 +233,67 @@ fn send_uds(path: &Path, count: u64, period: Duration) -> anyhow::Result<()> {
         bytes[0..8].copy_from_slice(&seq.to_le_bytes());
         bytes[8..16].copy_from_slice(&stamp.to_le_bytes());
         socket.send(&bytes)?;
+        Ok(())
+    })
+}
+
+/// Images over iceoryx2: each sample a loaned slice the sender writes in place (one row per
+/// frame changes, as a real camera writes the whole image before it is stamped: the writing is
+/// the camera's work, the hop starts at the stamp).
+fn send_image_iceoryx2(
+    domain: &str,
+    width: u32,
+    height: u32,
+    count: u64,
+    period: Duration,
+) -> anyhow::Result<()> {
+    let domain = Domain::new(domain)?;
+    let node = domain.node("hop-sender")?;
+    let publisher = ImagePublisher::new(&node, msgs::image::IMAGE, width, height)?;
+    wait_until(
+        || publisher.connections().1 >= 1,
+        "the iceoryx2 hop receiver",
+    )?;
+    paced(count, period, |seq| {
+        publisher
+            .send(|header, pixels| {
+                let row = (seq as usize % height as usize) * width as usize;
+                pixels[row..row + width as usize].fill(seq as u8);
+                header.header.seq = seq;
+                header.header.capture_ns = monotonic_ns();
+                Ok::<_, std::convert::Infallible>(())
+            })?
+            .unwrap_or_else(|never| match never {});
+        Ok(())
+    })
+}
+
+/// The same bytes over a Unix stream socket (a datagram cannot hold megabytes): 16 bytes of
+/// (seq, stamp), then the image.
+fn send_image_stream(
+    path: &Path,
+    bytes: usize,
+    count: u64,
+    period: Duration,
+) -> anyhow::Result<()> {
+    let mut stream = None;
+    wait_until(
+        || {
+            stream = UnixStream::connect(path).ok();
+            stream.is_some()
+        },
+        "the socket hop receiver",
+    )?;
+    let mut stream = stream.expect("connected just above");
+    let mut buf = vec![0u8; 16 + bytes];
+    paced(count, period, |seq| {
+        // One KiB changes per frame, as one row does over iceoryx2.
+        let len = buf.len();
+        let row = 16 + (seq as usize * 1024) % bytes.saturating_sub(1024).max(1);
+        buf[row..(row + 1024).min(len)].fill(seq as u8);
+        buf[0..8].copy_from_slice(&seq.to_le_bytes());
+        buf[8..16].copy_from_slice(&monotonic_ns().to_le_bytes());
+        stream.write_all(&buf)?;
         Ok(())
     })
 }
@@ -216,8 +350,10 @@ fn sample_frame() -> msgs::FeatureFrame {
 }
 
 /// `trifocal-servo bench-peer`: the receiving end of one hop (a separate process).
+#[allow(clippy::too_many_arguments)]
 pub fn peer(
     transport: Transport,
+    payload: Payload,
     domain: &str,
     socket: &Path,
     count: u64,
@@ -235,8 +371,53 @@ pub fn peer(
         let _ = h.record_correct(age.min(h.high()), period_ns);
     };
     let mut received = 0u64;
-    match transport {
-        Transport::Iceoryx2 => {
+    match (transport, payload) {
+        (Transport::Iceoryx2, Payload::Image { .. }) => {
+            let domain = Domain::new(domain)?;
+            let node = domain.node("hop-receiver")?;
+            let sub = ImageSubscriber::new(&node, msgs::image::IMAGE)?;
+            let mut last = false;
+            while !last {
+                let idle = Some(Instant::now() + Duration::from_secs(5));
+                match wait_on(sub.listener(), idle).map_err(|e| anyhow!(e))? {
+                    Wake::Stop => bail!("interrupted"),
+                    Wake::Deadline => bail!("no sample for 5 s"),
+                    Wake::Events => {
+                        sub.drain(|header, pixels| {
+                            // Read in place: the image is there, no copy made.
+                            std::hint::black_box(pixels.last());
+                            record(header.header.capture_ns);
+                            received += 1;
+                            last |= header.header.seq + 1 >= count;
+                        })?;
+                    }
+                }
+            }
+        }
+        (Transport::UnixSocket, Payload::Image { .. }) => {
+            let _ = std::fs::remove_file(socket);
+            let listener = UnixListener::bind(socket)
+                .with_context(|| format!("cannot bind {}", socket.display()))?;
+            let (mut stream, _) = listener.accept().context("no sender connected")?;
+            stream.set_read_timeout(Some(Duration::from_secs(5)))?;
+            let mut buf = vec![0u8; 16 + payload.bytes()];
+            let mut last = false;
+            while !last {
+                stream
+                    .read_exact(&mut buf)
+                    .context("no sample for 5 s, or a socket error")?;
+                let word = |i: usize| {
+                    let mut w = [0u8; 8];
+                    w.copy_from_slice(&buf[i..i + 8]);
+                    u64::from_le_bytes(w)
+                };
+                record(word(8));
+                received += 1;
+                last = word(0) + 1 >= count;
+            }
+            let _ = std::fs::remove_file(socket);
+        }
+        (Transport::Iceoryx2, Payload::Frame) => {
             let domain = Domain::new(domain)?;
             let node = domain.node("hop-receiver")?;
             let sub = Subscriber::<msgs::FeatureFrame>::new(&node, 2)?;
@@ -256,7 +437,7 @@ pub fn peer(
                 }
             }
         }
-        Transport::UnixSocket => {
+        (Transport::UnixSocket, Payload::Frame) => {
             let _ = std::fs::remove_file(socket);
             let sock = UnixDatagram::bind(socket)
                 .with_context(|| format!("cannot bind {}", socket.display()))?;

@@ -28,7 +28,7 @@ use trifocal_runtime::process;
 use crate::multi;
 
 mod hop;
-pub use hop::{Transport, peer};
+pub use hop::{Payload, Transport, peer};
 
 /// The loop budget the margins are measured against, s.
 const BUDGET_S: f64 = 0.3;
@@ -36,6 +36,10 @@ const BUDGET_S: f64 = 0.3;
 const PIPELINE_PERIOD_S: f64 = 0.01;
 /// Default period of the raw hops (shorter than the pipeline's: the hop is the thing measured).
 pub const HOP_PERIOD_US: u64 = 1000;
+/// Period of the image hops (a camera at ~30 frames a second), ms.
+const IMAGE_HOP_PERIOD_MS: u64 = 30;
+/// The image hops' sizes (mono8): 0.5, 2 and 8 MiB.
+const IMAGE_SIZES: [(u32, u32); 3] = [(1024, 512), (2048, 1024), (4096, 2048)];
 
 /// What `bench` measures.
 #[derive(Clone, Debug)]
@@ -76,6 +80,12 @@ pub struct BenchResult {
     pub p99_us: f64,
     pub p999_us: f64,
     pub max_us: f64,
+    /// Bytes of one sample (hops).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub payload_bytes: u64,
+    /// Period of the samples, us (hops).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub period_us: u64,
     /// CPU time of every process (thread for an in-bench sender) of the configuration, s.
     pub cpu_s: f64,
     /// Pipelines: per-stage p50 / p99, us.
@@ -90,6 +100,10 @@ pub struct StageOut {
     pub stage: String,
     pub p50_us: f64,
     pub p99_us: f64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 pub(crate) fn us(ns: u64) -> f64 {
@@ -117,6 +131,8 @@ impl BenchResult {
             p99_us: q(0.99),
             p999_us: q(0.999),
             max_us: us(histogram.max()),
+            payload_bytes: 0,
+            period_us: 0,
             cpu_s,
             stages: Vec::new(),
             histogram,
@@ -147,6 +163,10 @@ pub struct Derived {
     pub hops_implied: f64,
     /// Budget / pipeline p99.9 (how many times the loop fits in its 0.3 s budget).
     pub budget_margin_at_p999: f64,
+    /// The 8 MiB image hop's p50 over the 12 KiB frame hop's, both over iceoryx2 at the image
+    /// period, same core (the target: at most 2).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub image_8mib_over_frame_p50: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -236,12 +256,45 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
             let period = opts.hop_period;
             results.push(hop::hop(
                 transport,
+                Payload::Frame,
                 placement,
                 receiver_cpu,
                 frames,
                 period,
                 out,
             )?);
+        }
+    }
+    // Images, at a camera's pace: 0.5, 2 and 8 MiB each way, and the 12 KiB frame at the same
+    // period for the comparison (the wake-up cost depends on the period).
+    let image_count = (frames / 10).max(100);
+    let image_period = Duration::from_millis(IMAGE_HOP_PERIOD_MS);
+    for &(placement, receiver_cpu) in hop_placements {
+        let mut payloads = vec![(Transport::Iceoryx2, Payload::Frame)];
+        for (width, height) in IMAGE_SIZES {
+            for transport in [Transport::Iceoryx2, Transport::UnixSocket] {
+                payloads.push((transport, Payload::Image { width, height }));
+            }
+        }
+        for (transport, payload) in payloads {
+            eprintln!(
+                "[5/5] {} hop of {} KiB at {IMAGE_HOP_PERIOD_MS} ms, {placement}, {image_count} samples ...",
+                transport.label(),
+                payload.bytes() / 1024
+            );
+            let mut r = hop::hop(
+                transport,
+                payload,
+                placement,
+                receiver_cpu,
+                image_count,
+                image_period,
+                out,
+            )?;
+            if payload == Payload::Frame {
+                r.name = format!("hop-frame-iceoryx2-{placement}-{IMAGE_HOP_PERIOD_MS}ms");
+            }
+            results.push(r);
         }
     }
 
@@ -384,6 +437,20 @@ fn derive(results: &[BenchResult]) -> Option<Derived> {
         ipc_overhead_us: [0, 1, 2, 3, 4].map(|i| b[i] - f[i]),
         hops_implied: (b[0] - f[0]) / hop.p50_us,
         budget_margin_at_p999: BUDGET_S * 1e6 / best.p999_us,
+        image_8mib_over_frame_p50: {
+            let same_core = |r: &&BenchResult| {
+                r.kind == "hop" && r.transport == "iceoryx2" && r.placement == "same-core"
+            };
+            let eight = results
+                .iter()
+                .filter(same_core)
+                .find(|r| r.payload_bytes == 8 << 20);
+            let frame = results
+                .iter()
+                .filter(same_core)
+                .find(|r| r.name.starts_with("hop-frame-"));
+            eight.zip(frame).map(|(e, f)| e.p50_us / f.p50_us)
+        },
     })
 }
 
@@ -397,15 +464,21 @@ fn print_table(report: &Report) {
         report.hop_period_s * 1e3
     );
     println!(
-        "| configuration | transport | placement | count | p50 | p90 | p99 | p99.9 | max | CPU |"
+        "| configuration | transport | placement | payload | count | p50 | p90 | p99 | p99.9 | max | CPU |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for r in &report.results {
+        let payload = match r.payload_bytes {
+            0 => "-".to_string(),
+            b if b >= 1 << 20 => format!("{:.1} MiB", b as f64 / (1 << 20) as f64),
+            b => format!("{:.0} KiB", b as f64 / 1024.0),
+        };
         println!(
-            "| {} | {} | {} | {} | {:.1} us | {:.1} us | {:.1} us | {:.1} us | {:.1} us | {:.2} s |",
+            "| {} | {} | {} | {} | {} | {:.1} us | {:.1} us | {:.1} us | {:.1} us | {:.1} us | {:.2} s |",
             r.name,
             r.transport,
             r.placement,
+            payload,
             r.count,
             r.p50_us,
             r.p90_us,
@@ -429,6 +502,11 @@ fn print_table(report: &Report) {
             d.hops_implied,
             d.budget_margin_at_p999
         );
+        if let Some(ratio) = d.image_8mib_over_frame_p50 {
+            println!(
+                "image hop: 8 MiB over iceoryx2 at {ratio:.2}x the 12 KiB frame hop's p50 (same core, {IMAGE_HOP_PERIOD_MS} ms)"
+            );
+        }
     }
 }
 
