@@ -238,3 +238,43 @@ fn bench_measures_every_configuration() {
     assert!(out.join("latency.png").is_file() && out.join("latency.svg").is_file());
     assert!(text(&o.stdout).contains("| pipeline-one-core | iceoryx2 | one-core |"));
 }
+
+/// `render` writes what the simulated camera sees at the target and at the start, as PNG files
+/// of the camera's size, and refuses a start outside the room before rendering anything.
+#[test]
+fn render_writes_the_target_and_start_views() {
+    let tmp = TempDir::new("render");
+    let out = tmp.0.join("frames");
+    let path = scenario("l2-hypercatadioptric");
+    let o = run(&[
+        "render",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    let mut views = Vec::new();
+    for name in ["target", "start"] {
+        let img = trifocal_vision::png::read_png(&out.join(format!("{name}.png"))).unwrap();
+        assert_eq!((img.width(), img.height()), (800, 600));
+        views.push(img);
+    }
+    assert_ne!(views[0], views[1], "the two views differ");
+    assert!(text(&o.stdout).contains("rendered in"));
+
+    let o = run(&[
+        "render",
+        path.to_str().unwrap(),
+        "--out",
+        tmp.0.join("outside").to_str().unwrap(),
+        "--set",
+        "start=[20, 0, 0]",
+    ]);
+    assert_exit(&o, 2);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("is not inside the room") && err.contains("world.x_min_m"),
+        "{err}"
+    );
+    assert!(!tmp.0.join("outside").exists());
+}

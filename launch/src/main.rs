@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod multi;
+mod render;
 mod run;
 mod sweep;
 mod table;
@@ -78,6 +79,17 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
         /// Output directory (default: runs/sweep-<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// What the simulated camera sees: the scenario's world rendered at the target and at the
+    /// start, as PNG files.
+    Render {
+        /// The scenario file (its `[world]`, `[camera]` and `[render]` tables).
+        scenario: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Output directory (default: runs/render-<scenario name>).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -157,6 +169,11 @@ fn main() -> ExitCode {
                 }
             })
         }
+        Command::Render {
+            scenario,
+            overrides,
+            out,
+        } => render::render(&scenario, &overrides, out).map(|_| ExitCode::SUCCESS),
         Command::Sweep {
             scenario,
             starts,

@@ -909,3 +909,40 @@ fn a_check_of_the_callers_is_reported_like_a_range_check() {
     assert_eq!(e.set_arg(), Some("timing.mode=lockstep"));
     Scenario::from_toml_str_checked(MINIMAL, "l2.toml", &[], &check).unwrap();
 }
+
+#[test]
+fn the_world_and_its_rendering_are_checked_and_mapped() {
+    let s = with(&[
+        "world.x_min_m=-8",
+        "world.texture=\"checker\"",
+        "render.noise_grey=0",
+        "render.supersampling=1",
+    ])
+    .unwrap();
+    let w = s.world.settings();
+    assert_eq!(w.room.x_min_m, -8.0);
+    assert_eq!(w.texture, trifocal_vision::render::TextureKind::Checker);
+    assert_eq!(s.render.settings().noise_grey, 0.0);
+    for (set, needle) in [
+        (
+            "world.x_min_m=20",
+            "world.x_min_m = 20 must be < world.x_max_m = 15",
+        ),
+        ("world.floor_z_m=0.2", "world.floor_z_m = 0.2 is outside"),
+        // An absurd but finite texel: terabytes of texture, refused with the way out.
+        ("world.texel_m=1e-5", "use a larger texel or a smaller room"),
+        (
+            "render.supersampling=9",
+            "render.supersampling = 9 is outside [1, 4]",
+        ),
+        ("render.gain=0", "render.gain = 0 is outside (0, 16]"),
+        (
+            "render.blur_px=nan",
+            "render.blur_px = NaN must be a finite number",
+        ),
+        ("world.texture=\"bricks\"", "world.texture"),
+    ] {
+        let e = with(&[set]).expect_err(set);
+        assert!(e.to_string().contains(needle), "{set}: {e}");
+    }
+}

@@ -137,6 +137,12 @@ pub struct Scenario {
     /// Injected bad frames (tests of fault handling).
     #[serde(default)]
     pub faults: Faults,
+    /// The rendered world (images).
+    #[serde(default)]
+    pub world: World,
+    /// How the simulated camera forms its images.
+    #[serde(default)]
+    pub render: Render,
 }
 
 /// The synthetic scene.

@@ -45,6 +45,8 @@ pub(super) fn schema() -> Table {
             nan_frames: vec![0],
             empty_frames: vec![0],
         },
+        world: Default::default(),
+        render: Default::default(),
     };
     Table::try_from(&reference).expect("the reference scenario serialises to a table")
 }

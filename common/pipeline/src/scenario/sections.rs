@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 use trifocal_control::{ApproachMode, ApproachParams, PlanParams};
+use trifocal_vision::render::{Room, SensorSettings, TextureKind, WorldSettings};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -362,6 +363,105 @@ impl Default for Tolerance {
         Self {
             position_m: 0.05,
             orientation_deg: 1.0,
+        }
+    }
+}
+
+/// The rendered world (`trifocal-servo render`; image runs): a rectangular room around the
+/// target, its surfaces textured. Coordinates in the target frame, heights relative to the
+/// cameras.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct World {
+    /// The room's walls: x from `x_min_m` to `x_max_m`, y from `y_min_m` to `y_max_m`, m.
+    pub x_min_m: f64,
+    pub x_max_m: f64,
+    pub y_min_m: f64,
+    pub y_max_m: f64,
+    /// The floor's height below the cameras (negative), m.
+    pub floor_z_m: f64,
+    /// The walls' top above the cameras, m; the sky is above.
+    pub top_z_m: f64,
+    /// `dead-leaves` (shapes, noise and grain at every scale, like a natural scene) or
+    /// `checker` (1 m squares, a test pattern).
+    pub texture: TextureKind,
+    /// Texel size, m.
+    pub texel_m: f64,
+}
+
+impl Default for World {
+    fn default() -> Self {
+        let r = Room::DEFAULT;
+        let w = WorldSettings::default();
+        Self {
+            x_min_m: r.x_min_m,
+            x_max_m: r.x_max_m,
+            y_min_m: r.y_min_m,
+            y_max_m: r.y_max_m,
+            floor_z_m: r.floor_z_m,
+            top_z_m: r.top_z_m,
+            texture: w.texture,
+            texel_m: w.texel_m,
+        }
+    }
+}
+
+impl World {
+    /// The renderer's settings.
+    pub fn settings(&self) -> WorldSettings {
+        WorldSettings {
+            room: self.room(),
+            texture: self.texture,
+            texel_m: self.texel_m,
+        }
+    }
+
+    pub fn room(&self) -> Room {
+        Room {
+            x_min_m: self.x_min_m,
+            x_max_m: self.x_max_m,
+            y_min_m: self.y_min_m,
+            y_max_m: self.y_max_m,
+            floor_z_m: self.floor_z_m,
+            top_z_m: self.top_z_m,
+        }
+    }
+}
+
+/// How the simulated camera forms an image of the world.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Render {
+    /// Rays per pixel along each axis where an edge between surfaces crosses it (1-4).
+    pub supersampling: u32,
+    /// Sensor noise, standard deviation in grey levels.
+    pub noise_grey: f64,
+    /// Lighting gain on every grey level.
+    pub gain: f64,
+    /// Gaussian blur (defocus), standard deviation in pixels; 0 for none.
+    pub blur_px: f64,
+}
+
+impl Default for Render {
+    fn default() -> Self {
+        let s = SensorSettings::default();
+        Self {
+            supersampling: s.supersampling,
+            noise_grey: s.noise_grey,
+            gain: s.gain,
+            blur_px: s.blur_px,
+        }
+    }
+}
+
+impl Render {
+    /// The renderer's settings.
+    pub fn settings(&self) -> SensorSettings {
+        SensorSettings {
+            supersampling: self.supersampling,
+            noise_grey: self.noise_grey,
+            gain: self.gain,
+            blur_px: self.blur_px,
         }
     }
 }

@@ -257,6 +257,53 @@ impl Scenario {
         self.services.validate()?;
         positive("tolerance.position_m", self.tolerance.position_m)?;
         positive("tolerance.orientation_deg", self.tolerance.orientation_deg)?;
+
+        // World and rendering.
+        let w = &self.world;
+        ordered(
+            ("world.x_min_m", w.x_min_m),
+            ("world.x_max_m", w.x_max_m),
+            false,
+        )?;
+        ordered(
+            ("world.y_min_m", w.y_min_m),
+            ("world.y_max_m", w.y_max_m),
+            false,
+        )?;
+        closed("world.floor_z_m", w.floor_z_m, -100.0, -0.01)?;
+        closed("world.top_z_m", w.top_z_m, 0.01, 100.0)?;
+        left_open("world.texel_m", w.texel_m, 0.0, 1.0)?;
+        let texels: u64 = w
+            .room()
+            .surface_size_m()
+            .iter()
+            .map(|&size| trifocal_vision::render::Texture::texels(size, w.texel_m))
+            .sum();
+        if texels > trifocal_vision::render::MAX_WORLD_TEXELS {
+            return Err(InvalidValue::new(
+                "world.texel_m",
+                format!(
+                    "world.texel_m = {} m: the room's surfaces would need {texels} texels, more \
+                     than the {} allowed; use a larger texel or a smaller room",
+                    w.texel_m,
+                    trifocal_vision::render::MAX_WORLD_TEXELS
+                ),
+            ));
+        }
+        use trifocal_vision::render::{MAX_BLUR_PX, MAX_GAIN, MAX_NOISE_GREY, MAX_SUPERSAMPLING};
+        let r = &self.render;
+        if !(1..=MAX_SUPERSAMPLING).contains(&r.supersampling) {
+            return Err(InvalidValue::new(
+                "render.supersampling",
+                format!(
+                    "render.supersampling = {} is outside [1, {MAX_SUPERSAMPLING}]",
+                    r.supersampling
+                ),
+            ));
+        }
+        closed("render.noise_grey", r.noise_grey, 0.0, MAX_NOISE_GREY)?;
+        left_open("render.gain", r.gain, 0.0, MAX_GAIN)?;
+        closed("render.blur_px", r.blur_px, 0.0, MAX_BLUR_PX)?;
         Ok(())
     }
 }

@@ -75,6 +75,12 @@ impl Default for SensorSettings {
 
 /// Largest blur sigma, px: beyond it the image holds nothing to track.
 pub const MAX_BLUR_PX: f64 = 10.0;
+/// Most rays per element along each axis.
+pub const MAX_SUPERSAMPLING: u32 = 4;
+/// Largest sensor noise, grey levels.
+pub const MAX_NOISE_GREY: f64 = 64.0;
+/// Largest lighting gain.
+pub const MAX_GAIN: f64 = 16.0;
 
 /// Grey level of the sky at the zenith and at the horizon.
 const SKY_GREY: (f32, f32) = (235.0, 205.0);
@@ -413,20 +419,20 @@ impl RobotToWorld {
 
 fn validate_sensor(s: &SensorSettings) -> Result<(), RenderError> {
     let bad = |m: String| Err(RenderError::Sensor(m));
-    if !(1..=4).contains(&s.supersampling) {
+    if !(1..=MAX_SUPERSAMPLING).contains(&s.supersampling) {
         return bad(format!(
-            "supersampling = {} must be in 1..=4",
+            "supersampling = {} must be in 1..={MAX_SUPERSAMPLING}",
             s.supersampling
         ));
     }
-    if !(s.noise_grey.is_finite() && (0.0..=64.0).contains(&s.noise_grey)) {
+    if !(s.noise_grey.is_finite() && (0.0..=MAX_NOISE_GREY).contains(&s.noise_grey)) {
         return bad(format!(
-            "noise_grey = {} must be in [0, 64] grey levels",
+            "noise_grey = {} must be in [0, {MAX_NOISE_GREY}] grey levels",
             s.noise_grey
         ));
     }
-    if !(s.gain.is_finite() && s.gain > 0.0 && s.gain <= 16.0) {
-        return bad(format!("gain = {} must be in (0, 16]", s.gain));
+    if !(s.gain.is_finite() && s.gain > 0.0 && s.gain <= MAX_GAIN) {
+        return bad(format!("gain = {} must be in (0, {MAX_GAIN}]", s.gain));
     }
     if !(s.blur_px.is_finite() && (0.0..=MAX_BLUR_PX).contains(&s.blur_px)) {
         return bad(format!(
