@@ -243,7 +243,7 @@ pub fn match_descriptors<const D: usize>(
             .map(|x| {
                 let (mut d1, mut d2, mut i1) = (f32::INFINITY, f32::INFINITY, usize::MAX);
                 for (j, y) in to.iter().enumerate() {
-                    let d: f32 = x.iter().zip(y).map(|(p, q)| (p - q) * (p - q)).sum();
+                    let d = l2_squared(x, y);
                     if d < d1 {
                         (d2, d1, i1) = (d1, d, j);
                     } else if d < d2 {
@@ -261,6 +261,61 @@ pub fn match_descriptors<const D: usize>(
         .enumerate()
         .filter_map(|(i, j)| j.filter(|&j| ba[j] == Some(i)).map(|j| (i, j)))
         .collect()
+}
+
+/// Squared L2 distance, with eight partial sums so that the compiler vectorises it (a single
+/// running sum is a serial chain: float addition is not associative).
+#[inline]
+fn l2_squared<const D: usize>(a: &[f32; D], b: &[f32; D]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            let d = x[k] - y[k];
+            acc[k] += d * d;
+        }
+    }
+    let tail: f32 = ra.iter().zip(rb).map(|(p, q)| (p - q) * (p - q)).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// The association of two views' features: pairs of keypoint indices (view 1, view 2) that
+/// match by descriptor and agree with one planar motion.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Association {
+    pub pairs: Vec<(usize, usize)>,
+    /// Descriptor matches before the geometric check.
+    pub candidates: usize,
+    pub model: PlanarEssential,
+}
+
+/// Matches `view1` with `view2` (ratio test `ratio` and cross-check), lifts the matched pixels
+/// through `camera` and keeps the pairs one planar motion explains.
+pub fn associate(
+    camera: &trifocal_geometry::camera::Camera,
+    view1: &crate::detect::Features,
+    view2: &crate::detect::Features,
+    ratio: f32,
+    settings: &VerifySettings,
+) -> Result<Association, AssociateError> {
+    let matches = match_descriptors(&view1.descriptors, &view2.descriptors, ratio);
+    let lift = |p: glam::DVec2| camera.lift(p).unwrap_or(DVec3::NAN);
+    let pairs: Vec<(DVec3, DVec3)> = matches
+        .iter()
+        .map(|&(i, j)| {
+            (
+                lift(view1.keypoints[i].pixel),
+                lift(view2.keypoints[j].pixel),
+            )
+        })
+        .collect();
+    let verified = verify(&pairs, settings)?;
+    Ok(Association {
+        pairs: verified.inliers.iter().map(|&k| matches[k]).collect(),
+        candidates: matches.len(),
+        model: verified.model,
+    })
 }
 
 #[cfg(test)]

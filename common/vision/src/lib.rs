@@ -1,6 +1,7 @@
 //! The image path of trifocal visual servoing, with no inter-process dependency.
 //!
 //! * [`image`]: grey images and borrowed views of them (the layout of an image message).
+//! * [`detect`]: SIFT keypoints and descriptors (the once-per-run association's input).
 //! * [`associate`]: wide-baseline matching of two views (descriptors, then the planar-motion
 //!   essential matrix in RANSAC).
 //! * [`png`](mod@png): images as PNG files, written and read.
@@ -18,6 +19,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
 pub mod associate;
+pub mod detect;
 pub mod image;
 pub mod png;
 pub mod render;
