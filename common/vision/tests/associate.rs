@@ -92,17 +92,18 @@ fn associate_starts(resolution: Resolution) -> Vec<(&'static str, Outcome)> {
         .collect()
 }
 
-/// Native resolution (what CI runs): enough correct matches for the method (>= 12, far more in
-/// practice), most of the verified ones correct. Measured 2026-12-17: 61-73 correct of 73-84
-/// verified (84-88 %); nearly every wrong one is a keypoint on the walls' top edge against
-/// the sky (its centre pixel shows the sky), where a blob slides along the silhouette between
-/// views. The tensor's robust estimation takes the rest.
+/// SIFT from the doubled first octave (SIFT's default, and the product's): hundreds of correct
+/// matches, few wrong ones after the planar check. Measured 2026-12-17: 268 / 396 / 363 correct
+/// of 282 / 411 / 379 verified (95.0-96.4 %) for L1 / L2 / L3, from 320-436 candidates. Nearly
+/// every wrong one is a keypoint on the walls' top edge against the sky (its centre pixel
+/// shows the sky), where a blob slides along the silhouette between views; the tensor's robust
+/// estimation takes the rest.
 #[test]
 fn the_initial_image_is_associated_with_the_teach_image() {
-    for (name, o) in associate_starts(Resolution::Native) {
+    for (name, o) in associate_starts(Resolution::Double) {
         let precision = o.correct as f64 / o.verified as f64;
-        assert!(o.correct >= 40, "{name}: {} correct", o.correct);
-        assert!(precision >= 0.8, "{name}: precision {precision}");
+        assert!(o.correct >= 200, "{name}: {} correct", o.correct);
+        assert!(precision >= 0.93, "{name}: precision {precision}");
         assert!(
             o.verified < o.candidates,
             "{name}: the check rejects something"
@@ -110,13 +111,15 @@ fn the_initial_image_is_associated_with_the_teach_image() {
     }
 }
 
-/// The doubled first octave: ~3x the keypoints, the figure the README reports.
-/// `cargo test -p trifocal-vision --test associate -- --ignored --nocapture`.
+/// The native first octave: ~4x faster, a third of the keypoints. Measured 2026-12-17: 61 / 71
+/// / 73 correct of 73 / 84 / 83 verified (84-88 %).
+/// `cargo test -p trifocal-vision --release --test associate -- --ignored --nocapture`.
 #[test]
-#[ignore = "figures for the README (~10 s of SIFT); run with --ignored --nocapture"]
-fn association_at_double_resolution() {
-    for (name, o) in associate_starts(Resolution::Double) {
+#[ignore = "figures for comparison (~5 s of SIFT); run with --ignored --nocapture"]
+fn association_at_native_resolution() {
+    for (name, o) in associate_starts(Resolution::Native) {
         let precision = o.correct as f64 / o.verified as f64;
+        assert!(o.correct >= 40, "{name}: {} correct", o.correct);
         assert!(precision >= 0.8, "{name}: precision {precision}");
     }
 }
