@@ -220,6 +220,28 @@ fn open_event(
         ))
 }
 
+/// The notifier a publisher wakes its topic's subscribers with.
+fn create_notifier(node: &IpcNode, topic: &Topic) -> Result<Notifier<ipc::Service>, IpcError> {
+    open_event(node, topic)?
+        .notifier_builder()
+        .create()
+        .map_err(IpcError::classified(
+            "cannot create a notifier on",
+            topic.event,
+        ))
+}
+
+/// The listener a subscriber is woken on.
+fn create_listener(node: &IpcNode, topic: &Topic) -> Result<Listener<ipc::Service>, IpcError> {
+    open_event(node, topic)?
+        .listener_builder()
+        .create()
+        .map_err(IpcError::classified(
+            "cannot create a listener on",
+            topic.event,
+        ))
+}
+
 /// A port on one topic of the contract: a [`Publisher`] or a [`Subscriber`].
 pub trait Port {
     /// The topic it is on.
@@ -251,13 +273,7 @@ impl<M: Message> Publisher<M> {
                 "cannot create a publisher on",
                 topic.service,
             ))?;
-        let notifier = open_event(node, &topic)?
-            .notifier_builder()
-            .create()
-            .map_err(IpcError::classified(
-                "cannot create a notifier on",
-                topic.event,
-            ))?;
+        let notifier = create_notifier(node, &topic)?;
         Ok(Self {
             service,
             publisher,
@@ -336,14 +352,7 @@ impl<M: Message> Subscriber<M> {
         // The listener first: a subscriber others can count (the launcher's start condition)
         // must already have its wake-up, or a sample sent in between would wake nobody.
         let listener = if evented {
-            let listener = open_event(node, &topic)?
-                .listener_builder()
-                .create()
-                .map_err(IpcError::classified(
-                    "cannot create a listener on",
-                    topic.event,
-                ))?;
-            Some(listener)
+            Some(create_listener(node, &topic)?)
         } else {
             None
         };
@@ -474,13 +483,7 @@ impl ImagePublisher {
                 "cannot create a publisher on",
                 topic.service,
             ))?;
-        let notifier = open_event(node, &topic)?
-            .notifier_builder()
-            .create()
-            .map_err(IpcError::classified(
-                "cannot create a notifier on",
-                topic.event,
-            ))?;
+        let notifier = create_notifier(node, &topic)?;
         Ok(Self {
             topic,
             service,
@@ -561,13 +564,7 @@ pub struct ImageSubscriber {
 impl ImageSubscriber {
     pub fn new(node: &IpcNode, topic: Topic) -> Result<Self, IpcError> {
         // The listener first, as for `Subscriber`.
-        let listener = open_event(node, &topic)?
-            .listener_builder()
-            .create()
-            .map_err(IpcError::classified(
-                "cannot create a listener on",
-                topic.event,
-            ))?;
+        let listener = create_listener(node, &topic)?;
         let service = open_image_topic(node, &topic)?;
         let subscriber = service
             .subscriber_builder()

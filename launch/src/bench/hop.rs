@@ -349,6 +349,36 @@ fn sample_frame() -> msgs::FeatureFrame {
     frame
 }
 
+/// Waits on `listener` and calls `drain` at every wake-up until it has seen the last sample;
+/// 5 s without one is an error.
+fn receive_until_last(
+    listener: &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+    mut drain: impl FnMut() -> anyhow::Result<bool>,
+) -> anyhow::Result<()> {
+    loop {
+        let idle = Some(Instant::now() + Duration::from_secs(5));
+        match wait_on(listener, idle).map_err(|e| anyhow!(e))? {
+            Wake::Stop => bail!("interrupted"),
+            Wake::Deadline => bail!("no sample for 5 s"),
+            Wake::Events => {
+                if drain()? {
+                    return Ok(());
+                }
+            }
+        }
+    }
+}
+
+/// The (seq, send stamp) words a socket sample starts with.
+fn seq_and_stamp(buf: &[u8]) -> (u64, u64) {
+    let word = |i: usize| {
+        let mut w = [0u8; 8];
+        w.copy_from_slice(&buf[i..i + 8]);
+        u64::from_le_bytes(w)
+    };
+    (word(0), word(8))
+}
+
 /// `trifocal-servo bench-peer`: the receiving end of one hop (a separate process).
 #[allow(clippy::too_many_arguments)]
 pub fn peer(
@@ -376,23 +406,17 @@ pub fn peer(
             let domain = Domain::new(domain)?;
             let node = domain.node("hop-receiver")?;
             let sub = ImageSubscriber::new(&node, msgs::image::IMAGE)?;
-            let mut last = false;
-            while !last {
-                let idle = Some(Instant::now() + Duration::from_secs(5));
-                match wait_on(sub.listener(), idle).map_err(|e| anyhow!(e))? {
-                    Wake::Stop => bail!("interrupted"),
-                    Wake::Deadline => bail!("no sample for 5 s"),
-                    Wake::Events => {
-                        sub.drain(|header, pixels| {
-                            // Read in place: the image is there, no copy made.
-                            std::hint::black_box(pixels.last());
-                            record(header.header.capture_ns);
-                            received += 1;
-                            last |= header.header.seq + 1 >= count;
-                        })?;
-                    }
-                }
-            }
+            receive_until_last(sub.listener(), || {
+                let mut last = false;
+                sub.drain(|header, pixels| {
+                    // Read in place: the image is there, no copy made.
+                    std::hint::black_box(pixels.last());
+                    record(header.header.capture_ns);
+                    received += 1;
+                    last |= header.header.seq + 1 >= count;
+                })?;
+                Ok(last)
+            })?;
         }
         (Transport::UnixSocket, Payload::Image { .. }) => {
             let _ = std::fs::remove_file(socket);
@@ -406,14 +430,10 @@ pub fn peer(
                 stream
                     .read_exact(&mut buf)
                     .context("no sample for 5 s, or a socket error")?;
-                let word = |i: usize| {
-                    let mut w = [0u8; 8];
-                    w.copy_from_slice(&buf[i..i + 8]);
-                    u64::from_le_bytes(w)
-                };
-                record(word(8));
+                let (seq, stamp) = seq_and_stamp(&buf);
+                record(stamp);
                 received += 1;
-                last = word(0) + 1 >= count;
+                last = seq + 1 >= count;
             }
             let _ = std::fs::remove_file(socket);
         }
@@ -421,21 +441,15 @@ pub fn peer(
             let domain = Domain::new(domain)?;
             let node = domain.node("hop-receiver")?;
             let sub = Subscriber::<msgs::FeatureFrame>::new(&node, 2)?;
-            let mut last = false;
-            while !last {
-                let idle = Some(Instant::now() + Duration::from_secs(5));
-                match wait_on(sub.listener(), idle).map_err(|e| anyhow!(e))? {
-                    Wake::Stop => bail!("interrupted"),
-                    Wake::Deadline => bail!("no sample for 5 s"),
-                    Wake::Events => {
-                        sub.drain(|m| {
-                            record(m.header.capture_ns);
-                            received += 1;
-                            last |= m.header.seq + 1 >= count;
-                        })?;
-                    }
-                }
-            }
+            receive_until_last(sub.listener(), || {
+                let mut last = false;
+                sub.drain(|m| {
+                    record(m.header.capture_ns);
+                    received += 1;
+                    last |= m.header.seq + 1 >= count;
+                })?;
+                Ok(last)
+            })?;
         }
         (Transport::UnixSocket, Payload::Frame) => {
             let _ = std::fs::remove_file(socket);
@@ -449,14 +463,10 @@ pub fn peer(
                     .recv(&mut buf)
                     .context("no sample for 5 s, or a socket error")?;
                 if n >= 16 {
-                    let word = |i: usize| {
-                        let mut w = [0u8; 8];
-                        w.copy_from_slice(&buf[i..i + 8]);
-                        u64::from_le_bytes(w)
-                    };
-                    record(word(8));
+                    let (seq, stamp) = seq_and_stamp(&buf);
+                    record(stamp);
                     received += 1;
-                    last = word(0) + 1 >= count;
+                    last = seq + 1 >= count;
                 }
             }
             let _ = std::fs::remove_file(socket);
