@@ -223,7 +223,12 @@ fn bench_measures_every_configuration() {
         // Every frame recorded (HdrHistogram may add coordinated-omission corrections on
         // top); a hop sender that wakes late skips grid points instead of bursting, which a
         // loaded debug build does often.
-        let least = if r["kind"] == "hop" { 50 } else { 100 };
+        // The 30 ms hops (images, and the frame for comparison) send 20 samples at --frames 100.
+        let least = match (r["kind"].as_str(), r["period_us"].as_u64()) {
+            (Some("hop"), Some(30_000)) => 10,
+            (Some("hop"), _) => 50,
+            _ => 100,
+        };
         assert!(r["count"].as_u64().unwrap() >= least, "{name}: {r}");
         let p = ["p50_us", "p90_us", "p99_us", "p999_us", "max_us"].map(|k| r[k].as_f64().unwrap());
         assert!(

@@ -267,7 +267,9 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
     }
     // Images, at a camera's pace: 0.5, 2 and 8 MiB each way, and the 12 KiB frame at the same
     // period for the comparison (the wake-up cost depends on the period).
-    let image_count = (frames / 10).max(100);
+    // Fewer samples than the frame hops': each costs 30 ms of wall time (300 at most, ~2 min
+    // for the 14 configurations).
+    let image_count = (frames / 20).clamp(20, 300);
     let image_period = Duration::from_millis(IMAGE_HOP_PERIOD_MS);
     for &(placement, receiver_cpu) in hop_placements {
         let mut payloads = vec![(Transport::Iceoryx2, Payload::Frame)];
