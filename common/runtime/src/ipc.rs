@@ -194,14 +194,32 @@ pub fn samples_sent() -> u64 {
     SENT.load(std::sync::atomic::Ordering::Relaxed)
 }
 
-fn open_topic<M: Message>(node: &IpcNode, topic: &Topic) -> Result<PubSub<M>, IpcError> {
-    let name = ServiceName::new(topic.service).map_err(IpcError::on("name", topic.service))?;
-    node.service_builder(&name)
-        .publish_subscribe::<M>()
+/// A publish-subscribe builder with the contract's settings of `topic` (every participant
+/// must open the topic with exactly these).
+fn with_settings<P, U>(
+    builder: iceoryx2::service::builder::publish_subscribe::Builder<P, U, ipc::Service>,
+    topic: &Topic,
+) -> iceoryx2::service::builder::publish_subscribe::Builder<P, U, ipc::Service>
+where
+    P: Debug + iceoryx2::prelude::IceoryxSend + ?Sized,
+    U: Debug + ZeroCopySend,
+{
+    builder
         .history_size(topic.history)
         .subscriber_max_buffer_size(topic.buffer)
         .max_publishers(topic.max_publishers)
         .max_subscribers(topic.max_subscribers)
+}
+
+fn service_name(topic: &Topic) -> Result<ServiceName, IpcError> {
+    ServiceName::new(topic.service).map_err(IpcError::on("name", topic.service))
+}
+
+fn open_topic<M: Message>(node: &IpcNode, topic: &Topic) -> Result<PubSub<M>, IpcError> {
+    let builder = node
+        .service_builder(&service_name(topic)?)
+        .publish_subscribe::<M>();
+    with_settings(builder, topic)
         .open_or_create()
         .map_err(IpcError::classified("cannot open topic", topic.service))
 }
@@ -440,14 +458,13 @@ pub fn waitset() -> Result<iceoryx2::waitset::WaitSet<ipc::Service>, IpcError> {
 type ImageService = PortFactory<ipc::Service, [u8], ImageHeader>;
 
 fn open_image_topic(node: &IpcNode, topic: &Topic) -> Result<ImageService, IpcError> {
-    let name = ServiceName::new(topic.service).map_err(IpcError::on("name", topic.service))?;
-    node.service_builder(&name)
+    let builder = node
+        .service_builder(&service_name(topic)?)
         .publish_subscribe::<[u8]>()
-        .user_header::<ImageHeader>()
-        .history_size(topic.history)
-        .subscriber_max_buffer_size(topic.buffer)
-        .max_publishers(topic.max_publishers)
-        .max_subscribers(topic.max_subscribers)
+        .user_header::<ImageHeader>();
+    // Sized payloads and slices open through two different iceoryx2 impls: the settings are
+    // shared, the opening is not.
+    with_settings(builder, topic)
         .open_or_create()
         .map_err(IpcError::classified("cannot open topic", topic.service))
 }
