@@ -7,8 +7,8 @@ use std::process::ExitCode;
 
 use trifocal_geometry::camera::Camera;
 use trifocal_msgs::source;
-use trifocal_pipeline::camera::SyntheticCamera;
 use trifocal_pipeline::frame::FeatureFrame;
+use trifocal_pipeline::runner::CameraStage;
 use trifocal_runtime::camera::{CameraService, Exposure, FrameSource};
 use trifocal_runtime::service::{self, ServiceContext, ServiceError};
 
@@ -20,7 +20,8 @@ fn main() -> ExitCode {
     service::main::<CameraService<Synthetic>>()
 }
 
-struct Synthetic(SyntheticCamera);
+/// The in-process runner's camera stage, in either mode: the same frames.
+struct Synthetic(CameraStage);
 
 impl FrameSource for Synthetic {
     const NAME: &'static str = "camera";
@@ -28,19 +29,17 @@ impl FrameSource for Synthetic {
 
     fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
         let scenario = &ctx.scenario;
-        Ok(Self(SyntheticCamera::new(
+        Ok(Self(CameraStage::new(
             scenario,
             Camera::new(&scenario.camera)?,
-        )))
+        )?))
     }
 
     fn target_view(&mut self, view: &mut FeatureFrame) -> Result<(), ServiceError> {
-        self.0.render_target(view);
-        Ok(())
+        Ok(self.0.render_target(view)?)
     }
 
     fn capture(&mut self, e: &Exposure, frame: &mut FeatureFrame) -> Result<(), ServiceError> {
-        self.0.render(e.pose, e.seq, e.time_s, frame);
-        Ok(())
+        Ok(self.0.render(e.pose, e.seq, e.time_s, frame)?)
     }
 }

@@ -36,6 +36,8 @@ pub mod failure_kind {
     pub const TOO_FEW_VISIBLE: u32 = 5;
     /// No command reached the plant in time (lockstep watchdog, `value` = the timeout, s).
     pub const STALLED: u32 = 6;
+    /// The camera could not render or track a frame (`text`).
+    pub const CAMERA: u32 = 7;
 }
 
 /// Capacity of [`RunFailure::text`], bytes of UTF-8.

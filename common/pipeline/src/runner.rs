@@ -16,8 +16,9 @@ use crate::control_stage::{
 use crate::frame::{
     Feature, FeatureFrame, ReferenceViews, TensorStageError, VelocityCommand, ViewSet,
 };
+use crate::image_camera::{ImageCamera, ImageCameraError, RenderedImages};
 use crate::plant::Plant;
-use crate::scenario::{RobustMode, Scenario, TimingMode};
+use crate::scenario::{CameraOutput, RobustMode, Scenario, TimingMode};
 use crate::tensor_stage::TensorStage;
 
 pub use crate::control_stage::MIN_VISIBLE_POINTS;
@@ -50,6 +51,8 @@ pub enum Failure {
     Estimation(String),
     #[error("control failed: {0}")]
     Control(String),
+    #[error("camera failed: {0}")]
+    Camera(String),
 }
 
 /// Why a run could not start.
@@ -57,6 +60,8 @@ pub enum Failure {
 pub enum RunError {
     #[error("camera: {0}")]
     Camera(#[from] CalibrationError),
+    #[error("images: {0}")]
+    Images(#[from] ImageCameraError),
     #[error(
         "impossible scenario: only {got} of the scene's points are visible in both the target \
          view and from the start, at least {need} are needed"
@@ -147,6 +152,8 @@ pub struct RunRecord {
     pub wall_s: f64,
     /// What the processes of a multi-process run used (`None` in process).
     pub processes: Option<ProcessUse>,
+    /// The teach, initial and last images of an image run.
+    pub rendered: Option<RenderedImages>,
 }
 
 /// CPU time and steady-state heap allocations of the processes of a multi-process run.
@@ -162,10 +169,14 @@ pub struct ProcessUse {
 
 /// The tensor stage a scenario asks for: robust when wrong matches are expected (or forced).
 pub fn tensor_stage(scenario: &Scenario, camera: &Camera) -> TensorStage {
+    // Images: the tracker's wrong associations are expected, a few per cent.
     let robust = match scenario.tracking.robust {
         RobustMode::On => true,
         RobustMode::Off => false,
-        RobustMode::Auto => scenario.tracking.wrong_match_rate > 0.0,
+        RobustMode::Auto => {
+            scenario.tracking.wrong_match_rate > 0.0
+                || scenario.camera.output == CameraOutput::Images
+        }
     };
     let robust = robust.then(|| {
         let sigma = camera.angular_sigma(scenario.noise_px.max(0.05));
@@ -365,11 +376,11 @@ fn run_loop(
     let wall = Instant::now();
     let camera = Camera::new(&scenario.camera)?;
     let ts = scenario.timing.period_s;
-    let mut synthetic = SyntheticCamera::new(scenario, camera);
+    let mut source = CameraStage::new(scenario, camera)?;
 
     // Teach: the target image p'' at C3.
     let mut target_frame = FeatureFrame::new(0, 0.0);
-    synthetic.render_target(&mut target_frame);
+    source.render_target(&mut target_frame)?;
     let target_view = ViewSet::from_frame(&target_frame);
 
     let mut tensor = tensor_stage(scenario, &camera);
@@ -398,7 +409,10 @@ fn run_loop(
         }
         let capture = Instant::now();
         let pose = plant.pose();
-        synthetic.render(pose, seq, seq as f64 * ts, &mut frame);
+        if let Err(f) = source.render(pose, seq, seq as f64 * ts, &mut frame) {
+            failure = Some(f);
+            break;
+        }
         let rendered = Instant::now();
         if seq == 0 {
             images.initial = frame.features().to_vec();
@@ -472,7 +486,62 @@ fn run_loop(
         virtual_target,
         wall_s: wall.elapsed().as_secs_f64(),
         processes: None,
+        rendered: source.into_images(),
     })
+}
+
+/// The camera stage of a scenario: ideal features of the point scene, or rendered images and
+/// the tracker.
+pub enum CameraStage {
+    Features(SyntheticCamera),
+    Images(Box<ImageCamera>),
+}
+
+impl CameraStage {
+    pub fn new(scenario: &Scenario, camera: Camera) -> Result<Self, RunError> {
+        Ok(match scenario.camera.output {
+            CameraOutput::Features => Self::Features(SyntheticCamera::new(scenario, camera)),
+            CameraOutput::Images => Self::Images(Box::new(ImageCamera::new(scenario, camera)?)),
+        })
+    }
+
+    /// The target view p'' into `frame`. Images: the teach image, and the initial image
+    /// associated with it (an error when they share too few features).
+    pub fn render_target(&mut self, frame: &mut FeatureFrame) -> Result<(), RunError> {
+        match self {
+            Self::Features(c) => c.render_target(frame),
+            Self::Images(c) => {
+                c.render_target(frame)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Frame `seq` from `pose`; an image that cannot be rendered or tracked ends the run.
+    pub fn render(
+        &mut self,
+        pose: PlanarPose,
+        seq: u64,
+        time_s: f64,
+        frame: &mut FeatureFrame,
+    ) -> Result<(), Failure> {
+        match self {
+            Self::Features(c) => {
+                c.render(pose, seq, time_s, frame);
+                Ok(())
+            }
+            Self::Images(c) => c
+                .render(pose, seq, time_s, frame)
+                .map_err(|e| Failure::Camera(format!("frame {seq}: {e}"))),
+        }
+    }
+
+    fn into_images(self) -> Option<RenderedImages> {
+        match self {
+            Self::Features(_) => None,
+            Self::Images(c) => Some(c.images().clone()),
+        }
+    }
 }
 
 fn record(h: &mut Histogram<u64>, d: std::time::Duration) {

@@ -159,6 +159,8 @@ pub enum OutcomeKind {
     EstimationFailed,
     /// Stopped: the control stage failed ([`Failure::Control`]).
     ControlFailed,
+    /// Stopped: an image could not be rendered or tracked ([`Failure::Camera`]).
+    CameraFailed,
     /// Could not run: the start is invalid (e.g. |phi| >= 90 deg), too few points are visible
     /// from it, or the run panicked.
     Error,
@@ -166,7 +168,8 @@ pub enum OutcomeKind {
 
 impl OutcomeKind {
     /// The label used in `sweep.csv` and the report (`converged`, `outside-tolerance`,
-    /// `features-lost`, `heading-limit`, `estimation-failed`, `control-failed`, `error`).
+    /// `features-lost`, `heading-limit`, `estimation-failed`, `control-failed`, `camera-failed`,
+    /// `error`).
     pub fn label(self) -> &'static str {
         match self {
             Self::Converged => "converged",
@@ -175,6 +178,7 @@ impl OutcomeKind {
             Self::HeadingLimit => "heading-limit",
             Self::EstimationFailed => "estimation-failed",
             Self::ControlFailed => "control-failed",
+            Self::CameraFailed => "camera-failed",
             Self::Error => "error",
         }
     }
@@ -310,6 +314,7 @@ fn run_start(base: &Scenario, index: usize, start: [f64; 3]) -> SweepOutcome {
         Some(Failure::HeadingLimit { .. }) => OutcomeKind::HeadingLimit,
         Some(Failure::Estimation(_)) => OutcomeKind::EstimationFailed,
         Some(Failure::Control(_)) => OutcomeKind::ControlFailed,
+        Some(Failure::Camera(_)) => OutcomeKind::CameraFailed,
     };
     write_steps_csv(&mut outcome.steps_csv, &run.steps).expect("writing to a Vec cannot fail");
     outcome.summary = Some(summary);
@@ -364,6 +369,7 @@ pub struct OutcomeCounts {
     pub heading_limit: usize,
     pub estimation_failed: usize,
     pub control_failed: usize,
+    pub camera_failed: usize,
     pub error: usize,
 }
 
@@ -462,6 +468,7 @@ pub fn report(outcomes: &[SweepOutcome]) -> SweepReport {
             OutcomeKind::HeadingLimit => &mut counts.heading_limit,
             OutcomeKind::EstimationFailed => &mut counts.estimation_failed,
             OutcomeKind::ControlFailed => &mut counts.control_failed,
+            OutcomeKind::CameraFailed => &mut counts.camera_failed,
             OutcomeKind::Error => &mut counts.error,
         } += 1;
         let psi0 = o.psi0_deg.abs();

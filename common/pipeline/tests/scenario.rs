@@ -106,7 +106,7 @@ fn all_nine_files_load_and_match_the_paper() {
             "hypercatadioptric" => (Calibration::paper_hypercatadioptric(), LayoutKind::Ring),
             other => panic!("{other}"),
         };
-        assert_eq!(s.camera, camera, "{name}");
+        assert_eq!(s.camera.calibration, camera, "{name}");
         assert_eq!(s.points.layout, layout, "{name}");
         let expected_layout = match layout {
             LayoutKind::Ring => Layout::PAPER_RING,
@@ -288,7 +288,7 @@ fn override_with_a_perspective_camera_table() {
         "points.layout=band",
     ])
     .unwrap();
-    assert_eq!(s.camera, Calibration::paper_perspective());
+    assert_eq!(s.camera.calibration, Calibration::paper_perspective());
     assert_eq!(s.camera.model, ModelKind::Perspective);
 }
 

@@ -172,6 +172,7 @@ fn outcomes_do_not_depend_on_the_thread_count() {
             + c.heading_limit
             + c.estimation_failed
             + c.control_failed
+            + c.camera_failed
             + c.error,
         r.total
     );

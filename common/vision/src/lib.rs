@@ -23,3 +23,5 @@ pub mod detect;
 pub mod image;
 pub mod png;
 pub mod render;
+pub mod track;
+pub mod tracker;

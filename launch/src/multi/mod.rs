@@ -219,6 +219,7 @@ pub fn run_multi_process(
         virtual_target: run.virtual_target,
         wall_s: wall.elapsed().as_secs_f64(),
         processes: Some(processes),
+        rendered: None,
     })
 }
 

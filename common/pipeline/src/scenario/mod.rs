@@ -35,7 +35,7 @@
 
 use serde::{Deserialize, Serialize};
 use trifocal_control::{ControllerConfig, Limits, PlanParams, SuperTwistingGains};
-use trifocal_geometry::camera::{Calibration, CalibrationError, Camera, ModelKind};
+use trifocal_geometry::camera::{CalibrationError, Camera, ModelKind};
 use trifocal_geometry::synthetic::Layout;
 use trifocal_geometry::tensor::PlanarPose;
 use trifocal_geometry::virtual_target::{TransferSource, VirtualTargetConfig};
@@ -102,7 +102,7 @@ pub struct Scenario {
     pub t_end_s: f64,
     /// The camera, in the geometry crate's calibration schema (also usable as a standalone
     /// calibration file). Required.
-    pub camera: Calibration,
+    pub camera: CameraSection,
     /// The synthetic scene.
     #[serde(default)]
     pub points: Points,

@@ -30,7 +30,7 @@ pub(super) fn schema() -> Table {
         seed: defaults::seed(),
         noise_px: defaults::noise_px(),
         t_end_s: defaults::t_end_s(),
-        camera: Calibration::paper_hypercatadioptric(),
+        camera: Calibration::paper_hypercatadioptric().into(),
         points: Default::default(),
         tracking: Default::default(),
         initial_move: Default::default(),

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 use trifocal_control::{ApproachMode, ApproachParams, PlanParams};
+use trifocal_geometry::camera::Calibration;
 use trifocal_vision::render::{Room, SensorSettings, TextureKind, WorldSettings};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -464,4 +465,105 @@ impl Render {
             blur_px: self.blur_px,
         }
     }
+}
+
+/// The camera: its calibration (the geometry crate's schema, also a standalone calibration
+/// file) and what the simulated camera hands the pipeline.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CameraSection {
+    /// `features`: the ideal features of the point scene (`[points]`, `noise_px`, `[tracking]`
+    /// faults); `images`: rendered images of the world (`[world]`, `[render]`), from which the
+    /// tracker finds and follows the features.
+    pub output: CameraOutput,
+    #[serde(flatten)]
+    pub calibration: Calibration,
+}
+
+/// By hand rather than `#[serde(flatten)]`, which buffers the table and so loses the key
+/// paths of the calibration's errors (`camera.width`): `output` is taken out of the table as
+/// it streams by, every other key goes to the calibration's own deserialiser through the same
+/// map, so its errors keep their keys and lines.
+impl<'de> Deserialize<'de> for CameraSection {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Section;
+        impl<'de> serde::de::Visitor<'de> for Section {
+            type Value = CameraSection;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a camera table")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<CameraSection, A::Error> {
+                let mut fields = WithoutOutput { map, output: None };
+                let calibration = Calibration::deserialize(
+                    serde::de::value::MapAccessDeserializer::new(&mut fields),
+                )?;
+                Ok(CameraSection {
+                    output: fields.output.unwrap_or_default(),
+                    calibration,
+                })
+            }
+        }
+        deserializer.deserialize_map(Section)
+    }
+}
+
+/// A map without its `output` entry, which it keeps aside.
+struct WithoutOutput<A> {
+    map: A,
+    output: Option<CameraOutput>,
+}
+
+impl<'de, A: serde::de::MapAccess<'de>> serde::de::MapAccess<'de> for &mut WithoutOutput<A> {
+    type Error = A::Error;
+
+    fn next_key_seed<K: serde::de::DeserializeSeed<'de>>(
+        &mut self,
+        seed: K,
+    ) -> Result<Option<K::Value>, A::Error> {
+        use serde::de::IntoDeserializer;
+        loop {
+            let Some(key) = self.map.next_key::<String>()? else {
+                return Ok(None);
+            };
+            if key == "output" {
+                self.output = Some(self.map.next_value()?);
+                continue;
+            }
+            return seed.deserialize(key.into_deserializer()).map(Some);
+        }
+    }
+
+    fn next_value_seed<V: serde::de::DeserializeSeed<'de>>(
+        &mut self,
+        seed: V,
+    ) -> Result<V::Value, A::Error> {
+        self.map.next_value_seed(seed)
+    }
+}
+
+impl std::ops::Deref for CameraSection {
+    type Target = Calibration;
+    fn deref(&self) -> &Calibration {
+        &self.calibration
+    }
+}
+
+impl From<Calibration> for CameraSection {
+    fn from(calibration: Calibration) -> Self {
+        Self {
+            output: CameraOutput::default(),
+            calibration,
+        }
+    }
+}
+
+/// What the simulated camera publishes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CameraOutput {
+    #[default]
+    Features,
+    Images,
 }

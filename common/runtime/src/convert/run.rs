@@ -43,6 +43,7 @@ pub fn failure_to_msg(failure: &Failure, header: Header, out: &mut msgs::RunFail
         }
         Failure::Estimation(_) => out.kind = failure_kind::ESTIMATION,
         Failure::Control(_) => out.kind = failure_kind::CONTROL,
+        Failure::Camera(_) => out.kind = failure_kind::CAMERA,
     }
     out.set_text(&failure.to_string());
 }
@@ -93,6 +94,9 @@ pub fn failure_from_msg(msg: &msgs::RunFailure) -> ReportedEnd {
         failure_kind::CONTROL => {
             ReportedEnd::Failed(Failure::Control(strip(msg.text(), "control failed: ")))
         }
+        failure_kind::CAMERA => {
+            ReportedEnd::Failed(Failure::Camera(strip(msg.text(), "camera failed: ")))
+        }
         failure_kind::TOO_FEW_VISIBLE => ReportedEnd::CannotStart(RunError::TooFewVisible {
             got: msg.got as usize,
             need: msg.need as usize,
@@ -108,7 +112,7 @@ pub fn failure_from_msg(msg: &msgs::RunFailure) -> ReportedEnd {
     }
 }
 
-/// The inner sentence of `Failure::Estimation` / `Failure::Control`, whose `Display` adds a
+/// The inner sentence of `Failure::Estimation` / `Control` / `Camera`, whose `Display` adds a
 /// prefix.
 fn strip(text: String, prefix: &str) -> String {
     match text.strip_prefix(prefix) {

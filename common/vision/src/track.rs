@@ -1,0 +1,785 @@
+//! Following features from frame to frame without drift.
+//!
+//! Chaining frame-to-frame displacements (plain pyramidal Lucas-Kanade) adds every step's error
+//! to the track: the prototype drifted 0.6 / 1.15 / 2.2 px after 25 / 50 / 100 frames. Here
+//! every frame aligns each feature's *template*, cut from the image the track is anchored in
+//! (the initial image), with an affine warp: Shi and Tomasi's scheme ("Good features to
+//! track", 1994: translation to follow, affine against the first appearance to stay on the
+//! point), by inverse-compositional Gauss-Newton (Baker and Matthews, 2004), coarse to fine over
+//! an image pyramid. The error stays the alignment's own, frame after frame, until the
+//! appearance changes beyond what an affine warp explains (the robot has come much nearer, or
+//! sees the surface from another side): then the track is re-anchored in the current frame
+//! (that one alignment's error is kept, once, not every frame) or, when even that fails, lost.
+//!
+//! Photometry: each comparison is normalised (zero mean, the template's contrast), so a gain
+//! change between frames does not move a track; the zero-normalised cross-correlation (ZNCC)
+//! of the aligned patch decides whether the track still sees its feature.
+//!
+//! Pyramid: a 5-tap binomial filter, then every other element; element `(i, j)` of level `l`
+//! sits at pixel `(2^l i, 2^l j)` of the image (the crate's pixel convention at every level).
+
+use glam::{DVec2, Vec2};
+use thiserror::Error;
+
+use crate::image::{ImageError, ImageView};
+
+/// How tracks are followed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackSettings {
+    /// Half the template's side: the template is `(2 h + 1)^2` elements at every level.
+    pub half_window: usize,
+    /// Pyramid levels (1 = the image only). A level halves the resolution and doubles the
+    /// displacement a frame may bring beyond the prediction.
+    pub levels: usize,
+    /// Gauss-Newton iterations per level, at most.
+    pub max_iterations: usize,
+    /// An update smaller than this (level pixels) ends a level's iterations.
+    pub convergence_px: f32,
+    /// Below this ZNCC of the aligned patch with its template, the track is re-anchored.
+    pub reanchor_zncc: f32,
+    /// Below this ZNCC even after re-anchoring, the feature is lost.
+    pub min_zncc: f32,
+    /// The warp's scale (or its ratio of axes) beyond this factor re-anchors the track.
+    pub max_scale_change: f32,
+    /// Re-anchorings a track may take; at the next one it is lost. Each keeps one
+    /// alignment's error for good: a feature that keeps changing (the floor near the robot)
+    /// would otherwise drift as a chain of frame-to-frame steps does.
+    pub max_reanchors: u32,
+    /// The smallest eigenvalue of the template's structure tensor (mean squared gradient,
+    /// grey levels^2 per pixel^2) a track needs: below it the patch is flat or a single edge,
+    /// along which no alignment is defined.
+    pub min_eigenvalue: f32,
+}
+
+impl Default for TrackSettings {
+    fn default() -> Self {
+        Self {
+            half_window: 7,
+            levels: 3,
+            max_iterations: 20,
+            convergence_px: 0.005,
+            reanchor_zncc: 0.9,
+            min_zncc: 0.8,
+            max_scale_change: 1.25,
+            max_reanchors: 3,
+            min_eigenvalue: 4.0,
+        }
+    }
+}
+
+/// Most pyramid levels (a 2048-pixel image is 16 pixels wide at level 7).
+pub const MAX_LEVELS: usize = 7;
+/// Largest template half side.
+pub const MAX_HALF_WINDOW: usize = 31;
+
+#[derive(Clone, Debug, PartialEq, Error)]
+pub enum TrackError {
+    #[error("track settings: {0}")]
+    Settings(String),
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    #[error("no tracks have been started")]
+    NotStarted,
+}
+
+impl TrackSettings {
+    pub fn validate(&self) -> Result<(), TrackError> {
+        let bad = |m: String| Err(TrackError::Settings(m));
+        if !(1..=MAX_HALF_WINDOW).contains(&self.half_window) {
+            return bad(format!(
+                "half_window = {} is outside 1 ..= {MAX_HALF_WINDOW}",
+                self.half_window
+            ));
+        }
+        if !(1..=MAX_LEVELS).contains(&self.levels) {
+            return bad(format!(
+                "levels = {} is outside 1 ..= {MAX_LEVELS}",
+                self.levels
+            ));
+        }
+        if self.max_iterations == 0 {
+            return bad("max_iterations must be at least 1".into());
+        }
+        if !(self.convergence_px > 0.0) {
+            return bad(format!(
+                "convergence_px = {} must be > 0",
+                self.convergence_px
+            ));
+        }
+        if !(self.min_zncc > -1.0
+            && self.min_zncc <= self.reanchor_zncc
+            && self.reanchor_zncc < 1.0)
+        {
+            return bad(format!(
+                "need -1 < min_zncc <= reanchor_zncc < 1, got {} and {}",
+                self.min_zncc, self.reanchor_zncc
+            ));
+        }
+        if !(self.max_scale_change > 1.0) {
+            return bad(format!(
+                "max_scale_change = {} must be > 1",
+                self.max_scale_change
+            ));
+        }
+        if !(self.min_eigenvalue >= 0.0) {
+            return bad(format!(
+                "min_eigenvalue = {} must be >= 0",
+                self.min_eigenvalue
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why a track ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lost {
+    /// Its window left the image.
+    LeftImage,
+    /// The aligned patch no longer looks like its template, even re-anchored.
+    Appearance,
+    /// The patch is flat or a single edge: no alignment is defined.
+    Texture,
+    /// The caller ended it (e.g. a geometric check found it wrong).
+    Rejected,
+}
+
+/// Where a track is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrackState {
+    Live,
+    Lost(Lost),
+}
+
+/// One followed feature.
+#[derive(Clone)]
+pub struct Track {
+    /// The caller's id (the teach id).
+    pub id: u32,
+    /// Where the feature is in the last frame tracked (continuous pixel).
+    pub pixel: DVec2,
+    pub state: TrackState,
+    /// ZNCC of the last alignment.
+    pub zncc: f32,
+    /// How often the template was taken again from a later frame.
+    pub reanchors: u32,
+    /// The warp's linear part (template offsets to image offsets), row-major.
+    pub linear: [f32; 4],
+    /// Displacement over the last frame (the prediction of the next one), px.
+    velocity: Vec2,
+    /// One template per pyramid level.
+    templates: Vec<Template>,
+}
+
+impl std::fmt::Debug for Track {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Track")
+            .field("id", &self.id)
+            .field("pixel", &self.pixel)
+            .field("state", &self.state)
+            .field("zncc", &self.zncc)
+            .field("reanchors", &self.reanchors)
+            .field("linear", &self.linear)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Track {
+    pub fn is_live(&self) -> bool {
+        self.state == TrackState::Live
+    }
+}
+
+/// A feature's appearance at one pyramid level, with what inverse-compositional alignment
+/// precomputes from it.
+#[derive(Clone, Debug)]
+struct Template {
+    /// Zero-mean grey values, row-major over the window.
+    values: Vec<f32>,
+    /// Steepest-descent images: per element, the derivative of the template with respect to
+    /// the six affine parameters `(du/du, dv/du, du/dv, dv/dv, du, dv)`.
+    descent: Vec<[f32; 6]>,
+    /// Inverse Gauss-Newton Hessians: the affine one (level 0) and the translation block.
+    affine_inverse: [[f32; 6]; 6],
+    translation_inverse: [[f32; 2]; 2],
+    /// Root-mean-square of the zero-mean values.
+    contrast: f32,
+}
+
+/// One pyramid level as floats.
+#[derive(Clone, Debug, Default)]
+struct Plane {
+    width: usize,
+    height: usize,
+    data: Vec<f32>,
+}
+
+impl Plane {
+    /// Whether a window of half side `h` (plus one for the bilinear neighbour) around the
+    /// point stays inside.
+    #[inline]
+    fn contains(&self, x: f32, y: f32, reach: f32) -> bool {
+        x - reach >= 0.0
+            && y - reach >= 0.0
+            && x + reach < (self.width - 1) as f32
+            && y + reach < (self.height - 1) as f32
+    }
+
+    /// Bilinear value at a continuous position; the caller keeps it inside (see
+    /// [`Plane::contains`]).
+    #[inline]
+    fn sample(&self, x: f32, y: f32) -> f32 {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let i = y0 as usize * self.width + x0 as usize;
+        let d = &self.data;
+        let top = d[i] + fx * (d[i + 1] - d[i]);
+        let bottom = d[i + self.width] + fx * (d[i + self.width + 1] - d[i + self.width]);
+        top + fy * (bottom - top)
+    }
+}
+
+/// An image and its reduced copies; buffers are kept between frames of one size.
+#[derive(Clone, Debug, Default)]
+struct Pyramid {
+    levels: Vec<Plane>,
+    scratch: Vec<f32>,
+}
+
+impl Pyramid {
+    fn build(&mut self, image: &ImageView<'_>, levels: usize) {
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        self.levels.resize_with(levels, Plane::default);
+        let base = &mut self.levels[0];
+        base.width = w;
+        base.height = h;
+        base.data.resize(w * h, 0.0);
+        for j in 0..h {
+            let row = image.row(j as u32);
+            for (d, &s) in base.data[j * w..(j + 1) * w].iter_mut().zip(row) {
+                *d = f32::from(s);
+            }
+        }
+        for l in 1..levels {
+            let (prev, rest) = self.levels.split_at_mut(l);
+            reduce(&prev[l - 1], &mut rest[0], &mut self.scratch);
+        }
+    }
+}
+
+/// `dst` = `src` filtered by the binomial kernel (1 4 6 4 1) / 16 in both directions, every
+/// other element (borders replicated).
+fn reduce(src: &Plane, dst: &mut Plane, scratch: &mut Vec<f32>) {
+    let (w, h) = (src.width, src.height);
+    let (w2, h2) = (w.div_ceil(2), h.div_ceil(2));
+    // Horizontal pass at the kept columns, every row.
+    scratch.resize(w2 * h, 0.0);
+    let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+    for j in 0..h {
+        let row = &src.data[j * w..(j + 1) * w];
+        for i2 in 0..w2 {
+            let c = (2 * i2) as isize;
+            let v = if c >= 2 && (c as usize) + 2 < w {
+                let c = c as usize;
+                row[c - 2] + 4.0 * row[c - 1] + 6.0 * row[c] + 4.0 * row[c + 1] + row[c + 2]
+            } else {
+                row[clamp(c - 2, w)]
+                    + 4.0 * row[clamp(c - 1, w)]
+                    + 6.0 * row[clamp(c, w)]
+                    + 4.0 * row[clamp(c + 1, w)]
+                    + row[clamp(c + 2, w)]
+            };
+            scratch[j * w2 + i2] = v;
+        }
+    }
+    dst.width = w2;
+    dst.height = h2;
+    dst.data.resize(w2 * h2, 0.0);
+    for j2 in 0..h2 {
+        let c = (2 * j2) as isize;
+        let rows = [-2, -1, 0, 1, 2].map(|d| clamp(c + d, h) * w2);
+        for i2 in 0..w2 {
+            let s = |k: usize| scratch[rows[k] + i2];
+            dst.data[j2 * w2 + i2] =
+                (s(0) + 4.0 * s(1) + 6.0 * s(2) + 4.0 * s(3) + s(4)) * (1.0 / 256.0);
+        }
+    }
+}
+
+/// Follows features over a sequence of images of one size.
+pub struct FeatureTracker {
+    settings: TrackSettings,
+    pyramid: Pyramid,
+    tracks: Vec<Track>,
+    /// The warped patch of one alignment.
+    patch: Vec<f32>,
+    size: Option<(u32, u32)>,
+}
+
+/// What one alignment found.
+enum Aligned {
+    /// The warp (linear part, translation at level 0) and the final ZNCC.
+    Found([f32; 4], Vec2, f32),
+    LeftImage,
+    Diverged,
+}
+
+impl FeatureTracker {
+    pub fn new(settings: TrackSettings) -> Result<Self, TrackError> {
+        settings.validate()?;
+        Ok(Self {
+            settings,
+            pyramid: Pyramid::default(),
+            tracks: Vec::new(),
+            patch: vec![0.0; (2 * settings.half_window + 1).pow(2)],
+            size: None,
+        })
+    }
+
+    pub fn settings(&self) -> &TrackSettings {
+        &self.settings
+    }
+
+    /// Starts one track per seed `(id, pixel)` in `image` (the anchor: the initial image),
+    /// replacing any earlier tracks. A seed too near the border, or on a patch with too little
+    /// texture, starts lost. Returns how many started live.
+    pub fn start(
+        &mut self,
+        image: &ImageView<'_>,
+        seeds: impl IntoIterator<Item = (u32, DVec2)>,
+    ) -> Result<usize, TrackError> {
+        self.size = Some((image.width(), image.height()));
+        self.pyramid.build(image, self.settings.levels);
+        self.tracks.clear();
+        for (id, pixel) in seeds {
+            let n = (2 * self.settings.half_window + 1).pow(2);
+            let mut track = Track {
+                id,
+                pixel,
+                state: TrackState::Live,
+                zncc: 1.0,
+                reanchors: 0,
+                linear: [1.0, 0.0, 0.0, 1.0],
+                velocity: Vec2::ZERO,
+                templates: (0..self.settings.levels)
+                    .map(|_| Template {
+                        values: vec![0.0; n],
+                        descent: vec![[0.0; 6]; n],
+                        affine_inverse: [[0.0; 6]; 6],
+                        translation_inverse: [[0.0; 2]; 2],
+                        contrast: 0.0,
+                    })
+                    .collect(),
+            };
+            if !pixel.is_finite() {
+                track.state = TrackState::Lost(Lost::LeftImage);
+            } else if let Err(lost) = self.anchor(&mut track) {
+                track.state = TrackState::Lost(lost);
+            }
+            self.tracks.push(track);
+        }
+        Ok(self.live().count())
+    }
+
+    /// Follows every live track into `image`, which must have the anchor's size. Returns how
+    /// many are still live.
+    pub fn track(&mut self, image: &ImageView<'_>) -> Result<usize, TrackError> {
+        let (w, h) = self.size.ok_or(TrackError::NotStarted)?;
+        image.expect_size(w, h)?;
+        self.pyramid.build(image, self.settings.levels);
+        let mut tracks = std::mem::take(&mut self.tracks);
+        for track in tracks.iter_mut().filter(|t| t.is_live()) {
+            self.follow(track);
+        }
+        self.tracks = tracks;
+        Ok(self.live().count())
+    }
+
+    /// Every track started, live or lost, in start order.
+    pub fn tracks(&self) -> &[Track] {
+        &self.tracks
+    }
+
+    pub fn live(&self) -> impl Iterator<Item = &Track> {
+        self.tracks.iter().filter(|t| t.is_live())
+    }
+
+    /// Ends the track of `id` (the caller found it wrong); `false` if none is live.
+    pub fn reject(&mut self, id: u32) -> bool {
+        match self.tracks.iter_mut().find(|t| t.id == id && t.is_live()) {
+            Some(t) => {
+                t.state = TrackState::Lost(Lost::Rejected);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn follow(&mut self, track: &mut Track) {
+        let s = self.settings;
+        let before = track.pixel.as_vec2();
+        let predicted = before + track.velocity;
+        let found = self.align(track, track.linear, predicted);
+        let (linear, at, zncc) = match found {
+            Aligned::Found(linear, at, zncc) => (linear, at, zncc),
+            Aligned::LeftImage => {
+                track.state = TrackState::Lost(Lost::LeftImage);
+                return;
+            }
+            Aligned::Diverged => {
+                track.state = TrackState::Lost(Lost::Appearance);
+                return;
+            }
+        };
+        if !(zncc >= s.min_zncc) {
+            track.state = TrackState::Lost(Lost::Appearance);
+            track.zncc = zncc;
+            return;
+        }
+        track.linear = linear;
+        track.velocity = at - before;
+        track.pixel = at.as_dvec2();
+        track.zncc = zncc;
+        if zncc < s.reanchor_zncc || !scale_within(linear, s.max_scale_change) {
+            // The feature now looks different from its template: take it again from here.
+            if track.reanchors == s.max_reanchors {
+                track.state = TrackState::Lost(Lost::Appearance);
+                return;
+            }
+            if let Err(lost) = self.anchor(track) {
+                track.state = TrackState::Lost(lost);
+                return;
+            }
+            track.linear = [1.0, 0.0, 0.0, 1.0];
+            track.reanchors += 1;
+        }
+    }
+
+    /// Cuts the templates of `track` at its pixel from the current pyramid.
+    fn anchor(&self, track: &mut Track) -> Result<(), Lost> {
+        let hw = self.settings.half_window as isize;
+        let side = 2 * hw + 1;
+        for (l, (plane, t)) in self
+            .pyramid
+            .levels
+            .iter()
+            .zip(&mut track.templates)
+            .enumerate()
+        {
+            let scale = (1u32 << l) as f32;
+            let c = track.pixel.as_vec2() / scale;
+            if !plane.contains(c.x, c.y, hw as f32 + 1.0) {
+                return Err(Lost::LeftImage);
+            }
+            let mut sum = 0.0;
+            let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
+            let mut k = 0;
+            for v in -hw..=hw {
+                for u in -hw..=hw {
+                    let (x, y) = (c.x + u as f32, c.y + v as f32);
+                    let value = plane.sample(x, y);
+                    let gx = 0.5 * (plane.sample(x + 1.0, y) - plane.sample(x - 1.0, y));
+                    let gy = 0.5 * (plane.sample(x, y + 1.0) - plane.sample(x, y - 1.0));
+                    let (uf, vf) = (u as f32, v as f32);
+                    t.values[k] = value;
+                    t.descent[k] = [gx * uf, gy * uf, gx * vf, gy * vf, gx, gy];
+                    sum += value;
+                    gxx += f64::from(gx * gx);
+                    gxy += f64::from(gx * gy);
+                    gyy += f64::from(gy * gy);
+                    k += 1;
+                }
+            }
+            let n = (side * side) as f32;
+            let mean = sum / n;
+            let mut energy = 0.0;
+            for value in &mut t.values {
+                *value -= mean;
+                energy += *value * *value;
+            }
+            t.contrast = (energy / n).sqrt();
+            // Shi-Tomasi: the structure tensor's smaller eigenvalue, per element.
+            let (a, b, d) = (gxx / n as f64, gxy / n as f64, gyy / n as f64);
+            let min_eigen = 0.5 * (a + d - ((a - d).powi(2) + 4.0 * b * b).sqrt());
+            if l == 0 && min_eigen < f64::from(self.settings.min_eigenvalue) {
+                return Err(Lost::Texture);
+            }
+            let mut hessian = nalgebra::Matrix6::<f64>::zeros();
+            for sd in &t.descent {
+                for r in 0..6 {
+                    for q in r..6 {
+                        hessian[(r, q)] += f64::from(sd[r] * sd[q]);
+                    }
+                }
+            }
+            for r in 0..6 {
+                for q in 0..r {
+                    hessian[(r, q)] = hessian[(q, r)];
+                }
+            }
+            let translation = nalgebra::Matrix2::new(
+                hessian[(4, 4)],
+                hessian[(4, 5)],
+                hessian[(5, 4)],
+                hessian[(5, 5)],
+            );
+            let (Some(affine), Some(trans)) = (hessian.try_inverse(), translation.try_inverse())
+            else {
+                return Err(Lost::Texture);
+            };
+            for r in 0..6 {
+                for q in 0..6 {
+                    t.affine_inverse[r][q] = affine[(r, q)] as f32;
+                }
+            }
+            for r in 0..2 {
+                for q in 0..2 {
+                    t.translation_inverse[r][q] = trans[(r, q)] as f32;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Aligns the templates of `track` with the current pyramid, coarse to fine, from the warp
+    /// `(linear, at)`: the translation alone at the reduced levels (their windows cover more of
+    /// the scene, where an affine warp fits less well), the full affine warp at the image's.
+    fn align(&mut self, track: &Track, linear: [f32; 4], at: Vec2) -> Aligned {
+        let s = self.settings;
+        let hw = s.half_window as isize;
+        let mut m = [linear[0], linear[1], at.x, linear[2], linear[3], at.y];
+        let mut zncc = 0.0;
+        for l in (0..s.levels).rev() {
+            let plane = &self.pyramid.levels[l];
+            let t = &track.templates[l];
+            let scale = (1u32 << l) as f32;
+            m[2] /= scale;
+            m[5] /= scale;
+            let affine = l == 0;
+            for iteration in 0..=s.max_iterations {
+                // A warp that shrinks or stretches the window far beyond what re-anchoring
+                // allows has diverged.
+                if !scale_within([m[0], m[1], m[3], m[4]], 2.0 * s.max_scale_change) {
+                    return Aligned::Diverged;
+                }
+                // Every element of the window stays inside while its corners do.
+                let reach =
+                    (hw as f32) * (m[0].abs() + m[1].abs()).max(m[3].abs() + m[4].abs()) + 1.0;
+                if !(m.iter().all(|v| v.is_finite()) && plane.contains(m[2], m[5], reach)) {
+                    return Aligned::LeftImage;
+                }
+                // The warped patch and its mean and contrast.
+                let mut k = 0;
+                let mut sum = 0.0;
+                for v in -hw..=hw {
+                    for u in -hw..=hw {
+                        let (uf, vf) = (u as f32, v as f32);
+                        let x = m[0] * uf + m[1] * vf + m[2];
+                        let y = m[3] * uf + m[4] * vf + m[5];
+                        let value = plane.sample(x, y);
+                        self.patch[k] = value;
+                        sum += value;
+                        k += 1;
+                    }
+                }
+                let n = k as f32;
+                let mean = sum / n;
+                let mut energy = 0.0;
+                let mut cross = 0.0;
+                for (p, tv) in self.patch.iter_mut().zip(&t.values) {
+                    *p -= mean;
+                    energy += *p * *p;
+                    cross += *p * tv;
+                }
+                let contrast = (energy / n).sqrt();
+                zncc = if contrast > 0.0 && t.contrast > 0.0 {
+                    cross / (n * contrast * t.contrast)
+                } else {
+                    0.0
+                };
+                if iteration == s.max_iterations || contrast <= 0.0 {
+                    break;
+                }
+                let gain = t.contrast / contrast;
+                let mut b = [0.0f32; 6];
+                for ((p, tv), sd) in self.patch.iter().zip(&t.values).zip(&t.descent) {
+                    let e = gain * p - tv;
+                    for r in 0..6 {
+                        b[r] += sd[r] * e;
+                    }
+                }
+                // The update of the template's warp, composed inversely into the image's.
+                let dp = if affine {
+                    let h = &t.affine_inverse;
+                    let mut dp = [0.0f32; 6];
+                    for r in 0..6 {
+                        dp[r] = (0..6).map(|q| h[r][q] * b[q]).sum();
+                    }
+                    dp
+                } else {
+                    let h = &t.translation_inverse;
+                    [
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        h[0][0] * b[4] + h[0][1] * b[5],
+                        h[1][0] * b[4] + h[1][1] * b[5],
+                    ]
+                };
+                let Some(inverse) =
+                    invert_affine([1.0 + dp[0], dp[2], dp[4], dp[1], 1.0 + dp[3], dp[5]])
+                else {
+                    return Aligned::LeftImage;
+                };
+                m = compose(m, inverse);
+
+                let step = (dp[4] * dp[4] + dp[5] * dp[5]).sqrt()
+                    + hw as f32 * dp[..4].iter().map(|d| d.abs()).sum::<f32>();
+                // The ZNCC is that of the warp before this last update: below
+                // `convergence_px` apart, close enough to decide on.
+                if step < s.convergence_px {
+                    break;
+                }
+            }
+            m[2] *= scale;
+            m[5] *= scale;
+        }
+        Aligned::Found([m[0], m[1], m[3], m[4]], Vec2::new(m[2], m[5]), zncc)
+    }
+}
+
+/// `a` after `b` for affine maps stored row-major as `[a11, a12, tx, a21, a22, ty]`.
+fn compose(a: [f32; 6], b: [f32; 6]) -> [f32; 6] {
+    [
+        a[0] * b[0] + a[1] * b[3],
+        a[0] * b[1] + a[1] * b[4],
+        a[0] * b[2] + a[1] * b[5] + a[2],
+        a[3] * b[0] + a[4] * b[3],
+        a[3] * b[1] + a[4] * b[4],
+        a[3] * b[2] + a[4] * b[5] + a[5],
+    ]
+}
+
+fn invert_affine(m: [f32; 6]) -> Option<[f32; 6]> {
+    let det = m[0] * m[4] - m[1] * m[3];
+    if !(det.abs() > 1e-6) {
+        return None;
+    }
+    let (a, b, c, d) = (m[4] / det, -m[1] / det, -m[3] / det, m[0] / det);
+    Some([a, b, -(a * m[2] + b * m[5]), c, d, -(c * m[2] + d * m[5])])
+}
+
+/// Whether the linear part's singular values both stay within `1/k ..= k`.
+fn scale_within(l: [f32; 4], k: f32) -> bool {
+    // Singular values of [[a, b], [c, d]] from the invariants of A^T A.
+    let (a, b, c, d) = (l[0], l[1], l[2], l[3]);
+    let s = a * a + b * b + c * c + d * d;
+    let det = (a * d - b * c).abs();
+    let root = (s * s - 4.0 * det * det).max(0.0).sqrt();
+    let largest = ((s + root) * 0.5).sqrt();
+    let smallest = ((s - root) * 0.5).max(0.0).sqrt();
+    largest <= k && smallest >= 1.0 / k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::Image;
+
+    /// A smooth, rich pattern: a sum of oriented waves, shifted by `(dx, dy)` and seen through
+    /// the linear map `a` about `centre` (image pixel `p` shows the pattern at `a^-1 (p - c) + c - d`).
+    fn pattern(w: u32, h: u32, d: Vec2, a: [f32; 4], centre: Vec2) -> Image {
+        let mut image = Image::new(w, h).unwrap();
+        let det = a[0] * a[3] - a[1] * a[2];
+        let inv = [a[3] / det, -a[1] / det, -a[2] / det, a[0] / det];
+        let waves = [
+            (0.11f32, 0.05f32, 0.0f32, 30.0f32),
+            (-0.06, 0.13, 1.0, 25.0),
+            (0.23, -0.17, 2.0, 15.0),
+            (0.31, 0.27, 0.5, 10.0),
+        ];
+        let mut view = image.view_mut();
+        for j in 0..h {
+            let row = view.row_mut(j);
+            for i in 0..w {
+                let p = Vec2::new(i as f32, j as f32) - centre;
+                let q = Vec2::new(inv[0] * p.x + inv[1] * p.y, inv[2] * p.x + inv[3] * p.y)
+                    + centre
+                    - d;
+                let v: f32 = waves
+                    .iter()
+                    .map(|&(kx, ky, ph, amp)| amp * (kx * q.x + ky * q.y + ph).sin())
+                    .sum();
+                row[i as usize] = (128.0 + v).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        image
+    }
+
+    const ID: [f32; 4] = [1.0, 0.0, 0.0, 1.0];
+
+    fn seeds() -> Vec<(u32, DVec2)> {
+        (0..5)
+            .flat_map(|j| {
+                (0..5).map(move |i| {
+                    (
+                        j * 5 + i,
+                        DVec2::new(60.0 + 30.0 * i as f64, 50.0 + 25.0 * j as f64),
+                    )
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_same_image_keeps_every_track_in_place() {
+        let image = pattern(240, 200, Vec2::ZERO, ID, Vec2::ZERO);
+        let mut t = FeatureTracker::new(TrackSettings::default()).unwrap();
+        assert_eq!(t.start(&image.view(), seeds()).unwrap(), 25);
+        assert_eq!(t.track(&image.view()).unwrap(), 25);
+        for track in t.tracks() {
+            let seed = seeds()[track.id as usize].1;
+            assert!((track.pixel - seed).length() < 1e-3, "{track:?}");
+            assert!(
+                track
+                    .linear
+                    .iter()
+                    .zip(ID)
+                    .all(|(a, b)| (a - b).abs() < 1e-3),
+                "{track:?}"
+            );
+            assert_eq!(track.reanchors, 0);
+        }
+    }
+
+    #[test]
+    fn a_shift_and_a_rotation_are_followed_to_a_hundredth_of_a_pixel() {
+        let image = pattern(240, 200, Vec2::ZERO, ID, Vec2::ZERO);
+        let mut t = FeatureTracker::new(TrackSettings::default()).unwrap();
+        t.start(&image.view(), seeds()).unwrap();
+        let d = Vec2::new(7.3, -5.7);
+        let (c, s) = (0.08f32.cos(), 0.08f32.sin());
+        let centre = Vec2::new(120.0, 100.0);
+        let a = [c * 1.05, -s * 1.05, s * 1.05, c * 1.05];
+        let moved = pattern(240, 200, d, a, centre);
+        t.track(&moved.view()).unwrap();
+        for track in t.tracks() {
+            let seed = seeds()[track.id as usize].1.as_vec2();
+            // The pattern's point at `seed` is shown at a (seed + d - c) + c.
+            let q = seed + d - centre;
+            let truth = Vec2::new(a[0] * q.x + a[1] * q.y, a[2] * q.x + a[3] * q.y) + centre;
+            assert!(track.is_live(), "{track:?}");
+            let err = (track.pixel.as_vec2() - truth).length();
+            assert!(err < 0.01, "{err} {track:?} vs {truth}");
+            assert!(
+                track
+                    .linear
+                    .iter()
+                    .zip(a)
+                    .all(|(x, y)| (x - y).abs() < 0.01),
+                "{track:?}"
+            );
+        }
+    }
+}
