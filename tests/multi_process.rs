@@ -139,6 +139,54 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 
+/// From rendered images the camera process renders and tracks as the in-process runner does:
+/// the same steps, bit for bit, and the same images kept in the run directory. (A shorter run:
+/// images cost ~0.1 s a frame in a debug build.)
+#[test]
+fn a_lockstep_image_run_reproduces_the_in_process_run_exactly() {
+    let sandbox = Sandbox::new("images");
+    // Short of the target: a tolerance it meets, so that both runs exit 0.
+    let args = [
+        "--set",
+        "camera.output=images",
+        "--set",
+        "t_end_s=15",
+        "--set",
+        "tolerance.position_m=100",
+        "--set",
+        "tolerance.orientation_deg=90",
+    ];
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "multi", &args);
+    assert_eq!(status.code(), Some(0), "{text}");
+    let mut in_process = args.to_vec();
+    in_process.push("--in-process");
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "single", &in_process);
+    assert_eq!(status.code(), Some(0), "{text}");
+    let steps = read(&sandbox.out("multi").join("steps.csv"));
+    assert!(steps.lines().count() > 50, "{steps}");
+    assert_eq!(steps, read(&sandbox.out("single").join("steps.csv")));
+    for dir in ["multi", "single"] {
+        for file in ["image_target.png", "image_initial.png", "image_last.png"] {
+            let path = sandbox.out(dir).join(file);
+            let image = trifocal_vision::png::read_png(&path).unwrap();
+            assert_eq!(
+                (image.width(), image.height()),
+                (800, 600),
+                "{}",
+                path.display()
+            );
+        }
+    }
+    // The same teach and initial images (the camera process may render one frame past the
+    // last step, the plant's final pose, so the last images can differ).
+    for file in ["image_target.png", "image_initial.png"] {
+        let same = std::fs::read(sandbox.out("multi").join(file)).unwrap()
+            == std::fs::read(sandbox.out("single").join(file)).unwrap();
+        assert!(same, "{file} differs");
+    }
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
 #[test]
 fn invalid_frames_are_counted_and_skipped_in_both_modes() {
     let sandbox = Sandbox::new("nan");

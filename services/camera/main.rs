@@ -42,4 +42,11 @@ impl FrameSource for Synthetic {
     fn capture(&mut self, e: &Exposure, frame: &mut FeatureFrame) -> Result<(), ServiceError> {
         Ok(self.0.render(e.pose, e.seq, e.time_s, frame)?)
     }
+
+    fn stop(&mut self, run_dir: Option<&std::path::Path>) -> Result<(), ServiceError> {
+        if let (Some(dir), Some(images)) = (run_dir, self.0.images()) {
+            images.write(dir)?;
+        }
+        Ok(())
+    }
 }

@@ -36,6 +36,22 @@ pub struct RenderedImages {
     pub last: Image,
 }
 
+impl RenderedImages {
+    /// The run directory's `image_target.png`, `image_initial.png` and `image_last.png`.
+    pub fn write(&self, dir: &std::path::Path) -> Result<(), String> {
+        for (file, image) in [
+            ("image_target.png", &self.target),
+            ("image_initial.png", &self.initial),
+            ("image_last.png", &self.last),
+        ] {
+            let path = dir.join(file);
+            trifocal_vision::png::write_png(&image.view(), &path)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+        Ok(())
+    }
+}
+
 /// Renders and tracks.
 pub struct ImageCamera {
     world: World,

@@ -536,11 +536,16 @@ impl CameraStage {
         }
     }
 
-    fn into_images(self) -> Option<RenderedImages> {
+    /// The teach, initial and last images (image runs).
+    pub fn images(&self) -> Option<&RenderedImages> {
         match self {
             Self::Features(_) => None,
-            Self::Images(c) => Some(c.images().clone()),
+            Self::Images(c) => Some(c.images()),
         }
+    }
+
+    fn into_images(self) -> Option<RenderedImages> {
+        self.images().cloned()
     }
 }
 

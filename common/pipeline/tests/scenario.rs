@@ -946,3 +946,30 @@ fn the_world_and_its_rendering_are_checked_and_mapped() {
         assert!(e.to_string().contains(needle), "{set}: {e}");
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// camera.output
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn camera_output_is_features_unless_images_are_asked_for() {
+    use trifocal_pipeline::scenario::CameraOutput;
+    assert_eq!(with(&[]).unwrap().camera.output, CameraOutput::Features);
+    let s = with(&["camera.output=images"]).unwrap();
+    assert_eq!(s.camera.output, CameraOutput::Images);
+    // The calibration around it is read as before.
+    assert_eq!(s.camera.width, 800);
+    let e = set_err(&["camera.output=pixels"], "camera.output");
+    assert!(e.to_string().contains("features"), "{e}");
+    // A calibration error still names its key.
+    set_err(&["camera.widht=800"], "camera.widht");
+}
+
+#[test]
+fn injected_tracking_faults_are_refused_for_image_runs() {
+    for key in ["tracking.dropout", "tracking.wrong_match_rate"] {
+        let e = set_err(&["camera.output=images", &format!("{key}=0.1")], key);
+        assert!(e.to_string().contains("camera.output"), "{e}");
+        assert!(with(&[&format!("{key}=0.1")]).is_ok());
+    }
+}

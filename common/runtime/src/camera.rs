@@ -56,6 +56,11 @@ pub trait FrameSource: Sized {
         exposure: &Exposure,
         frame: &mut FeatureFrame,
     ) -> Result<(), ServiceError>;
+
+    /// At the end of the run: what the source leaves in the run directory (if there is one).
+    fn stop(&mut self, _run_dir: Option<&std::path::Path>) -> Result<(), ServiceError> {
+        Ok(())
+    }
 }
 
 /// A camera process around a [`FrameSource`].
@@ -64,6 +69,7 @@ pub struct CameraService<S: FrameSource> {
     frames: Publisher<msgs::FeatureFrame>,
     target: Publisher<msgs::TargetView>,
     poses: Subscriber<msgs::GroundTruthPose>,
+    run_dir: Option<std::path::PathBuf>,
     frame: FeatureFrame,
     ts: f64,
     realtime: bool,
@@ -98,13 +104,15 @@ impl<S: FrameSource> Service for CameraService<S> {
 
     fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
         let scenario = &ctx.scenario;
+        // The source first (an image camera teaches and associates, for seconds): the run
+        // starts when every port is open, so it must not start before the camera can shoot.
+        let mut source = S::new(ctx)?;
+        let mut view = FeatureFrame::new(0, 0.0);
+        source.target_view(&mut view)?;
         let node = ctx.node()?;
         let frames = Publisher::new(&node)?;
         let target = Publisher::<msgs::TargetView>::new(&node)?;
         let poses = Subscriber::new(&node, 4)?;
-        let mut source = S::new(ctx)?;
-        let mut view = FeatureFrame::new(0, 0.0);
-        source.target_view(&mut view)?;
         let header = Header::new(0, monotonic_ns(), S::SOURCE);
         let mut converted = Ok(());
         target.send(|m| converted = target_view_to_msg(view.features(), header, m))?;
@@ -115,6 +123,7 @@ impl<S: FrameSource> Service for CameraService<S> {
             frames,
             target,
             poses,
+            run_dir: ctx.run_dir.clone(),
             frame: FeatureFrame::new(0, 0.0),
             ts: scenario.timing.period_s,
             realtime: scenario.timing.mode == TimingMode::Realtime,
@@ -209,6 +218,6 @@ impl<S: FrameSource> Service for CameraService<S> {
             );
         }
         tracing::info!(frames = self.next_seq, "camera stopping");
-        Ok(())
+        self.source.stop(self.run_dir.as_deref())
     }
 }

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::CallbackProgression;
 use trifocal_msgs::{Header, monotonic_ns, run_command, source};
 use trifocal_pipeline::runner::Failure;
-use trifocal_pipeline::scenario::Scenario;
+use trifocal_pipeline::scenario::{CameraOutput, Scenario};
 use trifocal_runtime::assemble::{Outcome, RunAssembler};
 use trifocal_runtime::graph::Graph;
 
@@ -37,7 +37,13 @@ pub(super) fn supervise(
     ports: &Ports,
     children: &mut [Child],
 ) -> Result<(Option<Failure>, RunAssembler), LaunchError> {
-    let deadline = Instant::now() + CONNECT_TIMEOUT;
+    // An image camera teaches and associates before it opens its topics (SIFT on two images:
+    // seconds, more in a debug build or at high resolution).
+    let connect_timeout = match scenario.camera.output {
+        CameraOutput::Features => CONNECT_TIMEOUT,
+        CameraOutput::Images => CONNECT_TIMEOUT * 4,
+    };
+    let deadline = Instant::now() + connect_timeout;
     let mut run = RunAssembler::new(scenario);
     loop {
         if trifocal_runtime::domain::termination_requested() {
@@ -55,7 +61,7 @@ pub(super) fn supervise(
         }
         if Instant::now() > deadline {
             return Err(LaunchError::NotConnected {
-                timeout: CONNECT_TIMEOUT,
+                timeout: connect_timeout,
                 missing,
             });
         }

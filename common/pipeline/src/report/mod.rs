@@ -85,6 +85,9 @@ pub fn write_run_dir(
         .camera_model()
         .map_err(|e| ReportError::Plot(e.to_string()))?;
     write_plots(out, record, &camera, name)?;
+    if let Some(images) = &record.rendered {
+        images.write(out).map_err(ReportError::Plot)?;
+    }
     Ok(())
 }
 

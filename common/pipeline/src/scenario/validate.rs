@@ -150,6 +150,24 @@ impl Scenario {
         let t = &self.tracking;
         closed("tracking.dropout", t.dropout, 0.0, 0.5)?;
         closed("tracking.wrong_match_rate", t.wrong_match_rate, 0.0, 0.5)?;
+        if self.camera.output == super::CameraOutput::Images {
+            // The tracker's own losses and wrong matches are real: nothing to inject.
+            for (key, value) in [
+                ("tracking.dropout", t.dropout),
+                ("tracking.wrong_match_rate", t.wrong_match_rate),
+            ] {
+                if value != 0.0 {
+                    return Err(InvalidValue::new(
+                        key,
+                        format!(
+                            "{key} = {value} is injected into ideal features only; with \
+                             camera.output = \"images\" the tracker loses and mismatches \
+                             features by itself: remove it or set camera.output = \"features\""
+                        ),
+                    ));
+                }
+            }
+        }
         positive("tracking.robust_threshold_sigma", t.robust_threshold_sigma)?;
 
         // Initial move.
