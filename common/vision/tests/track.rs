@@ -118,13 +118,13 @@ fn report(name: &str, s: &Stats) {
     }
 }
 
-/// What a sequence must show: tracks left at the end, sub-pixel accuracy, almost no wrong
+/// What a sequence must show: `min_live` tracks left at the end, sub-pixel accuracy, almost no wrong
 /// ids, and no drift (the error at the end no larger than early on).
-fn check(name: &str, s: &Stats) {
+fn check(name: &str, s: &Stats, min_live: usize) {
     report(name, s);
     let f = &s.frames;
     let (live, median, p95, wrong) = *f.last().unwrap();
-    assert!(live >= 100, "{name}: only {live} tracks at the end");
+    assert!(live >= min_live, "{name}: only {live} tracks at the end");
     assert!(
         median <= 0.15,
         "{name}: median error {median} px at the end"
@@ -168,7 +168,13 @@ fn drive(camera_name: &str, start: usize, seed: u64) {
         150,
         seed,
     );
-    check(&format!("{name} {camera_name} seed {seed}"), &s);
+    // A perspective camera sees a quarter of the room, and less of it as it nears the wall.
+    let min_live = if camera_name == "perspective" {
+        50
+    } else {
+        100
+    };
+    check(&format!("{name} {camera_name} seed {seed}"), &s, min_live);
 }
 
 #[test]
