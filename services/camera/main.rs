@@ -1,4 +1,5 @@
-//! `trifocal-camera`, the synthetic camera: the scenario's scene through its camera model,
+//! `trifocal-camera`, the synthetic camera: the scenario's scene through its camera model (ideal
+//! features, or with `camera.output = "images"` rendered images and the tracker),
 //! seen from the plant's ground-truth pose. The camera harness publishes the target view once,
 //! then one `FeatureFrame` per plant step (lockstep) or per tick of `timing.period_s`
 //! (realtime), as docs/CONTRACT.md asks of any camera process.

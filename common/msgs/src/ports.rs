@@ -27,7 +27,8 @@ const fn t<M: Message>() -> Topic {
     M::TOPIC
 }
 
-/// The camera: the synthetic scene seen from the plant's ground-truth pose.
+/// The camera: the synthetic scene (ideal features, or rendered images and the tracker) seen from
+/// the plant's ground-truth pose.
 pub const CAMERA: BuiltinService = BuiltinService {
     name: "camera",
     ports: Ports {

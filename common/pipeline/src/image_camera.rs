@@ -9,6 +9,7 @@ use trifocal_geometry::camera::Camera;
 use trifocal_geometry::tensor::PlanarPose;
 use trifocal_vision::image::{Image, ImageView};
 use trifocal_vision::render::{RenderError, Renderer, World};
+use trifocal_vision::track::TrackError;
 use trifocal_vision::tracker::{ImageTracker, StartReport, TrackerError, TrackerSettings};
 
 use crate::frame::{Feature, FeatureFrame};
@@ -136,9 +137,16 @@ impl ImageCamera {
         let last = &mut self.images.last;
         self.renderer
             .render(&self.world, pose, seq, &mut last.view_mut())?;
-        self.tracker.track(&last.view())?;
-        let camera = *self.renderer.camera();
-        fill(frame, &camera, self.tracker.features());
+        match self.tracker.track(&last.view()) {
+            Ok(_) => {
+                let camera = *self.renderer.camera();
+                fill(frame, &camera, self.tracker.features());
+            }
+            // Nothing to see in this frame (black, saturated): an empty frame, which the
+            // tensor stage counts and skips; the tracks wait for the next one.
+            Err(TrackerError::Track(TrackError::FlatImage { .. })) => {}
+            Err(e) => return Err(e.into()),
+        }
         if self.faults.empty_frames.contains(&seq) {
             frame.reset(seq, time_s);
         } else if self.faults.nan_frames.contains(&seq) {

@@ -1,5 +1,5 @@
 //! The pipeline of trifocal visual servoing as library stages, with no IPC: the synthetic
-//! camera, the tensor estimation, the virtual target + control, and the plant, each a plain
+//! camera (ideal features, or rendered images and the tracker), the tensor estimation, the virtual target + control, and the plant, each a plain
 //! `step(input) -> output`; the in-process lockstep runner that chains them; and the writers of
 //! a run's outputs. The services wrap these same stages, so in-process and multi-process runs
 //! share every line of logic.

@@ -8,6 +8,10 @@
 //! * [`render`]: the scenario's world (a textured room) seen through a camera model, pixel by
 //!   pixel, by casting each pixel's ray (the model's lift) into it: the ground truth that the
 //!   feature tracker is tested against.
+//! * [`track`]: features followed from frame to frame without drift (affine alignment with each
+//!   feature's template from its anchor image).
+//! * [`tracker`]: teach, associate, follow: images in, identified features (teach id, pixel)
+//!   out.
 //!
 //! Pixel coordinates are the camera model's (`trifocal_geometry::camera`), with OpenCV's
 //! convention for where an image element sits: element `(column i, row j)` is centred on the

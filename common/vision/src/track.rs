@@ -80,7 +80,17 @@ pub enum TrackError {
     Image(#[from] ImageError),
     #[error("no tracks have been started")]
     NotStarted,
+    #[error(
+        "the frame is flat (grey levels spread {spread:.1}, at least {MIN_SPREAD_GREY} needed): \
+         black, saturated or covered; the tracks wait for the next frame"
+    )]
+    FlatImage { spread: f32 },
 }
+
+/// The smallest standard deviation of a frame's grey levels the tracker follows tracks into;
+/// below it (a black, saturated or covered frame) every alignment would fail and end every
+/// track, so the frame is refused instead and the tracks wait.
+pub const MIN_SPREAD_GREY: f32 = 2.0;
 
 impl TrackSettings {
     pub fn validate(&self) -> Result<(), TrackError> {
@@ -389,6 +399,14 @@ impl FeatureTracker {
         let (w, h) = self.size.ok_or(TrackError::NotStarted)?;
         image.expect_size(w, h)?;
         self.pyramid.build(image, self.settings.levels);
+        // The smallest level stands for the frame: a few thousand elements.
+        let coarse = &self.pyramid.levels[self.settings.levels - 1].data;
+        let n = coarse.len() as f32;
+        let mean = coarse.iter().sum::<f32>() / n;
+        let spread = (coarse.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n).sqrt();
+        if !(spread >= MIN_SPREAD_GREY) {
+            return Err(TrackError::FlatImage { spread });
+        }
         let mut tracks = std::mem::take(&mut self.tracks);
         for track in tracks.iter_mut().filter(|t| t.is_live()) {
             self.follow(track);

@@ -228,3 +228,101 @@ impl ImageTracker {
         &self.tracks
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::Image;
+    use crate::render::{Renderer, SensorSettings, World, WorldSettings};
+    use trifocal_geometry::camera::Calibration;
+    use trifocal_geometry::tensor::PlanarPose;
+
+    fn camera() -> Camera {
+        Camera::new(&Calibration::paper_hypercatadioptric()).unwrap()
+    }
+
+    fn filled(value: u8) -> Image {
+        let mut image = Image::new(800, 600).unwrap();
+        let mut view = image.view_mut();
+        for j in 0..600 {
+            view.row_mut(j).fill(value);
+        }
+        image
+    }
+
+    fn native() -> TrackerSettings {
+        TrackerSettings {
+            resolution: Resolution::Native,
+            ..TrackerSettings::default()
+        }
+    }
+
+    #[test]
+    fn a_black_or_saturated_teach_image_is_refused() {
+        for value in [0, 255] {
+            let mut t = ImageTracker::new(camera(), native()).unwrap();
+            let e = t.teach(&filled(value).view()).unwrap_err();
+            assert!(
+                matches!(e, TrackerError::TeachTooPoor { got: 0, .. }),
+                "{e}"
+            );
+            assert!(e.to_string().contains("at least 12"), "{e}");
+        }
+    }
+
+    #[test]
+    fn images_of_another_size_are_refused() {
+        let mut t = ImageTracker::new(camera(), native()).unwrap();
+        let small = Image::new(640, 480).unwrap();
+        let e = t.teach(&small.view()).unwrap_err();
+        assert_eq!(
+            e,
+            TrackerError::Size {
+                got: (640, 480),
+                want: (800, 600)
+            }
+        );
+        assert!(matches!(
+            t.start(&filled(128).view()),
+            Err(TrackerError::NotTaught)
+        ));
+    }
+
+    /// A rendered teach image, then a black initial image, then a real start whose frames go
+    /// black for one frame: too few shared features is an error; a flat frame leaves the
+    /// tracks as they were.
+    #[test]
+    fn a_black_initial_image_shares_nothing_and_a_black_frame_is_waited_out() {
+        let world = World::new(&WorldSettings::default(), 1).unwrap();
+        let mut renderer = Renderer::new(camera(), SensorSettings::default(), 1).unwrap();
+        let mut image = Image::new(800, 600).unwrap();
+        renderer
+            .render(&world, PlanarPose::default(), 0, &mut image.view_mut())
+            .unwrap();
+        let mut t = ImageTracker::new(camera(), native()).unwrap();
+        assert!(t.teach(&image.view()).unwrap() > 100);
+        match t.start(&filled(0).view()) {
+            Err(TrackerError::TooFewShared {
+                got: 0, need: 12, ..
+            }) => {}
+            other => panic!("{other:?}"),
+        }
+        // Two metres behind the target: plenty shared.
+        let start = PlanarPose::new(0.0, -2.0, 0.0);
+        renderer
+            .render(&world, start, 1, &mut image.view_mut())
+            .unwrap();
+        let initial = image.clone();
+        let report = t.start(&initial.view()).unwrap();
+        assert!(report.tracks >= 12, "{report:?}");
+        let before: Vec<(u32, DVec2)> = t.features().collect();
+        for value in [0, 255] {
+            match t.track(&filled(value).view()) {
+                Err(TrackerError::Track(TrackError::FlatImage { .. })) => {}
+                other => panic!("{other:?}"),
+            }
+            assert_eq!(t.features().collect::<Vec<_>>(), before);
+        }
+        assert_eq!(t.track(&initial.view()).unwrap(), before.len());
+    }
+}
