@@ -166,7 +166,13 @@ fn a_lockstep_image_run_reproduces_the_in_process_run_exactly() {
     assert!(steps.lines().count() > 50, "{steps}");
     assert_eq!(steps, read(&sandbox.out("single").join("steps.csv")));
     for dir in ["multi", "single"] {
-        for file in ["image_target.png", "image_initial.png", "image_last.png"] {
+        for file in [
+            "image_target.png",
+            "image_initial.png",
+            "image_last.png",
+            "tracks_initial.png",
+            "tracks_last.png",
+        ] {
             let path = sandbox.out(dir).join(file);
             let image = trifocal_vision::png::read_png(&path).unwrap();
             assert_eq!(
@@ -179,7 +185,11 @@ fn a_lockstep_image_run_reproduces_the_in_process_run_exactly() {
     }
     // The same teach and initial images (the camera process may render one frame past the
     // last step, the plant's final pose, so the last images can differ).
-    for file in ["image_target.png", "image_initial.png"] {
+    for file in [
+        "image_target.png",
+        "image_initial.png",
+        "tracks_initial.png",
+    ] {
         let same = std::fs::read(sandbox.out("multi").join(file)).unwrap()
             == std::fs::read(sandbox.out("single").join(file)).unwrap();
         assert!(same, "{file} differs");

@@ -12,7 +12,7 @@ use trifocal_vision::render::{RenderError, Renderer, World};
 use trifocal_vision::track::TrackError;
 use trifocal_vision::tracker::{ImageTracker, StartReport, TrackerError, TrackerSettings};
 
-use crate::frame::{Feature, FeatureFrame};
+use crate::frame::{Feature, FeatureFrame, MAX_FEATURES};
 use crate::scenario::{Faults, Scenario};
 
 /// The noise frame of the teach image (any number no run frame takes).
@@ -35,10 +35,17 @@ pub struct RenderedImages {
     pub initial: Image,
     /// The last frame rendered.
     pub last: Image,
+    /// The features of the target view, of frame 0 and of the last frame.
+    pub target_features: Vec<Feature>,
+    pub initial_features: Vec<Feature>,
+    pub last_features: Vec<Feature>,
 }
 
 impl RenderedImages {
-    /// The run directory's `image_target.png`, `image_initial.png` and `image_last.png`.
+    /// The run directory's `image_target.png`, `image_initial.png` and `image_last.png`, and
+    /// `tracks_initial.png` and `tracks_last.png`: the initial and last frames with their
+    /// tracked features (blue dots) and the target view's (red rings). At the end of a run that
+    /// converged, each dot sits in its ring.
     pub fn write(&self, dir: &std::path::Path) -> Result<(), String> {
         for (file, image) in [
             ("image_target.png", &self.target),
@@ -47,6 +54,30 @@ impl RenderedImages {
         ] {
             let path = dir.join(file);
             trifocal_vision::png::write_png(&image.view(), &path)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+        use trifocal_vision::png::{Mark, Shape, write_png_with_marks};
+        let marks = |features: &[Feature]| -> Vec<Mark> {
+            self.target_features
+                .iter()
+                .map(|f| Mark {
+                    pixel: f.pixel,
+                    colour: [220, 40, 40],
+                    shape: Shape::Ring,
+                })
+                .chain(features.iter().map(|f| Mark {
+                    pixel: f.pixel,
+                    colour: [40, 90, 255],
+                    shape: Shape::Dot,
+                }))
+                .collect()
+        };
+        for (file, image, features) in [
+            ("tracks_initial.png", &self.initial, &self.initial_features),
+            ("tracks_last.png", &self.last, &self.last_features),
+        ] {
+            let path = dir.join(file);
+            write_png_with_marks(&image.view(), &marks(features), &path)
                 .map_err(|e| format!("{}: {e}", path.display()))?;
         }
         Ok(())
@@ -85,6 +116,9 @@ impl ImageCamera {
                 target: blank().map_err(RenderError::from)?,
                 initial: blank().map_err(RenderError::from)?,
                 last: blank().map_err(RenderError::from)?,
+                target_features: Vec::with_capacity(MAX_FEATURES),
+                initial_features: Vec::with_capacity(MAX_FEATURES),
+                last_features: Vec::with_capacity(MAX_FEATURES),
             },
             report: None,
         })
@@ -116,6 +150,7 @@ impl ImageCamera {
         frame.reset(0, 0.0);
         let camera = *self.renderer.camera();
         fill(frame, &camera, self.tracker.target_features());
+        self.images.target_features = frame.features().to_vec();
         Ok(report)
     }
 
@@ -152,6 +187,14 @@ impl ImageCamera {
         } else if self.faults.nan_frames.contains(&seq) {
             frame.corrupt_bearings();
         }
+        let kept = &mut self.images;
+        if seq == 0 {
+            kept.initial_features.clear();
+            kept.initial_features.extend_from_slice(frame.features());
+        }
+        // Within the capacity reserved: no allocation per frame.
+        kept.last_features.clear();
+        kept.last_features.extend_from_slice(frame.features());
         Ok(())
     }
 

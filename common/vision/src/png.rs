@@ -1,5 +1,5 @@
 //! Images as PNG files: a run directory's rendered frames, recorded images read back. Grey
-//! (8-bit) is written; grey, grey + alpha, RGB and RGBA of 8 bits are read (colour as luma,
+//! (8-bit) is written, or grey with coloured marks over it (RGB); grey, grey + alpha, RGB and RGBA of 8 bits are read (colour as luma,
 //! Rec. 601), with a size limit so that a hostile file cannot ask for gigabytes.
 
 use std::fs::File;
@@ -49,6 +49,75 @@ pub fn write_png(image: &ImageView<'_>, path: &Path) -> Result<(), PngError> {
         })?;
     }
     stream.finish().map_err(encode)
+}
+
+/// A mark drawn over an image by [`write_png_with_marks`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mark {
+    /// Continuous pixel of its centre.
+    pub pixel: glam::DVec2,
+    pub colour: [u8; 3],
+    pub shape: Shape,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shape {
+    /// A filled disc of radius 2 px.
+    Dot,
+    /// A ring of radius 6 px.
+    Ring,
+}
+
+/// Writes `image` as an RGB PNG with `marks` drawn over it (marks outside the image are left
+/// out): features over the frame they were found in.
+pub fn write_png_with_marks(
+    image: &ImageView<'_>,
+    marks: &[Mark],
+    path: &Path,
+) -> Result<(), PngError> {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for j in 0..image.height() {
+        rgb.extend(image.row(j).iter().flat_map(|&v| [v, v, v]));
+    }
+    for m in marks {
+        let (r_in, r_out): (f64, f64) = match m.shape {
+            Shape::Dot => (-1.0, 2.0),
+            Shape::Ring => (5.0, 6.5),
+        };
+        let (cx, cy) = (m.pixel.x, m.pixel.y);
+        if !(cx.is_finite() && cy.is_finite()) {
+            continue;
+        }
+        let reach = r_out.ceil() as i64;
+        for dj in -reach..=reach {
+            for di in -reach..=reach {
+                let (i, j) = (cx.round() as i64 + di, cy.round() as i64 + dj);
+                if i < 0 || j < 0 || i >= w as i64 || j >= h as i64 {
+                    continue;
+                }
+                let d = ((i as f64 - cx).powi(2) + (j as f64 - cy).powi(2)).sqrt();
+                if d > r_in && d <= r_out {
+                    let at = (j as usize * w + i as usize) * 3;
+                    rgb[at..at + 3].copy_from_slice(&m.colour);
+                }
+            }
+        }
+    }
+    let shown = path.display().to_string();
+    let file = File::create(path).map_err(|source| PngError::Io {
+        path: shown.clone(),
+        source,
+    })?;
+    let encode = |e: png::EncodingError| PngError::Encode {
+        path: shown.clone(),
+        reason: e.to_string(),
+    };
+    let mut encoder = png::Encoder::new(BufWriter::new(file), image.width(), image.height());
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(encode)?;
+    writer.write_image_data(&rgb).map_err(encode)
 }
 
 /// Reads a PNG as a grey image.
