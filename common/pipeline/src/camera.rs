@@ -66,11 +66,7 @@ impl SyntheticCamera {
     /// scenario's injected faults for that frame number.
     pub fn render(&mut self, pose: PlanarPose, seq: u64, time_s: f64, frame: &mut FeatureFrame) {
         self.render_clean(pose, seq, time_s, frame);
-        if self.faults.empty_frames.contains(&seq) {
-            frame.reset(seq, time_s);
-        } else if self.faults.nan_frames.contains(&seq) {
-            frame.corrupt_bearings();
-        }
+        self.faults.apply(seq, time_s, frame);
     }
 
     fn render_clean(&mut self, pose: PlanarPose, seq: u64, time_s: f64, frame: &mut FeatureFrame) {

@@ -7,7 +7,7 @@ use glam::DVec2;
 use thiserror::Error;
 use trifocal_geometry::camera::Camera;
 use trifocal_geometry::tensor::PlanarPose;
-use trifocal_vision::image::{Image, ImageView};
+use trifocal_vision::image::Image;
 use trifocal_vision::render::{RenderError, Renderer, World};
 use trifocal_vision::track::TrackError;
 use trifocal_vision::tracker::{ImageTracker, StartReport, TrackerError, TrackerSettings};
@@ -92,7 +92,6 @@ pub struct ImageCamera {
     start: PlanarPose,
     faults: Faults,
     images: RenderedImages,
-    report: Option<StartReport>,
 }
 
 impl ImageCamera {
@@ -120,7 +119,6 @@ impl ImageCamera {
                 initial_features: Vec::with_capacity(MAX_FEATURES),
                 last_features: Vec::with_capacity(MAX_FEATURES),
             },
-            report: None,
         })
     }
 
@@ -146,17 +144,11 @@ impl ImageCamera {
         self.renderer
             .render(&self.world, self.start, 0, &mut images.initial.view_mut())?;
         let report = self.tracker.start(&images.initial.view())?;
-        self.report = Some(report);
         frame.reset(0, 0.0);
         let camera = *self.renderer.camera();
         fill(frame, &camera, self.tracker.target_features());
         self.images.target_features = frame.features().to_vec();
         Ok(report)
-    }
-
-    /// What the start found, once [`ImageCamera::render_target`] ran.
-    pub fn start_report(&self) -> Option<StartReport> {
-        self.report
     }
 
     /// Renders the view from `pose` as frame `seq` and tracks the features into `frame`
@@ -182,11 +174,7 @@ impl ImageCamera {
             Err(TrackerError::Track(TrackError::FlatImage { .. })) => {}
             Err(e) => return Err(e.into()),
         }
-        if self.faults.empty_frames.contains(&seq) {
-            frame.reset(seq, time_s);
-        } else if self.faults.nan_frames.contains(&seq) {
-            frame.corrupt_bearings();
-        }
+        self.faults.apply(seq, time_s, frame);
         let kept = &mut self.images;
         if seq == 0 {
             kept.initial_features.clear();
@@ -196,11 +184,6 @@ impl ImageCamera {
         kept.last_features.clear();
         kept.last_features.extend_from_slice(frame.features());
         Ok(())
-    }
-
-    /// The last frame rendered.
-    pub fn last_image(&self) -> ImageView<'_> {
-        self.images.last.view()
     }
 
     /// The teach, initial and last images.

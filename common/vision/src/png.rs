@@ -28,6 +28,24 @@ pub enum PngError {
 
 /// Writes `image` as an 8-bit grey PNG.
 pub fn write_png(image: &ImageView<'_>, path: &Path) -> Result<(), PngError> {
+    let rows = (0..image.height()).map(|j| image.row(j));
+    encode(
+        path,
+        image.width(),
+        image.height(),
+        png::ColorType::Grayscale,
+        rows,
+    )
+}
+
+/// Writes 8-bit rows of `colour` as a PNG, streamed.
+fn encode<'a>(
+    path: &Path,
+    width: u32,
+    height: u32,
+    colour: png::ColorType,
+    rows: impl Iterator<Item = &'a [u8]>,
+) -> Result<(), PngError> {
     let shown = path.display().to_string();
     let file = File::create(path).map_err(|source| PngError::Io {
         path: shown.clone(),
@@ -37,13 +55,13 @@ pub fn write_png(image: &ImageView<'_>, path: &Path) -> Result<(), PngError> {
         path: shown.clone(),
         reason: e.to_string(),
     };
-    let mut encoder = png::Encoder::new(BufWriter::new(file), image.width(), image.height());
-    encoder.set_color(png::ColorType::Grayscale);
+    let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
+    encoder.set_color(colour);
     encoder.set_depth(png::BitDepth::Eight);
     let mut writer = encoder.write_header().map_err(encode)?;
     let mut stream = writer.stream_writer().map_err(encode)?;
-    for j in 0..image.height() {
-        std::io::Write::write_all(&mut stream, image.row(j)).map_err(|source| PngError::Io {
+    for row in rows {
+        std::io::Write::write_all(&mut stream, row).map_err(|source| PngError::Io {
             path: shown.clone(),
             source,
         })?;
@@ -104,20 +122,13 @@ pub fn write_png_with_marks(
             }
         }
     }
-    let shown = path.display().to_string();
-    let file = File::create(path).map_err(|source| PngError::Io {
-        path: shown.clone(),
-        source,
-    })?;
-    let encode = |e: png::EncodingError| PngError::Encode {
-        path: shown.clone(),
-        reason: e.to_string(),
-    };
-    let mut encoder = png::Encoder::new(BufWriter::new(file), image.width(), image.height());
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder.write_header().map_err(encode)?;
-    writer.write_image_data(&rgb).map_err(encode)
+    encode(
+        path,
+        image.width(),
+        image.height(),
+        png::ColorType::Rgb,
+        rgb.chunks_exact(w * 3),
+    )
 }
 
 /// Reads a PNG as a grey image.

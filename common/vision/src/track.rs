@@ -174,7 +174,7 @@ pub struct Track {
     /// How often the template was taken again from a later frame.
     pub reanchors: u32,
     /// The warp's linear part (template offsets to image offsets), row-major.
-    pub linear: [f32; 4],
+    linear: [f32; 4],
     /// Displacement over the last frame (the prediction of the next one), px.
     velocity: Vec2,
     /// One template per pyramid level.

@@ -216,6 +216,18 @@ pub struct Faults {
     pub empty_frames: Vec<u64>,
 }
 
+impl Faults {
+    /// Injects the faults of frame `seq` into it (after any camera rendered it): no features,
+    /// or every bearing NaN.
+    pub fn apply(&self, seq: u64, time_s: f64, frame: &mut crate::frame::FeatureFrame) {
+        if self.empty_frames.contains(&seq) {
+            frame.reset(seq, time_s);
+        } else if self.nan_frames.contains(&seq) {
+            frame.corrupt_bearings();
+        }
+    }
+}
+
 /// When a run counts as converged.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
