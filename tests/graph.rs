@@ -4,6 +4,8 @@
 //! - `camera`: a camera written from docs/CONTRACT.md with iceoryx2 and the message types only
 //!   (none of the project's ports, domains or harnesses): it loads the run's iceoryx2 config
 //!   from the run directory, subscribes to `GroundTruthPose` and renders frame n from pose n;
+//! - `image-camera`: a camera that publishes images only (the built-in tracker finds the
+//!   features), also from the contract alone, with two broken images on purpose;
 //! - `observer`: a fifth process that subscribes to the telemetry and, when stopped, writes
 //!   what it saw into the run directory.
 //!
@@ -29,6 +31,7 @@ fn main() -> std::process::ExitCode {
         let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
         let result = match role.as_str() {
             "camera" => camera(),
+            "image-camera" => image_camera(),
             "observer" => observer(),
             other => Err(format!("unknown role {other}").into()),
         };
@@ -49,7 +52,7 @@ fn main() -> std::process::ExitCode {
 
 type Check = fn();
 
-const CHECKS: [(&str, Check); 4] = [
+const CHECKS: [(&str, Check); 5] = [
     (
         "a_fifth_process_declared_in_the_scenario_joins_the_run",
         a_fifth_process_declared_in_the_scenario_joins_the_run,
@@ -65,6 +68,10 @@ const CHECKS: [(&str, Check); 4] = [
     (
         "lockstep_with_a_camera_that_reads_no_pose_is_refused",
         lockstep_with_a_camera_that_reads_no_pose_is_refused,
+    ),
+    (
+        "a_foreign_camera_that_publishes_images_drives_the_run_through_the_tracker",
+        a_foreign_camera_that_publishes_images_drives_the_run_through_the_tracker,
     ),
 ];
 
@@ -231,6 +238,61 @@ fn lockstep_with_a_camera_that_reads_no_pose_is_refused() {
         "{text}"
     );
     assert!(!sandbox.out("run").join("summary.json").exists());
+}
+
+/// The frames the image camera breaks: one whose header announces more bytes than the sample
+/// carries (a truncated slice), one of another size than the scenario's camera.
+const TRUNCATED_FRAME: u64 = 4;
+const WRONG_SIZE_FRAME: u64 = 6;
+
+/// A real camera only publishes images: the tracker does the rest. The two broken images are
+/// counted and skipped frames, not a crash; the run goes on and converges.
+fn a_foreign_camera_that_publishes_images_drives_the_run_through_the_tracker() {
+    let sandbox = Sandbox::new("icam");
+    let camera = declare("camera", "image-camera", "");
+    let (status, text) = sandbox.run(
+        "l2-hypercatadioptric",
+        "run",
+        &[
+            "--set",
+            "camera.output=images",
+            "--set",
+            &camera,
+            // A short run (images cost ~0.1 s a frame in a debug build): the tracker's part.
+            "--set",
+            "t_end_s=6",
+            "--set",
+            "tolerance.position_m=100",
+            "--set",
+            "tolerance.orientation_deg=90",
+        ],
+    );
+    assert_eq!(status.code(), Some(0), "{text}");
+    assert!(
+        text.contains("note: 2 invalid frames were counted and skipped"),
+        "{text}"
+    );
+    let steps = read(&sandbox.out("run").join("steps.csv"));
+    for seq in [TRUNCATED_FRAME, WRONG_SIZE_FRAME] {
+        let row = steps
+            .lines()
+            .find(|l| l.starts_with(&format!("{seq},")))
+            .unwrap_or_else(|| panic!("no step {seq}:\n{steps}"));
+        assert!(row.contains("skipped"), "frame {seq}: {row}");
+    }
+    let log = read(&sandbox.out("run").join("logs/tracker.jsonl"));
+    assert!(
+        log.contains("image skipped: the image needs 480000 B, the sample carries 1000"),
+        "{log}"
+    );
+    assert!(log.contains("\"skipped\":2"), "{log}");
+    let s = summary(&sandbox.out("run"));
+    assert!(s["latency_us"].get("tracker").is_some(), "{s}");
+    assert!(s["latency_us"].get("camera").is_none(), "{s}");
+    for png in ["image_target.png", "tracks_initial.png", "tracks_last.png"] {
+        assert!(sandbox.out("run").join(png).exists(), "{png}");
+    }
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -426,6 +488,119 @@ fn camera() -> Result<(), Error> {
         }
     }
     println!("camera: stopped after {next} frames");
+    Ok(())
+}
+
+/// An image topic with the contract's settings: a `[u8]` slice with an `ImageHeader`.
+fn image_topic(
+    node: &Node<ipc::Service>,
+    t: Topic,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        ipc::Service,
+        [u8],
+        msgs::ImageHeader,
+    >,
+    Error,
+> {
+    Ok(node
+        .service_builder(&ServiceName::new(t.service)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<msgs::ImageHeader>()
+        .history_size(t.history)
+        .subscriber_max_buffer_size(t.buffer)
+        .max_publishers(t.max_publishers)
+        .max_subscribers(t.max_subscribers)
+        .open_or_create()
+        .map_err(|e| format!("{e:?}"))?)
+}
+
+/// The image camera (lockstep): the teach image once, then image n for the plant's pose n,
+/// rendered by the project's renderer but published with iceoryx2 alone. Frames
+/// `TRUNCATED_FRAME` and `WRONG_SIZE_FRAME` are broken on purpose.
+fn image_camera() -> Result<(), Error> {
+    use trifocal_msgs::image::{IMAGE, TARGET_IMAGE};
+    let dir = run_dir()?;
+    let scenario = trifocal_pipeline::scenario::Scenario::load(&dir.join("scenario.toml"))?;
+    let ts = scenario.timing.period_s;
+    let model = trifocal_geometry::camera::Camera::new(&scenario.camera)?;
+    let (width, height) = (model.width(), model.height());
+    let mut render = trifocal_pipeline::image_camera::ImageCamera::new(&scenario, model)?;
+    let mut image = trifocal_vision::image::Image::new(width, height)?;
+    let source = msgs::source::CAMERA_BASE + 2;
+    let node = node(&dir, "foreign-image-camera")?;
+    let len = (width * height) as usize;
+    let frames = image_topic(&node, IMAGE)?
+        .publisher_builder()
+        .initial_max_slice_len(len)
+        .create()?;
+    let frames_event = event(&node, IMAGE)?.notifier_builder().create()?;
+    let target = image_topic(&node, TARGET_IMAGE)?
+        .publisher_builder()
+        .initial_max_slice_len(len)
+        .create()?;
+    let target_event = event(&node, TARGET_IMAGE)?.notifier_builder().create()?;
+    let poses_listener = event(&node, msgs::GroundTruthPose::TOPIC)?
+        .listener_builder()
+        .create()?;
+    let poses = topic::<msgs::GroundTruthPose>(&node)?
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()?;
+    let sent = EventId::new(event_id::SENT);
+    // One image: its pixels copied into a loaned slice of `bytes.len()`, the header as given.
+    type ImagePublisher =
+        iceoryx2::port::publisher::Publisher<ipc::Service, [u8], msgs::ImageHeader>;
+    let send = |publisher: &ImagePublisher,
+                notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
+                mut header: msgs::ImageHeader,
+                bytes: &[u8]|
+     -> Result<(), Error> {
+        let mut sample = publisher.loan_slice_uninit(bytes.len())?;
+        header.header.stamp_publish();
+        *sample.user_header_mut() = header;
+        sample.write_from_slice(bytes).send()?;
+        notifier.notify_with_custom_event_id(sent)?;
+        Ok(())
+    };
+
+    render.render_target(&mut image.view_mut())?;
+    let teach =
+        msgs::ImageHeader::mono8(Header::new(0, monotonic_ns(), source), 0.0, width, height);
+    send(&target, &target_event, teach, image.data())?;
+
+    let small = trifocal_vision::image::Image::new(width / 2, height / 2)?;
+    let mut next = 0u64;
+    while wait(&poses_listener)? {
+        target.update_connections()?;
+        poses_listener.try_wait(|_| {})?;
+        while let Some(p) = poses.receive()? {
+            let p = *p.payload();
+            if p.header.seq != next {
+                continue;
+            }
+            let pose = trifocal_geometry::tensor::PlanarPose::new(p.x_m, p.y_m, p.phi_rad);
+            render.render(pose, next, &mut image.view_mut())?;
+            let header = Header::new(next, monotonic_ns(), source);
+            let header = msgs::ImageHeader::mono8(header, next as f64 * ts, width, height);
+            match next {
+                // The header announces the whole image; the slice holds 1000 bytes.
+                TRUNCATED_FRAME => send(&frames, &frames_event, header, &image.data()[..1000])?,
+                WRONG_SIZE_FRAME => {
+                    let header = msgs::ImageHeader::mono8(
+                        header.header,
+                        header.time_s,
+                        small.width(),
+                        small.height(),
+                    );
+                    send(&frames, &frames_event, header, small.data())?
+                }
+                _ => send(&frames, &frames_event, header, image.data())?,
+            }
+            next += 1;
+        }
+    }
+    println!("image camera: stopped after {next} frames");
     Ok(())
 }
 

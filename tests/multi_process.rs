@@ -95,9 +95,9 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
             s["virtual_target"],
             summary(&sandbox.out(&in_process))["virtual_target"]
         );
-        // Every frame's end-to-end latency was measured at the plant.
+        // Every frame's end-to-end latency after frame 0 (the start) was measured at the plant.
         let steps = s["steps"].as_u64().unwrap();
-        assert!(s["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= steps);
+        assert!(s["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= steps - 1);
         for stage in ["camera", "tensor", "control", "plant"] {
             assert!(
                 s["latency_us"][stage]["count"].as_u64().unwrap() >= steps,
@@ -372,7 +372,8 @@ fn a_realtime_run_records_every_frame() {
     let sandbox = Sandbox::new("rt");
     let s = short_realtime_run(&sandbox, &[]);
     let steps = s["steps"].as_u64().unwrap();
-    assert!(s["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= steps);
+    // Every frame after frame 0 (the start).
+    assert!(s["latency_us"]["end_to_end"]["count"].as_u64().unwrap() >= steps - 1);
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 

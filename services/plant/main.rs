@@ -1,7 +1,8 @@
 //! `trifocal-plant`, the simulated robot: a unicycle that applies each `VelocityCommand`, with
 //! wheel odometry, and the ground-truth pose the synthetic camera renders from. It starts when
 //! the launcher says so (`RunControl`), and it is where end-to-end latency is measured: the
-//! receive time of a command minus the `capture_ns` of the frame it was computed from.
+//! receive time of a command minus the `capture_ns` of the frame it was computed from (every
+//! frame after frame 0, the start).
 //!
 //! Watchdog: in realtime, no command for 2 Ts stops the robot (v = w = 0) with a warning; in
 //! lockstep, none for `timing.command_timeout_s` ends the run (`RunFailure` STALLED).
@@ -161,13 +162,17 @@ impl PlantService {
                 self.expected = command.frame_seq + 1;
             }
             self.publish(self.expected, m.header.capture_ns, received)?;
-            // Every frame's age is measured: the camera ticks on its own clock, never waiting
-            // for the loop, so a slow frame hides none behind it (no coordinated omission to
-            // correct for).
-            record_ns(
-                work.histogram(END_TO_END),
-                received.saturating_sub(m.header.capture_ns),
-            );
+            // Every loop frame's age is measured: the camera ticks on its own clock, never
+            // waiting for the loop, so a slow frame hides none behind it (no coordinated
+            // omission to correct for). Frame 0 is the start, not a loop frame: in an image
+            // run it carries the tracker's association with the teach image (seconds), which
+            // the robot waits out standing still.
+            if command.frame_seq > 0 {
+                record_ns(
+                    work.histogram(END_TO_END),
+                    received.saturating_sub(m.header.capture_ns),
+                );
+            }
             work.end(begun);
         }
         Ok(())

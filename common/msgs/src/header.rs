@@ -24,6 +24,8 @@ pub mod source {
     pub const CONTROL: u32 = 3;
     pub const PLANT: u32 = 4;
     pub const LAUNCHER: u32 = 5;
+    /// The tracker (images in, features out).
+    pub const TRACKER: u32 = 6;
     /// First value for other cameras (real or third-party): `CAMERA_BASE + n`.
     pub const CAMERA_BASE: u32 = 100;
 }

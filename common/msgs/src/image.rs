@@ -202,7 +202,8 @@ mod tests {
             assert_eq!(t.service, format!("trifocal_servo/{}", t.name));
             assert_eq!(t.event, format!("{}/event", t.service));
             assert!(t.history <= t.buffer);
-            assert!(Topic::by_name(t.name).is_none(), "not a fixed-size topic");
+            assert_eq!(Topic::by_name(t.name), Some(t));
+            assert!(!crate::ALL_TOPICS.contains(&t), "not a fixed-size topic");
         }
     }
 }

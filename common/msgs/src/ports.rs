@@ -3,6 +3,7 @@
 //! its scenario declares (`[services.<name>]`); the launcher derives from it what to spawn and
 //! which ports must be connected before the run starts.
 
+use crate::image::{IMAGE, TARGET_IMAGE};
 use crate::{
     FeatureFrame, GroundTruthPose, Message, Odometry, ReferenceViews, RunControl, RunFailure,
     TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
@@ -27,13 +28,33 @@ const fn t<M: Message>() -> Topic {
     M::TOPIC
 }
 
-/// The camera: the synthetic scene (ideal features, or rendered images and the tracker) seen from
+/// The camera with `camera.output = "features"`: the synthetic scene's ideal features, seen from
 /// the plant's ground-truth pose.
 pub const CAMERA: BuiltinService = BuiltinService {
     name: "camera",
     ports: Ports {
         publishes: &[t::<FeatureFrame>(), t::<TargetView>()],
         subscribes: &[t::<GroundTruthPose>()],
+    },
+};
+
+/// The camera with `camera.output = "images"`: the scenario's world rendered from the plant's
+/// ground-truth pose, as images (the tracker turns them into features).
+pub const IMAGE_CAMERA: BuiltinService = BuiltinService {
+    name: "camera",
+    ports: Ports {
+        publishes: &[IMAGE, TARGET_IMAGE],
+        subscribes: &[t::<GroundTruthPose>()],
+    },
+};
+
+/// The tracker (`camera.output = "images"`): teaches from the target image, associates frame 0
+/// with it (the target view) and follows the features in every image.
+pub const TRACKER: BuiltinService = BuiltinService {
+    name: "tracker",
+    ports: Ports {
+        publishes: &[t::<FeatureFrame>(), t::<TargetView>(), t::<RunFailure>()],
+        subscribes: &[IMAGE, TARGET_IMAGE],
     },
 };
 
@@ -74,9 +95,41 @@ pub const PLANT: BuiltinService = BuiltinService {
     },
 };
 
-/// The built-in services, in the order the launcher starts them (the plant first: it waits
-/// for the start order; the camera last).
-pub const BUILTIN_SERVICES: [BuiltinService; 4] = [PLANT, CONTROL, TENSOR, CAMERA];
+/// What the built-in camera publishes (the scenario's `camera.output`), which decides the
+/// built-in processes of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraOutput {
+    /// Features: the camera publishes `FeatureFrame` and `TargetView` itself.
+    Features,
+    /// Images: the camera publishes images, the tracker the features.
+    Images,
+}
+
+/// The built-in services of a feature run, in the order the launcher starts them (the plant
+/// first: it waits for the start order; the camera last).
+pub const FEATURE_SERVICES: [BuiltinService; 4] = [PLANT, CONTROL, TENSOR, CAMERA];
+
+/// The built-in services of an image run, in start order: the tracker before the camera (it
+/// waits for the teach image, which the camera renders once its world is built).
+pub const IMAGE_SERVICES: [BuiltinService; 5] = [PLANT, CONTROL, TENSOR, TRACKER, IMAGE_CAMERA];
+
+impl CameraOutput {
+    /// The built-in services, in start order.
+    pub fn builtin_services(self) -> &'static [BuiltinService] {
+        match self {
+            CameraOutput::Features => &FEATURE_SERVICES,
+            CameraOutput::Images => &IMAGE_SERVICES,
+        }
+    }
+
+    /// The built-in service of that name.
+    pub fn builtin(self, name: &str) -> Option<BuiltinService> {
+        self.builtin_services()
+            .iter()
+            .copied()
+            .find(|s| s.name == name)
+    }
+}
 
 /// The launcher: it records the run from every topic but the one it publishes, the start
 /// order (it subscribes to odometry only to count its ports before the start).
@@ -94,10 +147,3 @@ pub const LAUNCHER: Ports = Ports {
         t::<RunFailure>(),
     ],
 };
-
-impl BuiltinService {
-    /// The built-in service of that name.
-    pub fn by_name(name: &str) -> Option<BuiltinService> {
-        BUILTIN_SERVICES.iter().copied().find(|s| s.name == name)
-    }
-}

@@ -38,6 +38,9 @@ pub mod failure_kind {
     pub const STALLED: u32 = 6;
     /// The camera could not render or track a frame (`text`).
     pub const CAMERA: u32 = 7;
+    /// The tracker cannot start (`text`): the teach image is too poor, or frame 0 shares too
+    /// few features with it. The run cannot start.
+    pub const CAMERA_START: u32 = 8;
 }
 
 /// Capacity of [`RunFailure::text`], bytes of UTF-8.

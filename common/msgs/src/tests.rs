@@ -95,39 +95,52 @@ fn event_names_derive_from_topic_names() {
     assert_eq!(event::ODOMETRY, "trifocal_servo/odometry/event");
 }
 
-/// The table of ports is the contract's table of topics: every topic has one publisher among
-/// the built-in processes (the launcher included), within its `max_publishers`, and whatever a
-/// built-in process subscribes to, another publishes.
+/// The table of ports is the contract's table of topics: in either kind of run every topic the
+/// run uses has one publisher among the built-in processes (the launcher included), within its
+/// `max_publishers`, and whatever a built-in process subscribes to, another publishes.
 #[test]
 fn the_ports_table_matches_the_topics() {
-    use ports::{BUILTIN_SERVICES, LAUNCHER};
-    let all_ports = || BUILTIN_SERVICES.iter().map(|s| s.ports).chain([LAUNCHER]);
-    for t in ALL_TOPICS {
-        let publishers = all_ports().filter(|p| p.publishes.contains(&t)).count();
-        let subscribers = all_ports().filter(|p| p.subscribes.contains(&t)).count();
-        assert!(
-            publishers >= 1 && publishers <= t.max_publishers,
-            "{}",
-            t.name
-        );
-        assert!(
-            subscribers >= 1 && subscribers <= t.max_subscribers,
-            "{}",
-            t.name
-        );
-    }
-    for s in BUILTIN_SERVICES {
-        assert_eq!(ports::BuiltinService::by_name(s.name), Some(s));
-        for t in s.ports.publishes {
+    use ports::{CameraOutput, LAUNCHER};
+    for output in [CameraOutput::Features, CameraOutput::Images] {
+        let services = output.builtin_services();
+        let all_ports = || services.iter().map(|s| s.ports).chain([LAUNCHER]);
+        for t in every_topic() {
+            let publishers = all_ports().filter(|p| p.publishes.contains(&t)).count();
+            let subscribers = all_ports().filter(|p| p.subscribes.contains(&t)).count();
+            // Images travel only in an image run.
+            let used = output == CameraOutput::Images || !IMAGE_TOPICS.contains(&t);
+            if !used {
+                assert_eq!((publishers, subscribers), (0, 0), "{output:?} {}", t.name);
+                continue;
+            }
             assert!(
-                !s.ports.subscribes.contains(t),
-                "{} loops {}",
-                s.name,
+                publishers >= 1 && publishers <= t.max_publishers,
+                "{output:?} {}",
+                t.name
+            );
+            assert!(
+                subscribers >= 1 && subscribers <= t.max_subscribers,
+                "{output:?} {}",
                 t.name
             );
         }
+        for s in services {
+            assert_eq!(output.builtin(s.name), Some(*s));
+            for t in s.ports.publishes {
+                assert!(
+                    !s.ports.subscribes.contains(t),
+                    "{} loops {}",
+                    s.name,
+                    t.name
+                );
+            }
+        }
+        // The camera starts last, the plant first.
+        assert_eq!(services.first().unwrap().name, "plant");
+        assert_eq!(services.last().unwrap().name, "camera");
     }
-    // The launcher reads every topic but the start order, which it sends.
+    assert_eq!(CameraOutput::Features.builtin("tracker"), None);
+    // The launcher reads every message topic but the start order, which it sends; no image.
     assert_eq!(LAUNCHER.publishes, &[RunControl::TOPIC]);
     assert_eq!(LAUNCHER.subscribes.len(), ALL_TOPICS.len() - 1);
 }

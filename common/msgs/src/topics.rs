@@ -34,10 +34,16 @@ pub struct Topic {
 }
 
 impl Topic {
-    /// The topic of a short name (`feature_frame`), if the contract has it.
+    /// The topic of a short name (`feature_frame`, `image`), if the contract has it.
     pub fn by_name(name: &str) -> Option<Topic> {
-        ALL_TOPICS.iter().copied().find(|t| t.name == name)
+        every_topic().find(|t| t.name == name)
     }
+}
+
+/// Every topic of the contract: the messages' ([`ALL_TOPICS`]), then the images'
+/// ([`crate::IMAGE_TOPICS`]).
+pub fn every_topic() -> impl Iterator<Item = Topic> + Clone {
+    ALL_TOPICS.into_iter().chain(crate::IMAGE_TOPICS)
 }
 
 /// Event ids (`EventId::new(..)`) on the [`event`] services.
@@ -135,7 +141,8 @@ macro_rules! topics {
             const _: () = assert!(($h as i64) <= ($b as i64));
         )*
 
-        /// Every topic of the contract, in the order of the table (CONTRACT.md's order).
+        /// Every message topic of the contract (a fixed-size payload), in the order of the
+        /// table (CONTRACT.md's order); the image topics are [`crate::IMAGE_TOPICS`].
         pub const ALL_TOPICS: [Topic; [$($name),*].len()] = [$(<$ty as Message>::TOPIC),*];
     };
 }

@@ -8,6 +8,7 @@ pub mod camera;
 pub mod control_stage;
 pub mod frame;
 pub mod image_camera;
+pub mod image_tracking;
 pub mod output;
 pub mod plant;
 pub mod report;

@@ -16,10 +16,14 @@ use crate::control_stage::{
 use crate::frame::{
     Feature, FeatureFrame, ReferenceViews, TensorStageError, VelocityCommand, ViewSet,
 };
-use crate::image_camera::{ImageCamera, ImageCameraError, RenderedImages};
+use crate::image_camera::ImageCamera;
+use crate::image_tracking::{ImageTracking, TrackedImages};
 use crate::plant::Plant;
 use crate::scenario::{CameraOutput, RobustMode, Scenario, TimingMode};
 use crate::tensor_stage::TensorStage;
+use trifocal_vision::image::Image;
+use trifocal_vision::render::RenderError;
+use trifocal_vision::tracker::TrackerError;
 
 pub use crate::control_stage::MIN_VISIBLE_POINTS;
 
@@ -61,7 +65,11 @@ pub enum RunError {
     #[error("camera: {0}")]
     Camera(#[from] CalibrationError),
     #[error("images: {0}")]
-    Images(#[from] ImageCameraError),
+    Render(#[from] RenderError),
+    /// Images: the tracker cannot teach from the target image or associate frame 0 with it
+    /// (in both modes the same sentence: the tracker process reports it as text).
+    #[error("the camera cannot start: {0}")]
+    CameraStart(String),
     #[error(
         "impossible scenario: only {got} of the scene's points are visible in both the target \
          view and from the start, at least {need} are needed"
@@ -153,7 +161,7 @@ pub struct RunRecord {
     /// What the processes of a multi-process run used (`None` in process).
     pub processes: Option<ProcessUse>,
     /// The teach, initial and last images of an image run.
-    pub rendered: Option<RenderedImages>,
+    pub rendered: Option<TrackedImages>,
 }
 
 /// CPU time and steady-state heap allocations of the processes of a multi-process run.
@@ -461,7 +469,11 @@ fn run_loop(
         record(&mut tensor_ns, estimated - rendered);
         record(&mut control_ns, controlled - estimated);
         record(&mut plant_ns, moved - controlled);
-        record(&mut end_to_end, controlled - capture);
+        // Frame 0 is the start, not a loop frame (as in the plant service, where an image run's
+        // frame 0 carries the tracker's association with the teach image).
+        if seq > 0 {
+            record(&mut end_to_end, controlled - capture);
+        }
 
         match length.after_step(seq, out.phase, out.telemetry.t_s, plant.pose()) {
             StepVerdict::Continue => {}
@@ -494,24 +506,41 @@ fn run_loop(
 /// the tracker.
 pub enum CameraStage {
     Features(SyntheticCamera),
-    Images(Box<ImageCamera>),
+    Images(Box<ImageStage>),
+}
+
+/// The image path in one process: the camera renders into `image`, the tracking stage reads
+/// it (in a multi-process run the image travels from the camera process to the tracker's).
+pub struct ImageStage {
+    camera: ImageCamera,
+    tracking: ImageTracking,
+    image: Image,
 }
 
 impl CameraStage {
     pub fn new(scenario: &Scenario, camera: Camera) -> Result<Self, RunError> {
         Ok(match scenario.camera.output {
             CameraOutput::Features => Self::Features(SyntheticCamera::new(scenario, camera)),
-            CameraOutput::Images => Self::Images(Box::new(ImageCamera::new(scenario, camera)?)),
+            CameraOutput::Images => Self::Images(Box::new(ImageStage {
+                camera: ImageCamera::new(scenario, camera)?,
+                tracking: ImageTracking::new(scenario, camera)
+                    .map_err(|e| RunError::CameraStart(e.to_string()))?,
+                image: Image::new(camera.width(), camera.height()).map_err(RenderError::from)?,
+            })),
         })
     }
 
-    /// The target view p'' into `frame`. Images: the teach image, and the initial image
-    /// associated with it (an error when they share too few features).
+    /// The target view p'' into `frame`. Images: the teach image, and frame 0 associated with
+    /// it (an error when they share too few features).
     pub fn render_target(&mut self, frame: &mut FeatureFrame) -> Result<(), RunError> {
         match self {
             Self::Features(c) => c.render_target(frame),
-            Self::Images(c) => {
-                c.render_target(frame)?;
+            Self::Images(s) => {
+                let start = |e: TrackerError| RunError::CameraStart(e.to_string());
+                s.camera.render_target(&mut s.image.view_mut())?;
+                s.tracking.teach(&s.image.view()).map_err(start)?;
+                s.camera.render_initial(&mut s.image.view_mut())?;
+                s.tracking.start(&s.image.view(), frame).map_err(start)?;
             }
         }
         Ok(())
@@ -530,22 +559,24 @@ impl CameraStage {
                 c.render(pose, seq, time_s, frame);
                 Ok(())
             }
-            Self::Images(c) => c
-                .render(pose, seq, time_s, frame)
-                .map_err(|e| Failure::Camera(format!("frame {seq}: {e}"))),
+            Self::Images(s) => {
+                let failed =
+                    |e: &dyn std::fmt::Display| Failure::Camera(format!("frame {seq}: {e}"));
+                s.camera
+                    .render(pose, seq, &mut s.image.view_mut())
+                    .map_err(|e| failed(&e))?;
+                s.tracking
+                    .track(&s.image.view(), seq, time_s, frame)
+                    .map_err(|e| failed(&e))
+            }
         }
     }
 
-    /// The teach, initial and last images (image runs).
-    pub fn images(&self) -> Option<&RenderedImages> {
+    fn into_images(self) -> Option<TrackedImages> {
         match self {
             Self::Features(_) => None,
-            Self::Images(c) => Some(c.images()),
+            Self::Images(s) => Some(s.tracking.images().clone()),
         }
-    }
-
-    fn into_images(self) -> Option<RenderedImages> {
-        self.images().cloned()
     }
 }
 

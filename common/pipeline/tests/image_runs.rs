@@ -61,7 +61,7 @@ fn a_start_that_shares_too_few_features_with_the_teach_image_is_refused() {
         ],
     );
     match run_in_process(&s) {
-        Err(RunError::Images(e)) => {
+        Err(e @ RunError::CameraStart(_)) => {
             let msg = e.to_string();
             assert!(msg.contains("shares only"), "{msg}");
             assert!(msg.contains("at least 12"), "{msg}");

@@ -1,9 +1,11 @@
 //! The camera harness: everything a camera process does but seeing. A camera is a
-//! [`FrameSource`], the code that turns a pose into features (a simulated scene, rendered
-//! images and a tracker, ...); [`CameraService`] does the rest, as docs/CONTRACT.md asks of any
-//! camera process:
-//! - publishes the target view once at start-up and delivers its history to late subscribers
-//!   on every wake-up;
+//! [`FrameSource`], the code that turns a pose into features (a simulated scene) or into an
+//! image (a renderer); [`CameraService`] does the rest, as docs/CONTRACT.md asks of any camera
+//! process:
+//! - publishes on the topics of its output: `FeatureFrame` and `TargetView`, or `image` and
+//!   `target_image` (loaned samples the source draws into in place, for the tracker);
+//! - publishes the target view (or image) once at start-up and delivers its history to late
+//!   subscribers on every wake-up;
 //! - stamps every frame's header (seq from 0 without gaps, the exposure's `capture_ns`, the
 //!   source id) and publishes it;
 //! - lockstep: frame n when the plant's `GroundTruthPose` n arrives, at simulated time n Ts;
@@ -16,12 +18,14 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use trifocal_geometry::tensor::PlanarPose;
-use trifocal_msgs::{self as msgs, Header, Message, monotonic_ns};
+use trifocal_msgs::image::{IMAGE, TARGET_IMAGE};
+use trifocal_msgs::{self as msgs, Header, ImageHeader, Message, monotonic_ns};
 use trifocal_pipeline::frame::FeatureFrame;
 use trifocal_pipeline::scenario::TimingMode;
+use trifocal_vision::image::ImageViewMut;
 
 use crate::convert::{frame_to_msg, pose_at, pose_from_msg, target_view_to_msg};
-use crate::ipc::{Publisher, Subscriber};
+use crate::ipc::{ImagePublisher, Publisher, Subscriber};
 use crate::service::{Service, ServiceContext, ServiceError, Wake, Work};
 
 /// One exposure the harness asks a [`FrameSource`] for.
@@ -37,6 +41,23 @@ pub struct Exposure {
     pub pose: PlanarPose,
 }
 
+/// What a camera publishes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SourceOutput {
+    /// Identified features (`FeatureFrame`, `TargetView`).
+    Features,
+    /// mono8 images of this size (`image`, `target_image`), for a tracker.
+    Images { width: u32, height: u32 },
+}
+
+/// Where a [`FrameSource`] puts what it sees: the features of a frame, or the pixels of a
+/// loaned image sample (written in place: no copy of the frame is made).
+#[derive(Debug)]
+pub enum Shot<'a> {
+    Features(&'a mut FeatureFrame),
+    Image(ImageViewMut<'a>),
+}
+
 /// What a camera sees; the [`CameraService`] does everything else.
 pub trait FrameSource: Sized {
     /// The service's name (log, latency files).
@@ -47,15 +68,14 @@ pub trait FrameSource: Sized {
     /// Sets the source up for a run.
     fn new(ctx: &ServiceContext) -> Result<Self, ServiceError>;
 
-    /// The teach image p'' into `view` (seen from the target pose), published once.
-    fn target_view(&mut self, view: &mut FeatureFrame) -> Result<(), ServiceError>;
+    /// What it publishes; every [`Shot`] it is given is of this kind.
+    fn output(&self) -> SourceOutput;
 
-    /// Exposes one frame into `frame`; `frame` is reset to the exposure's seq and time first.
-    fn capture(
-        &mut self,
-        exposure: &Exposure,
-        frame: &mut FeatureFrame,
-    ) -> Result<(), ServiceError>;
+    /// The view from the target pose (the teach image p''), published once.
+    fn target(&mut self, shot: Shot<'_>) -> Result<(), ServiceError>;
+
+    /// Exposes one frame; a feature frame is reset to the exposure's seq and time first.
+    fn capture(&mut self, exposure: &Exposure, shot: Shot<'_>) -> Result<(), ServiceError>;
 
     /// At the end of the run: what the source leaves in the run directory (if there is one).
     fn stop(&mut self, _run_dir: Option<&std::path::Path>) -> Result<(), ServiceError> {
@@ -63,14 +83,39 @@ pub trait FrameSource: Sized {
     }
 }
 
+/// The ports of a camera's output (one per process, built once: its size does not matter).
+#[allow(clippy::large_enum_variant)]
+enum Outlet {
+    Features {
+        frames: Publisher<msgs::FeatureFrame>,
+        target: Publisher<msgs::TargetView>,
+        frame: Box<FeatureFrame>,
+    },
+    Images {
+        frames: ImagePublisher,
+        target: ImagePublisher,
+    },
+}
+
+/// A source's shot drawn into a loaned image sample: `header` gets the exposure's stamps.
+fn shoot_image<S: FrameSource>(
+    source: &mut S,
+    exposure: &Exposure,
+    header: &mut ImageHeader,
+    pixels: &mut [u8],
+) -> Result<(), ServiceError> {
+    header.header = Header::new(exposure.seq, exposure.capture_ns, S::SOURCE);
+    header.time_s = exposure.time_s;
+    let view = ImageViewMut::new(header.width, header.height, header.stride as usize, pixels)?;
+    source.capture(exposure, Shot::Image(view))
+}
+
 /// A camera process around a [`FrameSource`].
 pub struct CameraService<S: FrameSource> {
     source: S,
-    frames: Publisher<msgs::FeatureFrame>,
-    target: Publisher<msgs::TargetView>,
+    outlet: Outlet,
     poses: Subscriber<msgs::GroundTruthPose>,
     run_dir: Option<std::path::PathBuf>,
-    frame: FeatureFrame,
     ts: f64,
     realtime: bool,
     period: Duration,
@@ -87,13 +132,22 @@ pub struct CameraService<S: FrameSource> {
 impl<S: FrameSource> CameraService<S> {
     fn shoot(&mut self, exposure: Exposure, work: &mut Work) -> Result<(), ServiceError> {
         let begun = work.begin(exposure.seq);
-        self.frame.reset(exposure.seq, exposure.time_s);
-        self.source.capture(&exposure, &mut self.frame)?;
         let header = Header::new(exposure.seq, exposure.capture_ns, S::SOURCE);
-        let frame = &self.frame;
-        self.frames.send(|m| frame_to_msg(frame, header, m))?;
+        match &mut self.outlet {
+            Outlet::Features { frames, frame, .. } => {
+                frame.reset(exposure.seq, exposure.time_s);
+                self.source.capture(&exposure, Shot::Features(frame))?;
+                let frame = &**frame;
+                frames.send(|m| frame_to_msg(frame, header, m))?;
+                tracing::trace!(seq = exposure.seq, features = frame.len(), "frame");
+            }
+            Outlet::Images { frames, .. } => {
+                let source = &mut self.source;
+                frames.send(|h, pixels| shoot_image(source, &exposure, h, pixels))??;
+                tracing::trace!(seq = exposure.seq, "image");
+            }
+        }
         work.end(begun);
-        tracing::trace!(seq = exposure.seq, features = frame.len(), "frame");
         self.next_seq += 1;
         Ok(())
     }
@@ -104,27 +158,45 @@ impl<S: FrameSource> Service for CameraService<S> {
 
     fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
         let scenario = &ctx.scenario;
-        // The source first (an image camera teaches and associates, for seconds): the run
-        // starts when every port is open, so it must not start before the camera can shoot.
+        // The source first (a renderer builds its world, for a second or so): the run starts
+        // when every port is open, so it must not start before the camera can shoot.
         let mut source = S::new(ctx)?;
-        let mut view = FeatureFrame::new(0, 0.0);
-        source.target_view(&mut view)?;
         let node = ctx.node()?;
-        let frames = Publisher::new(&node)?;
-        let target = Publisher::<msgs::TargetView>::new(&node)?;
-        let poses = Subscriber::new(&node, 4)?;
         let header = Header::new(0, monotonic_ns(), S::SOURCE);
-        let mut converted = Ok(());
-        target.send(|m| converted = target_view_to_msg(view.features(), header, m))?;
-        converted?;
-        tracing::info!(points = view.len(), "target view published");
+        let outlet = match source.output() {
+            SourceOutput::Features => {
+                let mut view = FeatureFrame::new(0, 0.0);
+                source.target(Shot::Features(&mut view))?;
+                let frames = Publisher::new(&node)?;
+                let target = Publisher::<msgs::TargetView>::new(&node)?;
+                let mut converted = Ok(());
+                target.send(|m| converted = target_view_to_msg(view.features(), header, m))?;
+                converted?;
+                tracing::info!(points = view.len(), "target view published");
+                Outlet::Features {
+                    frames,
+                    target,
+                    frame: Box::new(FeatureFrame::new(0, 0.0)),
+                }
+            }
+            SourceOutput::Images { width, height } => {
+                let frames = ImagePublisher::new(&node, IMAGE, width, height)?;
+                let target = ImagePublisher::new(&node, TARGET_IMAGE, width, height)?;
+                target.send(|h, pixels| {
+                    h.header = header;
+                    let view = ImageViewMut::new(h.width, h.height, h.stride as usize, pixels)?;
+                    source.target(Shot::Image(view))
+                })??;
+                tracing::info!(width, height, "target image published");
+                Outlet::Images { frames, target }
+            }
+        };
+        let poses = Subscriber::new(&node, 4)?;
         Ok(Self {
             source,
-            frames,
-            target,
+            outlet,
             poses,
             run_dir: ctx.run_dir.clone(),
-            frame: FeatureFrame::new(0, 0.0),
             ts: scenario.timing.period_s,
             realtime: scenario.timing.mode == TimingMode::Realtime,
             period: Duration::from_secs_f64(scenario.timing.period_s),
@@ -147,7 +219,10 @@ impl<S: FrameSource> Service for CameraService<S> {
 
     fn wake(&mut self, wake: Wake, work: &mut Work) -> Result<(), ServiceError> {
         // History (the target view) for subscribers that connected since the last wake-up.
-        self.target.update_connections()?;
+        match &self.outlet {
+            Outlet::Features { target, .. } => target.update_connections()?,
+            Outlet::Images { target, .. } => target.update_connections()?,
+        }
         match wake {
             Wake::Events => {
                 self.pending.clear();

@@ -7,9 +7,12 @@
 //! process of the user's own, no topic without a publisher or with too many, and the lockstep
 //! rule for cameras (docs/CONTRACT.md, "Lockstep and the camera").
 
-use trifocal_msgs::ports::{BUILTIN_SERVICES, BuiltinService, LAUNCHER};
-use trifocal_msgs::{ALL_TOPICS, FeatureFrame, GroundTruthPose, Message, Topic};
-use trifocal_pipeline::scenario::{InvalidValue, Scenario, ServiceSpec, TimingMode, closest};
+use trifocal_msgs::image::IMAGE;
+use trifocal_msgs::ports::{BuiltinService, CameraOutput, LAUNCHER};
+use trifocal_msgs::{FeatureFrame, GroundTruthPose, Message, Topic, every_topic};
+use trifocal_pipeline::scenario::{
+    self as scenario, InvalidValue, Scenario, ServiceSpec, TimingMode, closest,
+};
 
 /// One process of the run.
 #[derive(Clone, Debug, PartialEq)]
@@ -37,6 +40,7 @@ pub struct ServiceNode {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Graph {
     services: Vec<ServiceNode>,
+    output: CameraOutput,
 }
 
 /// Which side of a topic.
@@ -83,7 +87,7 @@ fn topics(
     let mut out: Vec<Topic> = Vec::with_capacity(names.len());
     for topic_name in names {
         let Some(topic) = Topic::by_name(topic_name) else {
-            let all: Vec<&str> = ALL_TOPICS.iter().map(|t| t.name).collect();
+            let all: Vec<&str> = every_topic().map(|t| t.name).collect();
             let hint = closest(topic_name, all.iter().copied())
                 .map(|t| format!("did you mean \"{t}\"? "))
                 .unwrap_or_default();
@@ -106,7 +110,11 @@ fn topics(
     Ok(out)
 }
 
-fn node(name: &str, spec: Option<&ServiceSpec>) -> Result<ServiceNode, InvalidValue> {
+fn node(
+    name: &str,
+    spec: Option<&ServiceSpec>,
+    output: CameraOutput,
+) -> Result<ServiceNode, InvalidValue> {
     if RESERVED.contains(&name) {
         let key = format!("services.{name}");
         return Err(InvalidValue::new(
@@ -114,19 +122,24 @@ fn node(name: &str, spec: Option<&ServiceSpec>) -> Result<ServiceNode, InvalidVa
             format!("{key}: \"{name}\" is taken (the launcher's files use it), name it otherwise"),
         ));
     }
-    let builtin = BuiltinService::by_name(name);
+    let builtin = output.builtin(name);
     let builtin_binary = builtin.is_some() && spec.is_none_or(|s| s.command.is_none());
     let argv = match (spec.and_then(|s| s.command.clone()), builtin) {
         (Some(argv), _) => argv,
         (None, Some(_)) => vec![format!("trifocal-{name}")],
         (None, None) => {
             let key = key(name, "command");
-            let names: Vec<&str> = BUILTIN_SERVICES.iter().map(|s| s.name).collect();
+            let names: Vec<&str> = output.builtin_services().iter().map(|s| s.name).collect();
+            let tracker = if CameraOutput::Images.builtin(name).is_some() {
+                format!(" (`{name}` is built in with camera.output = \"images\")")
+            } else {
+                String::new()
+            };
             return Err(InvalidValue::new(
                 &key,
                 format!(
                     "{key} is missing: a process of your own needs a command (the built-in \
-                     services, which have one, are {})",
+                     services, which have one, are {}){tracker}",
                     names.join(", ")
                 ),
             )
@@ -177,16 +190,20 @@ impl Graph {
     /// The graph of a (validated) scenario, checked.
     pub fn new(scenario: &Scenario) -> Result<Graph, InvalidValue> {
         let declared = &scenario.services;
+        let output = match scenario.camera.output {
+            scenario::CameraOutput::Features => CameraOutput::Features,
+            scenario::CameraOutput::Images => CameraOutput::Images,
+        };
         let mut services = Vec::new();
-        for b in BUILTIN_SERVICES {
-            services.push(node(b.name, declared.get(b.name))?);
+        for b in output.builtin_services() {
+            services.push(node(b.name, declared.get(b.name), output)?);
         }
         for (name, spec) in declared.iter() {
-            if BuiltinService::by_name(name).is_none() {
-                services.push(node(name, Some(spec))?);
+            if output.builtin(name).is_none() {
+                services.push(node(name, Some(spec), output)?);
             }
         }
-        let graph = Graph { services };
+        let graph = Graph { services, output };
         graph.check(scenario.timing.mode)?;
         Ok(graph)
     }
@@ -198,6 +215,16 @@ impl Graph {
 
     pub fn services(&self) -> &[ServiceNode] {
         &self.services
+    }
+
+    /// What the built-in camera publishes: features, or images for the tracker.
+    pub fn camera_output(&self) -> CameraOutput {
+        self.output
+    }
+
+    /// The topics some process of the run (the launcher included) publishes or subscribes to.
+    pub fn topics(&self) -> impl Iterator<Item = Topic> + '_ {
+        every_topic().filter(|&t| self.expected(t) != (0, 0))
     }
 
     /// The service of that name.
@@ -229,25 +256,44 @@ impl Graph {
     }
 
     fn check(&self, mode: TimingMode) -> Result<(), InvalidValue> {
-        for topic in ALL_TOPICS {
+        for topic in every_topic() {
             let publishers = self.users(topic, Side::Publishes);
             let subscribers = self.users(topic, Side::Subscribes);
             // Blame the declaration that changed the topic's usual publisher.
-            let usual = BUILTIN_SERVICES
+            let builtin_publisher = self
+                .output
+                .builtin_services()
                 .iter()
                 .find(|b| b.ports.publishes.contains(&topic))
-                .map_or("camera", |b| b.name);
-            if publishers.is_empty() {
-                let key = key(usual, "publishes");
-                return Err(InvalidValue::new(
-                    &key,
-                    format!(
-                        "{key}: nothing publishes {}, which {} subscribe(s) to (the {usual} \
-                         service publishes it unless its publishes list leaves it out)",
-                        topic.name,
-                        subscribers.join(", ")
-                    ),
-                ));
+                .map(|b| b.name);
+            let usual = builtin_publisher.unwrap_or("camera");
+            if publishers.is_empty() && !subscribers.is_empty() {
+                let err = match builtin_publisher {
+                    Some(usual) => {
+                        let key = key(usual, "publishes");
+                        let text = format!(
+                            "{key}: nothing publishes {}, which {} subscribe(s) to (the {usual} \
+                             service publishes it unless its publishes list leaves it out)",
+                            topic.name,
+                            subscribers.join(", ")
+                        );
+                        InvalidValue::new(&key, text)
+                    }
+                    // No built-in process of this kind of run publishes it (images in a
+                    // feature run): blame the subscription.
+                    None => {
+                        let key = key(subscribers[0], "subscribes");
+                        let text = format!(
+                            "{key}: nothing publishes {}, which {} subscribe(s) to (the \
+                             built-in camera publishes images only with camera.output = \
+                             \"images\")",
+                            topic.name,
+                            subscribers.join(", ")
+                        );
+                        InvalidValue::new(&key, text)
+                    }
+                };
+                return Err(err);
             }
             for (side, users, max) in [
                 (Side::Publishes, &publishers, topic.max_publishers),
@@ -272,32 +318,54 @@ impl Graph {
                 }
             }
         }
-        if mode == TimingMode::Lockstep {
-            let frames = FeatureFrame::TOPIC;
-            let poses = GroundTruthPose::TOPIC;
-            for camera in self
-                .services
-                .iter()
-                .filter(|s| s.publishes.contains(&frames))
-            {
-                if !camera.subscribes.contains(&poses) {
-                    let key = key(&camera.name, "subscribes");
-                    return Err(InvalidValue::new(
-                        &key,
-                        format!(
-                            "timing.mode = \"lockstep\" needs a camera woken by the plant: \
-                             {key} leaves out ground_truth_pose, so `{}` cannot render frame n \
-                             from GroundTruthPose n (docs/CONTRACT.md, \"Lockstep and the \
-                             camera\"); set timing.mode = \"realtime\" for a camera that ticks \
-                             on its own clock, or subscribe it to ground_truth_pose",
-                            camera.name
-                        ),
-                    )
-                    .with_related("timing.mode"));
-                }
-            }
+        if mode == TimingMode::Lockstep
+            && let Some(camera) = self.unclocked_cameras().first()
+        {
+            let key = key(&camera.name, "subscribes");
+            return Err(InvalidValue::new(
+                &key,
+                format!(
+                    "timing.mode = \"lockstep\" needs a camera woken by the plant: \
+                         {key} leaves out ground_truth_pose, so `{}` cannot render frame n \
+                         from GroundTruthPose n (docs/CONTRACT.md, \"Lockstep and the \
+                         camera\"); set timing.mode = \"realtime\" for a camera that ticks \
+                         on its own clock, or subscribe it to ground_truth_pose",
+                    camera.name
+                ),
+            )
+            .with_related("timing.mode"));
         }
         Ok(())
+    }
+
+    /// The cameras that lockstep cannot drive: a publisher of frames that the plant's poses do
+    /// not wake, directly or through the images it tracks (a tracker woken by a camera that
+    /// subscribes to `ground_truth_pose` is clocked by the plant).
+    fn unclocked_cameras(&self) -> Vec<&ServiceNode> {
+        let poses = GroundTruthPose::TOPIC;
+        let mut out = Vec::new();
+        for s in &self.services {
+            if !s.publishes.contains(&FeatureFrame::TOPIC) || s.subscribes.contains(&poses) {
+                continue;
+            }
+            let image_sources: Vec<&ServiceNode> = if s.subscribes.contains(&IMAGE) {
+                self.services
+                    .iter()
+                    .filter(|c| c.publishes.contains(&IMAGE))
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            if image_sources.is_empty() {
+                out.push(s);
+            }
+            out.extend(
+                image_sources
+                    .into_iter()
+                    .filter(|c| !c.subscribes.contains(&poses)),
+            );
+        }
+        out
     }
 
     /// The latency files of the run: every service's own (`latency_<name>.hdr`, written by
@@ -404,6 +472,48 @@ mod tests {
     }
 
     #[test]
+    fn an_image_run_adds_the_tracker_between_camera_and_tensor() {
+        let g = graph(&["camera.output=images"]);
+        let names: Vec<&str> = g.services().iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["plant", "control", "tensor", "tracker", "camera"]);
+        assert_eq!(g.camera_output(), CameraOutput::Images);
+        let camera = g.service("camera").unwrap();
+        let tracker = g.service("tracker").unwrap();
+        assert_eq!(tracker.argv, ["trifocal-tracker"]);
+        let image = Topic::by_name("image").unwrap();
+        let target_image = Topic::by_name("target_image").unwrap();
+        assert_eq!(camera.publishes, [image, target_image]);
+        assert_eq!(camera.subscribes, [GroundTruthPose::TOPIC]);
+        assert_eq!(
+            tracker.publishes,
+            [
+                FeatureFrame::TOPIC,
+                trifocal_msgs::TargetView::TOPIC,
+                trifocal_msgs::RunFailure::TOPIC
+            ]
+        );
+        assert_eq!(tracker.subscribes, [image, target_image]);
+        assert_eq!(g.expected(image), (1, 1));
+        assert_eq!(g.expected(target_image), (1, 1));
+        assert_eq!(g.expected(FeatureFrame::TOPIC), (1, 3));
+        assert_eq!(g.topics().count(), 12);
+        // A feature run uses no image topic.
+        assert_eq!(graph(&[]).topics().count(), 10);
+        assert!(g.histograms().any(|h| h == "tracker"));
+        // A camera of one's own that only publishes images (a real one) runs in realtime.
+        let g = graph(&[
+            "camera.output=images",
+            "timing.mode=realtime",
+            "services.camera={ command = \"my-camera\", subscribes = [] }",
+        ]);
+        assert_eq!(
+            g.service("camera").unwrap().publishes,
+            [image, target_image]
+        );
+        assert_eq!(g.expected(GroundTruthPose::TOPIC), (1, 1));
+    }
+
+    #[test]
     fn bad_graphs_are_refused_with_the_key() {
         for (sets, needle) in [
             (
@@ -447,6 +557,33 @@ mod tests {
                 &["services.camera={ command = \"x\", subscribes = [] }"],
                 "timing.mode = \"lockstep\" needs a camera woken by the plant: \
                  services.camera.subscribes leaves out ground_truth_pose",
+            ),
+            // Images: the tracker is clocked through the camera, which must follow the plant.
+            (
+                &[
+                    "camera.output=images",
+                    "services.camera={ command = \"x\", subscribes = [] }",
+                ],
+                "timing.mode = \"lockstep\" needs a camera woken by the plant: \
+                 services.camera.subscribes leaves out ground_truth_pose",
+            ),
+            (
+                &["services.tracker.cpu=1"],
+                "services.tracker.command is missing: a process of your own needs a command \
+                 (the built-in services, which have one, are plant, control, tensor, camera) \
+                 (`tracker` is built in with camera.output = \"images\")",
+            ),
+            (
+                &[
+                    "camera.output=images",
+                    "services.tracker={ command = \"x\", subscribes = [\"target_image\"] }",
+                ],
+                "timing.mode = \"lockstep\" needs a camera woken by the plant: \
+                 services.tracker.subscribes leaves out ground_truth_pose",
+            ),
+            (
+                &["services.watch={ command = \"x\", subscribes = [\"image\"] }"],
+                "services.watch.subscribes: nothing publishes image, which watch subscribe(s) to",
             ),
         ] {
             let e = scenario(sets).unwrap_err();

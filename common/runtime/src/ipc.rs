@@ -570,6 +570,33 @@ impl Port for ImagePublisher {
     }
 }
 
+/// An image topic's connection counts, with no port of its own (the launcher's start condition:
+/// it neither sends nor reads images).
+pub struct ImageTopicWatch {
+    topic: Topic,
+    service: ImageService,
+}
+
+impl ImageTopicWatch {
+    pub fn new(node: &IpcNode, topic: Topic) -> Result<Self, IpcError> {
+        Ok(Self {
+            topic,
+            service: open_image_topic(node, &topic)?,
+        })
+    }
+}
+
+impl Port for ImageTopicWatch {
+    fn topic(&self) -> Topic {
+        self.topic
+    }
+
+    fn connections(&self) -> (usize, usize) {
+        let d = self.service.dynamic_config();
+        (d.number_of_publishers(), d.number_of_subscribers())
+    }
+}
+
 /// Subscribes to an image topic, with the listener of its event service.
 pub struct ImageSubscriber {
     topic: Topic,

@@ -754,6 +754,9 @@ fn failures_round_trip() {
         },
         Failure::Estimation("frame 3: the estimate cannot be normalised by T313".into()),
         Failure::Control("the initial move did not end after 40 steps".into()),
+        Failure::Camera(
+            "frame 9: frame of (640, 480), the tracker follows images of (800, 600)".into(),
+        ),
     ];
     for f in failures {
         failure_to_msg(&f, HEADER, &mut msg);
@@ -765,6 +768,13 @@ fn failures_round_trip() {
         failure_from_msg(&msg),
         ReportedEnd::CannotStart(RunError::TooFewVisible { got: 7, need: 12 })
     );
+    let reason = "the teach image has 3 keypoints, at least 12 are needed";
+    camera_start_to_msg(reason, HEADER, &mut msg);
+    assert_eq!(
+        failure_from_msg(&msg),
+        ReportedEnd::CannotStart(RunError::CameraStart(reason.into()))
+    );
+    assert_eq!(msg.text(), format!("the camera cannot start: {reason}"));
     stalled_to_msg(41, 2.5, HEADER, &mut msg);
     assert_eq!(
         failure_from_msg(&msg),

@@ -144,7 +144,7 @@ pub fn run_multi_process(
     // No `?` in here: whatever happens, the domain is cleaned below.
     let result = (|| {
         let node = domain.node("launcher")?;
-        let ports = ports::Ports::new(&node, scenario.timing.mode == TimingMode::Lockstep)?;
+        let ports = ports::Ports::new(&node, &graph, scenario.timing.mode == TimingMode::Lockstep)?;
         let spawned_at = Instant::now();
         let mut running = Vec::new();
         let mut spawned = Ok(());

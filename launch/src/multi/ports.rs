@@ -5,7 +5,7 @@ use trifocal_msgs::ports::LAUNCHER;
 use trifocal_msgs::{self as msgs, Message, Topic};
 use trifocal_runtime::assemble::RunAssembler;
 use trifocal_runtime::graph::{Graph, Side};
-use trifocal_runtime::ipc::{IpcError, IpcNode, Port, Publisher, Subscriber};
+use trifocal_runtime::ipc::{ImageTopicWatch, IpcError, IpcNode, Port, Publisher, Subscriber};
 
 use super::LaunchError;
 
@@ -21,6 +21,9 @@ pub(super) struct Ports {
     /// Read by nobody: only there to count the odometry topic's ports before the start.
     odometry: Subscriber<msgs::Odometry>,
     pub(super) run_control: Publisher<msgs::RunControl>,
+    /// The image topics the run uses (camera to tracker), counted for the start: the launcher
+    /// has no port on them.
+    images: Vec<ImageTopicWatch>,
     /// Woken by every per-frame sample (lockstep), or reading them on the supervision tick.
     pub(super) evented: bool,
 }
@@ -29,7 +32,7 @@ impl Ports {
     /// `evented`: wake the launcher for every sample (lockstep, which runs too fast for a
     /// periodic drain); otherwise (realtime) the per-frame topics are read on the supervision
     /// tick, so that no service on the loop's critical path spends a wake-up on the launcher.
-    pub(super) fn new(node: &IpcNode, evented: bool) -> Result<Self, LaunchError> {
+    pub(super) fn new(node: &IpcNode, graph: &Graph, evented: bool) -> Result<Self, LaunchError> {
         fn per_frame<M: Message>(
             node: &IpcNode,
             buffer: usize,
@@ -53,6 +56,11 @@ impl Ports {
             estimates: per_frame(node, msgs::TensorEstimate::TOPIC.buffer, evented)?,
             odometry: Subscriber::polled(node, 1)?,
             run_control: Publisher::new(node)?,
+            images: graph
+                .topics()
+                .filter(|t| msgs::IMAGE_TOPICS.contains(t))
+                .map(|t| ImageTopicWatch::new(node, t))
+                .collect::<Result<_, _>>()?,
             evented,
         };
         // The start condition counts the launcher's ports from the contract's table: these
@@ -95,6 +103,7 @@ impl Ports {
     pub(super) fn missing(&self, graph: &Graph) -> Vec<String> {
         self.all()
             .into_iter()
+            .chain(self.images.iter().map(|w| w as &dyn Port))
             .filter_map(|port| {
                 let topic = port.topic();
                 let (p, s) = port.connections();

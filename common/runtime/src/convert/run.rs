@@ -58,6 +58,17 @@ pub fn too_few_visible_to_msg(got: usize, need: usize, header: Header, out: &mut
     out.set_text(&RunError::TooFewVisible { got, need }.to_string());
 }
 
+/// "The camera cannot start" (the tracker's teach or frame 0) into a `RunFailure` (kind
+/// `CAMERA_START`).
+pub fn camera_start_to_msg(reason: &str, header: Header, out: &mut msgs::RunFailure) {
+    out.header = header;
+    out.kind = failure_kind::CAMERA_START;
+    out.got = 0;
+    out.need = 0;
+    out.value = 0.0;
+    out.set_text(&RunError::CameraStart(reason.to_owned()).to_string());
+}
+
 /// The plant's lockstep watchdog into a `RunFailure` (kind `STALLED`).
 pub fn stalled_to_msg(frame_seq: u64, timeout_s: f64, header: Header, out: &mut msgs::RunFailure) {
     out.header = Header {
@@ -97,6 +108,10 @@ pub fn failure_from_msg(msg: &msgs::RunFailure) -> ReportedEnd {
         failure_kind::CAMERA => {
             ReportedEnd::Failed(Failure::Camera(strip(msg.text(), "camera failed: ")))
         }
+        failure_kind::CAMERA_START => ReportedEnd::CannotStart(RunError::CameraStart(strip(
+            msg.text(),
+            "the camera cannot start: ",
+        ))),
         failure_kind::TOO_FEW_VISIBLE => ReportedEnd::CannotStart(RunError::TooFewVisible {
             got: msg.got as usize,
             need: msg.need as usize,
