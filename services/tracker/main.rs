@@ -59,6 +59,10 @@ struct Outlet {
     ended: bool,
     /// Images skipped as unreadable (header and bytes disagree, another size).
     skipped: u64,
+    /// When frame 0's association ended (CLOCK_MONOTONIC ns): images exposed before are stale.
+    started_ns: u64,
+    /// Stale images dropped (realtime: exposed while frame 0 was being associated).
+    stale: u64,
     tracked: u64,
 }
 
@@ -90,6 +94,13 @@ impl Outlet {
         work: &mut Work,
     ) -> Result<(), ServiceError> {
         let seq = h.header.seq;
+        // Realtime: the images the camera exposed while frame 0 was being associated (seconds)
+        // are stale; the next fresh one is tracked (in lockstep every later image is exposed
+        // after the start).
+        if h.header.capture_ns < self.started_ns {
+            self.stale += 1;
+            return Ok(());
+        }
         let begun = work.begin(seq);
         let starting = !self.tracking.started();
         match image_from_msg(h, pixels) {
@@ -119,6 +130,7 @@ impl Outlet {
                         converted = target_view_to_msg(view.features(), header, m);
                     })?;
                     converted?;
+                    self.started_ns = monotonic_ns();
                 }
                 match self.tracking.track(&image, seq, h.time_s, &mut self.frame) {
                     Ok(()) => {}
@@ -204,6 +216,8 @@ impl Service for Tracker {
                 frame: Box::new(FeatureFrame::new(0, 0.0)),
                 ended: false,
                 skipped: 0,
+                started_ns: 0,
+                stale: 0,
                 tracked: 0,
             },
         };
@@ -239,7 +253,11 @@ impl Service for Tracker {
         if out.skipped > 0 {
             tracing::warn!(skipped = out.skipped, "unreadable images were skipped");
         }
-        tracing::info!(frames = out.tracked, "tracker stopping");
+        tracing::info!(
+            frames = out.tracked,
+            stale = out.stale,
+            "tracker stopping (stale: exposed during frame 0's association, dropped)"
+        );
         if let (Some(dir), true) = (&self.run_dir, out.tracking.started()) {
             out.tracking.images().write(dir)?;
         }

@@ -222,6 +222,10 @@ pub struct RunLength {
     t0_seq: Option<u64>,
     /// Inside the approach (the |phi| = 90 deg abort is off).
     approaching: bool,
+    /// Steps recorded before this one: the frame number in lockstep; in realtime fewer when
+    /// frames were dropped (e.g. those exposed while an image run's frame 0 was associated,
+    /// the robot standing still), which the initial move's guard must not count.
+    steps_before: u64,
 }
 
 /// What [`RunLength::after_step`] decided.
@@ -248,6 +252,7 @@ impl RunLength {
             },
             t0_seq: None,
             approaching: false,
+            steps_before: 0,
         }
     }
 
@@ -274,6 +279,8 @@ impl RunLength {
         if self.t0_seq.is_none() && t_s == 0.0 {
             self.t0_seq = Some(seq);
         }
+        let steps_before = self.steps_before;
+        self.steps_before += 1;
         // A skipped frame during the approach is still the approach: it ends at the first step
         // of the law.
         if phase.is_approach() {
@@ -289,9 +296,9 @@ impl RunLength {
         }
         match self.t0_seq {
             Some(t0) if seq + 1 - t0 >= self.law_steps => StepVerdict::Last,
-            None if seq > self.move_steps => StepVerdict::Failed(Failure::Control(format!(
-                "the initial move did not end after {seq} steps"
-            ))),
+            None if steps_before > self.move_steps => StepVerdict::Failed(Failure::Control(
+                format!("the initial move did not end after {steps_before} steps"),
+            )),
             _ => StepVerdict::Continue,
         }
     }

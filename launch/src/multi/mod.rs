@@ -196,7 +196,8 @@ pub fn run_multi_process(
     let run = run.finish();
     if run.dropped > 0 {
         eprintln!(
-            "note: {} frames were skipped by control (realtime)",
+            "note: {} frames were dropped (realtime: a stage that fell behind took the newest \
+             sample, or control skipped a frame estimated against replaced reference views)",
             run.dropped
         );
     }
