@@ -139,9 +139,39 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 
-/// From rendered images the camera process renders and tracks as the in-process runner does:
-/// the same steps, bit for bit, and the same images kept in the run directory. (A shorter run:
-/// images cost ~0.1 s a frame in a debug build.)
+/// From rendered images the camera process renders and the tracker process tracks as the
+/// in-process runner does: the same steps, bit for bit, and the same images kept in the run
+/// directory. (A shorter run: images cost ~0.1 s a frame in a debug build.)
+/// Realtime from images: the tracker keeps up at Ts = 0.3 s (frame 0's association, seconds,
+/// drops the frames exposed meanwhile), and the run goes on to its end.
+#[test]
+#[ignore = "a realtime image run, ~45 s of wall clock: cargo test --test multi_process -- --ignored realtime_image"]
+fn a_realtime_image_run_keeps_up() {
+    let sandbox = Sandbox::new("rtimages");
+    let args = [
+        "--set",
+        "camera.output=images",
+        "--set",
+        "timing.mode=realtime",
+        "--set",
+        "t_end_s=15",
+        "--set",
+        "tolerance.position_m=100",
+        "--set",
+        "tolerance.orientation_deg=90",
+    ];
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
+    assert_eq!(status.code(), Some(0), "{text}");
+    let s = summary(&sandbox.out("rt"));
+    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
+    // 15 s of the law at 0.3 s after the initial move, a few frames dropped at the start.
+    let steps = s["steps"].as_u64().unwrap();
+    assert!(steps >= 45, "{steps} steps: {text}");
+    let tracker = &s["latency_us"]["tracker"];
+    assert!(tracker["count"].as_u64().unwrap() + 1 >= steps, "{s}");
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
 #[test]
 fn a_lockstep_image_run_reproduces_the_in_process_run_exactly() {
     let sandbox = Sandbox::new("images");
@@ -183,8 +213,8 @@ fn a_lockstep_image_run_reproduces_the_in_process_run_exactly() {
             );
         }
     }
-    // The same teach and initial images (the camera process may render one frame past the
-    // last step, the plant's final pose, so the last images can differ).
+    // The same teach and initial images (the camera and tracker processes may take one frame
+    // past the last step, at the plant's final pose, so the last images can differ).
     for file in [
         "image_target.png",
         "image_initial.png",
