@@ -172,6 +172,35 @@ fn a_realtime_image_run_keeps_up() {
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 
+/// A teach image the tracker cannot use (black: no light) is "the camera cannot start", the same
+/// sentence and exit status as processes (a RunFailure CAMERA_START from the tracker) as in
+/// process.
+#[test]
+fn a_black_teach_image_cannot_start_a_run_in_either_mode() {
+    let sandbox = Sandbox::new("blackteach");
+    let args = [
+        "--set",
+        "camera.output=images",
+        "--set",
+        "render.gain=0.001",
+        "--set",
+        "render.noise_grey=0",
+    ];
+    for (out, extra) in [("multi", None), ("single", Some("--in-process"))] {
+        let mut all = args.to_vec();
+        all.extend(extra);
+        let (status, text) = sandbox.run("l2-hypercatadioptric", out, &all);
+        assert_eq!(status.code(), Some(2), "{out}: {text}");
+        assert!(
+            text.contains(
+                "the camera cannot start: the teach image has 0 keypoints, at least 12 are needed"
+            ),
+            "{out}: {text}"
+        );
+    }
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
 #[test]
 fn a_lockstep_image_run_reproduces_the_in_process_run_exactly() {
     let sandbox = Sandbox::new("images");
