@@ -921,6 +921,16 @@ fn the_world_and_its_rendering_are_checked_and_mapped() {
     .unwrap();
     let w = s.world.settings();
     assert_eq!(w.room.x_min_m, -8.0);
+    assert!(w.blocks.is_empty());
+    let furnished = with(&["world.blocks=[{ x_m = [-1, 1], y_m = [6, 7], top_z_m = 2 }]"]).unwrap();
+    assert_eq!(
+        furnished.world.settings().blocks,
+        [trifocal_vision::render::Block {
+            x_m: [-1.0, 1.0],
+            y_m: [6.0, 7.0],
+            top_z_m: 2.0
+        }]
+    );
     assert_eq!(w.texture, trifocal_vision::render::TextureKind::Checker);
     assert_eq!(s.render.settings().noise_grey, 0.0);
     for (set, needle) in [
@@ -930,7 +940,10 @@ fn the_world_and_its_rendering_are_checked_and_mapped() {
         ),
         ("world.floor_z_m=0.2", "world.floor_z_m = 0.2 is outside"),
         // An absurd but finite texel: terabytes of texture, refused with the way out.
-        ("world.texel_m=1e-5", "use a larger texel or a smaller room"),
+        (
+            "world.texel_m=1e-5",
+            "use a larger texel, a smaller room or fewer blocks",
+        ),
         (
             "render.supersampling=9",
             "render.supersampling = 9 is outside [1, 4]",
@@ -941,6 +954,30 @@ fn the_world_and_its_rendering_are_checked_and_mapped() {
             "render.blur_px = NaN must be a finite number",
         ),
         ("world.texture=\"bricks\"", "world.texture"),
+        (
+            "world.blocks=[{ x_m = [-1, 1], y_m = [5, 4], top_z_m = 2 }]",
+            "world.blocks[0]: x_m = [-1, 1], y_m = [5, 4]: a block needs x0 < x1 and y0 < y1",
+        ),
+        (
+            "world.blocks=[{ x_m = [-1, 1], y_m = [4, 5], top_z_m = 2 }, { x_m = [10, 20], y_m = [4, 5], top_z_m = 2 }]",
+            "world.blocks[1]: x_m = [10, 20], y_m = [4, 5] is not inside the room",
+        ),
+        (
+            "world.blocks=[{ x_m = [-1, 1], y_m = [4, 5], top_z_m = -0.2 }]",
+            "world.blocks[0]: top_z_m = -0.2: a block rises above the cameras",
+        ),
+        (
+            "world.blocks=[{ x_m = [3, 5], y_m = [-10, -8], top_z_m = 2 }]",
+            "world.blocks[0]: the start (4 m, -9 m) is inside the block",
+        ),
+        (
+            "world.blocks=[{ x_m = [-1, 1], y_m = [-0.05, 1], top_z_m = 2 }]",
+            "world.blocks[0]: the target (the origin) is inside the block",
+        ),
+        (
+            "world.blocks=[{ x_m = [-1, 1], y_m = [4, 5], top = 2 }]",
+            "unknown key \"world.blocks.top\"; valid keys in [world.blocks]: x_m, y_m, top_z_m",
+        ),
     ] {
         let e = with(&[set]).expect_err(set);
         assert!(e.to_string().contains(needle), "{set}: {e}");

@@ -32,6 +32,7 @@ fn small_world() -> World {
             floor_z_m: -0.5,
             top_z_m: 2.0,
         },
+        blocks: Vec::new(),
         texture: TextureKind::DeadLeaves,
         texel_m: 0.02,
     };

@@ -8,7 +8,7 @@ use trifocal_geometry::synthetic::{SeededRng, bearing};
 use trifocal_geometry::tensor::PlanarPose;
 use trifocal_vision::image::Image;
 use trifocal_vision::render::{
-    CHECKER_GREYS, CHECKER_SQUARE_M, RenderError, Renderer, Room, SensorSettings, Surface,
+    Block, CHECKER_GREYS, CHECKER_SQUARE_M, RenderError, Renderer, Room, SensorSettings, Surface,
     TextureKind, World, WorldSettings,
 };
 
@@ -32,6 +32,7 @@ fn checker_world() -> World {
             floor_z_m: -0.5,
             top_z_m: 2.5,
         },
+        blocks: Vec::new(),
         texture: TextureKind::Checker,
         texel_m: 0.01,
     };
@@ -154,6 +155,85 @@ fn surface_points_project_back_to_their_pixel() {
 
 /// Reprojection is the identity for the same pose and follows a sideways move of a
 /// perspective camera facing a wall square on: a shift of `f dx / D` pixels.
+/// The checker room with one block, 2 x 1 m, from 2 m ahead of the target to 3 m, 1 m tall.
+fn block_world() -> World {
+    let mut settings = checker_world().settings().clone();
+    settings.blocks = vec![Block {
+        x_m: [-1.0, 1.0],
+        y_m: [2.0, 3.0],
+        top_z_m: 1.0,
+    }];
+    World::new(&settings, 1).unwrap()
+}
+
+#[test]
+fn blocks_stand_before_the_walls_and_hide_what_is_behind_them() {
+    use glam::{Vec2, Vec3};
+    let world = block_world();
+    let o = Vec2::new(0.0, -2.0);
+    // Straight ahead, level: the block's near side (y = 2), 4 m away, 1 m along its texture
+    // (x = 0), 0.5 m above the floor.
+    let h = world.cast(o, Vec3::Y);
+    assert_eq!(h.surface, Surface::Block(0));
+    assert!((h.distance_m - 4.0).abs() < 1e-5, "{h:?}");
+    assert!((h.uv_m - Vec2::new(1.0, 0.5)).length() < 1e-5, "{h:?}");
+    assert!((h.edge_m - 0.5).abs() < 1e-5, "{h:?}");
+    // Beside it: the wall behind (y = 4), 6 m; over its top (rising 1.2 m in 4 m): not it.
+    assert_eq!(
+        world.cast(Vec2::new(2.0, -2.0), Vec3::Y).surface,
+        Surface::WallYMax
+    );
+    assert_ne!(
+        world.cast(o, Vec3::new(0.0, 4.0, 1.2)).surface,
+        Surface::Block(0)
+    );
+    // Steeply down: the floor before the block.
+    assert_eq!(
+        world.cast(o, Vec3::new(0.0, 1.0, -0.5)).surface,
+        Surface::Floor
+    );
+    // Every side, from every direction: the hit's world point is the ray's point.
+    for (origin, dir) in [
+        (o, Vec3::new(0.2, 1.0, 0.05)),
+        (Vec2::new(3.0, 2.5), Vec3::new(-1.0, 0.05, -0.1)),
+        (Vec2::new(-3.0, 2.2), Vec3::new(1.0, 0.1, 0.02)),
+        (Vec2::new(0.5, 3.8), Vec3::new(-0.1, -1.0, 0.0)),
+    ] {
+        let h = world.cast(origin, dir);
+        assert_eq!(h.surface, Surface::Block(0), "{origin} {dir}");
+        let p = world
+            .point(h.surface, [f64::from(h.uv_m.x), f64::from(h.uv_m.y)])
+            .unwrap();
+        let q = origin.extend(0.0) + dir.normalize() * h.distance_m;
+        let p = Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32);
+        assert!((p - q).length() < 1e-4, "{origin} {dir}: {p} vs {q}");
+    }
+    // A wall point seen from close to the wall is hidden by the block from behind it, and seen
+    // again in a room without the block.
+    let camera = cameras()[0].1;
+    let r = Renderer::new(camera, noise_free(), 1).unwrap();
+    let near_wall = PlanarPose::new(0.5, 3.5, 0.0);
+    let centre = camera.project(DVec3::Y).unwrap();
+    let behind = PlanarPose::new(0.0, -2.0, 0.0);
+    assert_eq!(r.reproject(&world, near_wall, centre, behind), None);
+    assert!(
+        r.reproject(&checker_world(), near_wall, centre, behind)
+            .is_some()
+    );
+    // A camera inside a block, or too close to one, is refused.
+    let mut image = Image::new(camera.width(), camera.height()).unwrap();
+    let e = Renderer::new(camera, noise_free(), 1)
+        .unwrap()
+        .render(
+            &world,
+            PlanarPose::new(0.0, 2.5, 0.0),
+            0,
+            &mut image.view_mut(),
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("inside block 0"), "{e}");
+}
+
 #[test]
 fn reprojection_follows_the_camera() {
     let world = checker_world();

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 use trifocal_control::{ApproachMode, ApproachParams, PlanParams};
 use trifocal_geometry::camera::Calibration;
-use trifocal_vision::render::{Room, SensorSettings, TextureKind, WorldSettings};
+use trifocal_vision::render::{Block, Room, SensorSettings, TextureKind, WorldSettings};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -395,6 +395,10 @@ pub struct World {
     pub floor_z_m: f64,
     /// The walls' top above the cameras, m; the sky is above.
     pub top_z_m: f64,
+    /// Blocks standing on the floor (`[[world.blocks]]`: `x_m = [x0, x1]`, `y_m = [y0, y1]`,
+    /// `top_z_m`): surfaces at other depths than the walls, for a camera that sees little
+    /// else than one wall (the perspective scenarios).
+    pub blocks: Vec<Block>,
     /// `dead-leaves` (shapes, noise and grain at every scale, like a natural scene) or
     /// `checker` (1 m squares, a test pattern).
     pub texture: TextureKind,
@@ -413,6 +417,7 @@ impl Default for World {
             y_max_m: r.y_max_m,
             floor_z_m: r.floor_z_m,
             top_z_m: r.top_z_m,
+            blocks: w.blocks,
             texture: w.texture,
             texel_m: w.texel_m,
         }
@@ -424,6 +429,7 @@ impl World {
     pub fn settings(&self) -> WorldSettings {
         WorldSettings {
             room: self.room(),
+            blocks: self.blocks.clone(),
             texture: self.texture,
             texel_m: self.texel_m,
         }

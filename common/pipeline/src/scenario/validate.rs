@@ -291,18 +291,54 @@ impl Scenario {
         closed("world.floor_z_m", w.floor_z_m, -100.0, -0.01)?;
         closed("world.top_z_m", w.top_z_m, 0.01, 100.0)?;
         left_open("world.texel_m", w.texel_m, 0.0, 1.0)?;
-        let texels: u64 = w
-            .room()
+        let room = w.room();
+        if w.blocks.len() > trifocal_vision::render::MAX_BLOCKS {
+            return Err(InvalidValue::new(
+                "world.blocks",
+                format!(
+                    "world.blocks: {} blocks, at most {}",
+                    w.blocks.len(),
+                    trifocal_vision::render::MAX_BLOCKS
+                ),
+            ));
+        }
+        for (k, b) in w.blocks.iter().enumerate() {
+            let key = format!("world.blocks[{k}]");
+            b.validate(&room)
+                .map_err(|e| InvalidValue::new(&key, format!("{key}: {e}")))?;
+            let margin = trifocal_vision::render::WALL_MARGIN_M;
+            let [x, y, _] = self.start;
+            if b.near(x, y, margin) {
+                return Err(InvalidValue::new(
+                    &key,
+                    format!(
+                        "{key}: the start ({x} m, {y} m) is inside the block or within \
+                         {margin} m of it"
+                    ),
+                )
+                .with_related("start"));
+            }
+            if b.near(0.0, 0.0, margin) {
+                return Err(InvalidValue::new(
+                    &key,
+                    format!(
+                        "{key}: the target (the origin) is inside the block or within {margin} m of it"
+                    ),
+                ));
+            }
+        }
+        let texels: u64 = room
             .surface_size_m()
-            .iter()
-            .map(|&size| trifocal_vision::render::Texture::texels(size, w.texel_m))
+            .into_iter()
+            .chain(w.blocks.iter().map(|b| b.surface_size_m(&room)))
+            .map(|size| trifocal_vision::render::Texture::texels(size, w.texel_m))
             .sum();
         if texels > trifocal_vision::render::MAX_WORLD_TEXELS {
             return Err(InvalidValue::new(
                 "world.texel_m",
                 format!(
                     "world.texel_m = {} m: the room's surfaces would need {texels} texels, more \
-                     than the {} allowed; use a larger texel or a smaller room",
+                     than the {} allowed; use a larger texel, a smaller room or fewer blocks",
                     w.texel_m,
                     trifocal_vision::render::MAX_WORLD_TEXELS
                 ),

@@ -15,7 +15,7 @@
 mod room;
 mod texture;
 
-pub use room::{Hit, Room, Surface};
+pub use room::{Block, Hit, MAX_BLOCKS, Room, Surface};
 pub use texture::{CHECKER_GREYS, CHECKER_SQUARE_M, Texture, TextureKind};
 
 use glam::{DVec2, Vec2, Vec3};
@@ -26,10 +26,12 @@ use trifocal_geometry::tensor::PlanarPose;
 
 use crate::image::{ImageError, ImageViewMut};
 
-/// The world's settings: the room and what its surfaces look like.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// The world's settings: the room, the blocks standing in it and what their surfaces look like.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WorldSettings {
     pub room: Room,
+    /// At most [`MAX_BLOCKS`].
+    pub blocks: Vec<Block>,
     pub texture: TextureKind,
     /// Texel size on the surfaces, m.
     pub texel_m: f64,
@@ -39,6 +41,7 @@ impl Default for WorldSettings {
     fn default() -> Self {
         Self {
             room: Room::DEFAULT,
+            blocks: Vec::new(),
             texture: TextureKind::DeadLeaves,
             texel_m: 0.01,
         }
@@ -101,16 +104,21 @@ pub enum RenderError {
         "the camera at ({x:.2} m, {y:.2} m) is outside the room or within {WALL_MARGIN_M} m of a wall"
     )]
     OutsideRoom { x: f64, y: f64 },
+    #[error(
+        "the camera at ({x:.2} m, {y:.2} m) is inside block {block} or within {WALL_MARGIN_M} m of it"
+    )]
+    InBlock { x: f64, y: f64, block: usize },
     #[error("the pose is not finite")]
     BadPose,
     #[error(transparent)]
     Image(#[from] ImageError),
 }
 
-/// The room with its textures.
+/// The room and its blocks, with their textures.
 pub struct World {
     settings: WorldSettings,
     bounds: room::RoomF32,
+    blocks: Vec<room::BlockF32>,
     textures: Vec<Texture>,
 }
 
@@ -125,12 +133,27 @@ impl World {
                 "texel_m = {texel} must be a positive size"
             )));
         }
-        let sizes = settings.room.surface_size_m();
+        if settings.blocks.len() > MAX_BLOCKS {
+            return Err(RenderError::World(format!(
+                "{} blocks: at most {MAX_BLOCKS}",
+                settings.blocks.len()
+            )));
+        }
+        for (k, b) in settings.blocks.iter().enumerate() {
+            b.validate(&settings.room)
+                .map_err(|e| RenderError::World(format!("block {k}: {e}")))?;
+        }
+        let room = &settings.room;
+        let sizes: Vec<(f64, f64)> = room
+            .surface_size_m()
+            .into_iter()
+            .chain(settings.blocks.iter().map(|b| b.surface_size_m(room)))
+            .collect();
         let texels: u64 = sizes.iter().map(|&s| Texture::texels(s, texel)).sum();
         if texels > MAX_WORLD_TEXELS {
             return Err(RenderError::World(format!(
                 "the room's surfaces at texel_m = {texel} m need {texels} texels, more than the \
-                 {MAX_WORLD_TEXELS} allowed: use a larger texel or a smaller room"
+                 {MAX_WORLD_TEXELS} allowed: use a larger texel, a smaller room or fewer blocks"
             )));
         }
         let textures = sizes
@@ -144,10 +167,60 @@ impl World {
             })
             .collect();
         Ok(World {
-            settings: *settings,
+            settings: settings.clone(),
             bounds: settings.room.bounds_f32(),
+            blocks: settings.blocks.iter().map(|b| b.to_f32()).collect(),
             textures,
         })
+    }
+
+    /// The first hit of the ray from `origin` (plane z = 0) along `dir` of length `len`: the
+    /// room's, unless a block stands nearer.
+    #[inline]
+    fn cast_with_length(&self, origin: Vec2, dir: Vec3, len: f32) -> Hit {
+        let mut hit = self.bounds.cast_with_length(origin, dir, len);
+        let floor = self.settings.room.floor_z_m as f32;
+        let mut t_max = hit.distance_m / len;
+        for (k, b) in self.blocks.iter().enumerate() {
+            if let Some((t, h)) = b.cast(k as u8, origin, dir, len, t_max, floor) {
+                t_max = t;
+                hit = h;
+            }
+        }
+        hit
+    }
+
+    /// The first hit of the ray from `origin` (plane z = 0) along `dir` (any length, not zero).
+    pub fn cast(&self, origin: Vec2, dir: Vec3) -> Hit {
+        self.cast_with_length(origin, dir, dir.length())
+    }
+
+    /// The world point (target frame) of a surface point, `None` for the sky.
+    pub fn point(&self, surface: Surface, uv_m: [f64; 2]) -> Option<[f64; 3]> {
+        match surface {
+            Surface::Block(k) => {
+                let b = self.settings.blocks.get(k as usize)?;
+                Some(b.point(&self.settings.room, uv_m))
+            }
+            _ => self.settings.room.point(surface, uv_m),
+        }
+    }
+
+    /// `Err` unless a camera at (x, y) stands inside the room and outside every block, at least
+    /// [`WALL_MARGIN_M`] from each.
+    pub fn check_standpoint(&self, x: f64, y: f64) -> Result<(), RenderError> {
+        if !self.room().contains(x, y, WALL_MARGIN_M) {
+            return Err(RenderError::OutsideRoom { x, y });
+        }
+        match self
+            .settings
+            .blocks
+            .iter()
+            .position(|b| b.near(x, y, WALL_MARGIN_M))
+        {
+            Some(block) => Err(RenderError::InBlock { x, y, block }),
+            None => Ok(()),
+        }
     }
 
     pub fn room(&self) -> &Room {
@@ -167,7 +240,7 @@ impl World {
     /// ray spacing of `spacing_rad`.
     #[inline]
     pub fn radiance(&self, origin: Vec2, dir: Vec3, spacing_rad: f32) -> f32 {
-        self.shade(&self.bounds.cast(origin, dir), dir, spacing_rad)
+        self.shade(&self.cast(origin, dir), dir, spacing_rad)
     }
 
     /// The grey level of a ray's hit.
@@ -282,18 +355,14 @@ impl Renderer {
         pixel: DVec2,
     ) -> Option<(Surface, [f64; 3])> {
         let dir = RobotToWorld::new(pose.phi).apply(self.ray(pixel)?);
-        let hit = world
-            .room()
-            .cast(Vec2::new(pose.x as f32, pose.y as f32), dir);
-        let p = world
-            .room()
-            .point(hit.surface, [f64::from(hit.uv_m.x), f64::from(hit.uv_m.y)])?;
+        let hit = world.cast(Vec2::new(pose.x as f32, pose.y as f32), dir);
+        let p = world.point(hit.surface, [f64::from(hit.uv_m.x), f64::from(hit.uv_m.y)])?;
         Some((hit.surface, p))
     }
 
     /// Where the scene point seen at `pixel` from `from` appears from `to`: the ground truth of
     /// a tracked or matched feature. `None` for the sky, or a point `to` does not see (outside
-    /// its image; the room is convex, so nothing hides it otherwise).
+    /// its image, or hidden by a block: the room alone is convex, nothing hides it).
     pub fn reproject(
         &self,
         world: &World,
@@ -303,6 +372,17 @@ impl Renderer {
     ) -> Option<DVec2> {
         let (_, p) = self.surface_point(world, from, pixel)?;
         let b = trifocal_geometry::synthetic::bearing(to, 0.0, glam::DVec3::from(p))?;
+        if !world.blocks.is_empty() {
+            // Hidden when the ray from `to` towards it stops short of it (1 cm and single
+            // precision's share of the distance spared).
+            let origin = Vec2::new(to.x as f32, to.y as f32);
+            let towards = glam::DVec3::from(p) - glam::DVec3::new(to.x, to.y, 0.0);
+            let hit = world.cast(origin, towards.as_vec3());
+            let d = towards.length() as f32;
+            if hit.distance_m < d - 0.01 - 1e-4 * d {
+                return None;
+            }
+        }
         self.camera.project(b)
     }
 
@@ -320,12 +400,7 @@ impl Renderer {
         if !(pose.x.is_finite() && pose.y.is_finite() && pose.phi.is_finite()) {
             return Err(RenderError::BadPose);
         }
-        if !world.room().contains(pose.x, pose.y, WALL_MARGIN_M) {
-            return Err(RenderError::OutsideRoom {
-                x: pose.x,
-                y: pose.y,
-            });
-        }
+        world.check_standpoint(pose.x, pose.y)?;
         let (w, h) = (w as usize, h as usize);
         let ss = self.sensor.supersampling as usize;
         let cw = w * ss + 1;
@@ -339,7 +414,7 @@ impl Renderer {
                 let idx = j * w + i;
                 let spacing = self.spacing[idx];
                 let centre = to_world.apply(self.centres[idx]);
-                let hit = world.bounds.cast_with_length(origin, centre, 1.0);
+                let hit = world.cast_with_length(origin, centre, 1.0);
                 // The element's footprint on the hit surface, along its slant.
                 let footprint = hit.distance_m * spacing / hit.cos_incidence.max(0.05);
                 let value = if ss == 1 || hit.edge_m > EDGE_FOOTPRINTS * footprint {

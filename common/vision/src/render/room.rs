@@ -1,5 +1,6 @@
 //! The rendered world's geometry: a rectangular room (floor, four walls, open sky above them)
-//! in the target frame, and where a ray from a camera inside it first hits it.
+//! in the target frame, blocks standing on its floor (crates, pillars: vertical faces at other
+//! depths than the walls), and where a ray from a camera inside it first hits them.
 
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
@@ -17,6 +18,168 @@ pub struct Room {
     pub top_z_m: f64,
 }
 
+/// A block standing on the room's floor: its footprint `[x0, x1] x [y0, y1]` (target frame,
+/// m) and its top relative to the cameras (above them: the cameras never see a block's top).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Block {
+    pub x_m: [f64; 2],
+    pub y_m: [f64; 2],
+    pub top_z_m: f64,
+}
+
+/// Most blocks a world may hold (each ray is tested against every one).
+pub const MAX_BLOCKS: usize = 16;
+
+impl Block {
+    /// `Err` with the reason unless the block is a finite box inside `room`, standing on its
+    /// floor and taller than the cameras.
+    pub fn validate(&self, room: &Room) -> Result<(), String> {
+        let [x0, x1] = self.x_m;
+        let [y0, y1] = self.y_m;
+        if ![x0, x1, y0, y1, self.top_z_m].iter().all(|v| v.is_finite()) {
+            return Err("every bound of a block must be finite".into());
+        }
+        if !(x0 < x1 && y0 < y1) {
+            return Err(format!(
+                "x_m = [{x0}, {x1}], y_m = [{y0}, {y1}]: a block needs x0 < x1 and y0 < y1"
+            ));
+        }
+        if !(x0 > room.x_min_m && x1 < room.x_max_m && y0 > room.y_min_m && y1 < room.y_max_m) {
+            return Err(format!(
+                "x_m = [{x0}, {x1}], y_m = [{y0}, {y1}] is not inside the room \
+                 ([{}, {}] x [{}, {}])",
+                room.x_min_m, room.x_max_m, room.y_min_m, room.y_max_m
+            ));
+        }
+        if !(self.top_z_m > 0.0 && self.top_z_m <= room.top_z_m) {
+            return Err(format!(
+                "top_z_m = {}: a block rises above the cameras (> 0) and no higher than the \
+                 walls ({})",
+                self.top_z_m, room.top_z_m
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether (x, y) is within `margin_m` of the block or inside it.
+    pub fn near(&self, x: f64, y: f64, margin_m: f64) -> bool {
+        x > self.x_m[0] - margin_m
+            && x < self.x_m[1] + margin_m
+            && y > self.y_m[0] - margin_m
+            && y < self.y_m[1] + margin_m
+    }
+
+    /// Width and height (m) of its texture: its perimeter, floor to top.
+    pub fn surface_size_m(&self, room: &Room) -> (f64, f64) {
+        let (wx, wy) = (self.x_m[1] - self.x_m[0], self.y_m[1] - self.y_m[0]);
+        (2.0 * (wx + wy), self.top_z_m - room.floor_z_m)
+    }
+
+    /// The world point of a point of its texture (u around the block, v above the floor).
+    pub fn point(&self, room: &Room, uv_m: [f64; 2]) -> [f64; 3] {
+        let [x0, x1] = self.x_m;
+        let [y0, y1] = self.y_m;
+        let (wx, wy) = (x1 - x0, y1 - y0);
+        let [u, v] = uv_m;
+        let z = room.floor_z_m + v;
+        if u < wx {
+            [x0 + u, y0, z]
+        } else if u < wx + wy {
+            [x1, y0 + (u - wx), z]
+        } else if u < 2.0 * wx + wy {
+            [x1 - (u - wx - wy), y1, z]
+        } else {
+            [x0, y1 - (u - 2.0 * wx - wy), z]
+        }
+    }
+
+    pub(super) fn to_f32(self) -> BlockF32 {
+        BlockF32 {
+            x0: self.x_m[0] as f32,
+            x1: self.x_m[1] as f32,
+            y0: self.y_m[0] as f32,
+            y1: self.y_m[1] as f32,
+            top: self.top_z_m as f32,
+        }
+    }
+}
+
+/// A block in single precision, for the renderer's rays.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct BlockF32 {
+    x0: f32,
+    x1: f32,
+    y0: f32,
+    y1: f32,
+    top: f32,
+}
+
+impl BlockF32 {
+    /// The ray parameter t (point origin + t dir) at which the ray enters the block's side, if
+    /// it does between 0 and `t_max` below the block's top and above `floor`, with the hit.
+    #[inline]
+    pub(super) fn cast(
+        &self,
+        k: u8,
+        origin: Vec2,
+        dir: Vec3,
+        len: f32,
+        t_max: f32,
+        floor: f32,
+    ) -> Option<(f32, Hit)> {
+        // Slabs in the plane: the entry is the later of the two near crossings.
+        let slab = |o: f32, d: f32, lo: f32, hi: f32| -> Option<(f32, f32)> {
+            if d != 0.0 {
+                let (a, b) = ((lo - o) / d, (hi - o) / d);
+                Some((a.min(b), a.max(b)))
+            } else if o > lo && o < hi {
+                Some((f32::NEG_INFINITY, f32::INFINITY))
+            } else {
+                None
+            }
+        };
+        let (xn, xf) = slab(origin.x, dir.x, self.x0, self.x1)?;
+        let (yn, yf) = slab(origin.y, dir.y, self.y0, self.y1)?;
+        let t = xn.max(yn);
+        if !(t > 0.0 && t <= xf.min(yf) && t < t_max) {
+            return None;
+        }
+        let z = t * dir.z;
+        if !(z >= floor && z <= self.top) {
+            return None;
+        }
+        let p = origin + t * dir.truncate();
+        let (wx, wy) = (self.x1 - self.x0, self.y1 - self.y0);
+        // Which side, its position along the block's texture, and the distance to its
+        // vertical edges.
+        let (u, along, side, cos) = if xn > yn {
+            if dir.x > 0.0 {
+                // The x0 side, entered from -x.
+                (2.0 * wx + wy + (self.y1 - p.y), self.y1 - p.y, wy, dir.x)
+            } else {
+                (wx + (p.y - self.y0), p.y - self.y0, wy, -dir.x)
+            }
+        } else if dir.y > 0.0 {
+            // The y0 side, entered from -y.
+            (p.x - self.x0, p.x - self.x0, wx, dir.y)
+        } else {
+            (wx + wy + (self.x1 - p.x), self.x1 - p.x, wx, -dir.y)
+        };
+        let v = z - floor;
+        Some((
+            t,
+            Hit {
+                surface: Surface::Block(k),
+                uv_m: Vec2::new(u, v),
+                distance_m: t * len,
+                cos_incidence: cos / len,
+                edge_m: along.min(side - along).min(v).min(self.top - z),
+            },
+        ))
+    }
+}
+
 /// What a ray hits first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Surface {
@@ -29,6 +192,10 @@ pub enum Surface {
     WallYMin,
     /// The wall at y = y_max.
     WallYMax,
+    /// A face of block `k` of the world (its four sides share one texture, which runs around
+    /// the block from the corner (x0, y0): along the y0 side, the x1 side, the y1 side, the x0
+    /// side).
+    Block(u8),
     /// Above the walls: no texture.
     Sky,
 }
@@ -43,7 +210,8 @@ impl Surface {
         Surface::WallYMax,
     ];
 
-    /// Index into [`Surface::TEXTURED`], `None` for the sky.
+    /// Index of the surface's texture: [`Surface::TEXTURED`]'s order, then the blocks'; `None`
+    /// for the sky.
     #[inline]
     pub const fn index(self) -> Option<usize> {
         match self {
@@ -52,6 +220,7 @@ impl Surface {
             Surface::WallXMax => Some(2),
             Surface::WallYMin => Some(3),
             Surface::WallYMax => Some(4),
+            Surface::Block(k) => Some(Surface::TEXTURED.len() + k as usize),
             Surface::Sky => None,
         }
     }
@@ -129,7 +298,8 @@ impl Room {
         [(w, d), (d, h), (d, h), (w, h), (w, h)]
     }
 
-    /// The world point (target frame) of a surface point, for tests and plots.
+    /// The world point (target frame) of a surface point of the room, for tests and plots
+    /// (`None` for the sky and the blocks: `World::point` knows those).
     pub fn point(&self, surface: Surface, uv_m: [f64; 2]) -> Option<[f64; 3]> {
         let [u, v] = uv_m;
         let z = self.floor_z_m + v;
@@ -139,7 +309,7 @@ impl Room {
             Surface::WallXMax => [self.x_max_m, self.y_min_m + u, z],
             Surface::WallYMin => [self.x_min_m + u, self.y_min_m, z],
             Surface::WallYMax => [self.x_min_m + u, self.y_max_m, z],
-            Surface::Sky => return None,
+            Surface::Sky | Surface::Block(_) => return None,
         })
     }
 
