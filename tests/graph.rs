@@ -353,6 +353,27 @@ fn event(
         .map_err(|e| format!("{e:?}"))?)
 }
 
+/// The plant's ground-truth poses: a listener on their event, then the subscriber (buffer 4).
+#[allow(clippy::type_complexity)]
+fn pose_subscription(
+    node: &Node<ipc::Service>,
+) -> Result<
+    (
+        iceoryx2::port::listener::Listener<ipc::Service>,
+        iceoryx2::port::subscriber::Subscriber<ipc::Service, msgs::GroundTruthPose, ()>,
+    ),
+    Error,
+> {
+    let listener = event(node, msgs::GroundTruthPose::TOPIC)?
+        .listener_builder()
+        .create()?;
+    let subscriber = topic::<msgs::GroundTruthPose>(node)?
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()?;
+    Ok((listener, subscriber))
+}
+
 /// Waits for a notification, or returns `false` on SIGTERM / SIGINT.
 fn wait(listener: &iceoryx2::port::listener::Listener<ipc::Service>) -> Result<bool, Error> {
     loop {
@@ -392,13 +413,7 @@ fn camera() -> Result<(), Error> {
     let target_event = event(&node, msgs::TargetView::TOPIC)?
         .notifier_builder()
         .create()?;
-    let poses_listener = event(&node, msgs::GroundTruthPose::TOPIC)?
-        .listener_builder()
-        .create()?;
-    let poses = topic::<msgs::GroundTruthPose>(&node)?
-        .subscriber_builder()
-        .buffer_size(4)
-        .create()?;
+    let (poses_listener, poses) = pose_subscription(&node)?;
     let sent = EventId::new(event_id::SENT);
     let send = |m: msgs::FeatureFrame| -> Result<(), Error> {
         let mut sample = frames.loan_uninit()?;
@@ -540,13 +555,7 @@ fn image_camera() -> Result<(), Error> {
         .initial_max_slice_len(len)
         .create()?;
     let target_event = event(&node, TARGET_IMAGE)?.notifier_builder().create()?;
-    let poses_listener = event(&node, msgs::GroundTruthPose::TOPIC)?
-        .listener_builder()
-        .create()?;
-    let poses = topic::<msgs::GroundTruthPose>(&node)?
-        .subscriber_builder()
-        .buffer_size(4)
-        .create()?;
+    let (poses_listener, poses) = pose_subscription(&node)?;
     let sent = EventId::new(event_id::SENT);
     // One image: its pixels copied into a loaned slice of `bytes.len()`, the header as given.
     type ImagePublisher =

@@ -142,24 +142,26 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
 /// From rendered images the camera process renders and the tracker process tracks as the
 /// in-process runner does: the same steps, bit for bit, and the same images kept in the run
 /// directory. (A shorter run: images cost ~0.1 s a frame in a debug build.)
+/// A short run from images (~0.1 s a frame in a debug build), ending short of the target with a
+/// tolerance it meets, so that it exits 0.
+const SHORT_IMAGE_RUN: [&str; 8] = [
+    "--set",
+    "camera.output=images",
+    "--set",
+    "t_end_s=15",
+    "--set",
+    "tolerance.position_m=100",
+    "--set",
+    "tolerance.orientation_deg=90",
+];
+
 /// Realtime from images: the tracker keeps up at Ts = 0.3 s (frame 0's association, seconds,
 /// drops the frames exposed meanwhile), and the run goes on to its end.
 #[test]
 #[ignore = "a realtime image run, ~45 s of wall clock: cargo test --test multi_process -- --ignored realtime_image"]
 fn a_realtime_image_run_keeps_up() {
     let sandbox = Sandbox::new("rtimages");
-    let args = [
-        "--set",
-        "camera.output=images",
-        "--set",
-        "timing.mode=realtime",
-        "--set",
-        "t_end_s=15",
-        "--set",
-        "tolerance.position_m=100",
-        "--set",
-        "tolerance.orientation_deg=90",
-    ];
+    let args = [&SHORT_IMAGE_RUN[..], &["--set", "timing.mode=realtime"]].concat();
     let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
     assert_eq!(status.code(), Some(0), "{text}");
     let s = summary(&sandbox.out("rt"));
@@ -204,17 +206,7 @@ fn a_black_teach_image_cannot_start_a_run_in_either_mode() {
 #[test]
 fn a_lockstep_image_run_reproduces_the_in_process_run_exactly() {
     let sandbox = Sandbox::new("images");
-    // Short of the target: a tolerance it meets, so that both runs exit 0.
-    let args = [
-        "--set",
-        "camera.output=images",
-        "--set",
-        "t_end_s=15",
-        "--set",
-        "tolerance.position_m=100",
-        "--set",
-        "tolerance.orientation_deg=90",
-    ];
+    let args = SHORT_IMAGE_RUN;
     let (status, text) = sandbox.run("l2-hypercatadioptric", "multi", &args);
     assert_eq!(status.code(), Some(0), "{text}");
     let mut in_process = args.to_vec();

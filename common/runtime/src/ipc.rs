@@ -268,7 +268,12 @@ pub trait Port {
     fn connections(&self) -> (usize, usize);
 }
 
-fn connections<M: Message>(service: &PubSub<M>) -> (usize, usize) {
+/// (publishers, subscribers) connected to a topic, a message's or an image's.
+fn connections<P, H>(service: &PortFactory<ipc::Service, P, H>) -> (usize, usize)
+where
+    P: IceoryxSend + Debug + ?Sized,
+    H: Debug + ZeroCopySend,
+{
     let d = service.dynamic_config();
     (d.number_of_publishers(), d.number_of_subscribers())
 }
@@ -565,8 +570,7 @@ impl Port for ImagePublisher {
     }
 
     fn connections(&self) -> (usize, usize) {
-        let d = self.service.dynamic_config();
-        (d.number_of_publishers(), d.number_of_subscribers())
+        connections(&self.service)
     }
 }
 
@@ -592,8 +596,7 @@ impl Port for ImageTopicWatch {
     }
 
     fn connections(&self) -> (usize, usize) {
-        let d = self.service.dynamic_config();
-        (d.number_of_publishers(), d.number_of_subscribers())
+        connections(&self.service)
     }
 }
 
@@ -676,7 +679,6 @@ impl Port for ImageSubscriber {
     }
 
     fn connections(&self) -> (usize, usize) {
-        let d = self.service.dynamic_config();
-        (d.number_of_publishers(), d.number_of_subscribers())
+        connections(&self.service)
     }
 }
