@@ -80,6 +80,8 @@ pub enum TrackError {
     Image(#[from] ImageError),
     #[error("no tracks have been started")]
     NotStarted,
+    #[error("no reference image has been set")]
+    NoReference,
     #[error(
         "the frame is flat (grey levels spread {spread:.1}, at least {MIN_SPREAD_GREY} needed): \
          black, saturated or covered; the tracks wait for the next frame"
@@ -173,6 +175,10 @@ pub struct Track {
     pub zncc: f32,
     /// How often the template was taken again from a later frame.
     pub reanchors: u32,
+    /// Whether the templates are the reference image's (see [`FeatureTracker::recover`]):
+    /// the track then measures where the reference's point is, with no error kept from an
+    /// earlier anchor.
+    pub in_reference: bool,
     /// The warp's linear part (template offsets to image offsets), row-major.
     linear: [f32; 4],
     /// Displacement over the last frame (the prediction of the next one), px.
@@ -189,6 +195,7 @@ impl std::fmt::Debug for Track {
             .field("state", &self.state)
             .field("zncc", &self.zncc)
             .field("reanchors", &self.reanchors)
+            .field("in_reference", &self.in_reference)
             .field("linear", &self.linear)
             .finish_non_exhaustive()
     }
@@ -320,6 +327,10 @@ fn reduce(src: &Plane, dst: &mut Plane, scratch: &mut Vec<f32>) {
 pub struct FeatureTracker {
     settings: TrackSettings,
     pyramid: Pyramid,
+    /// The reference image's pyramid (the teach image), where lost tracks are taken back from.
+    reference: Option<Pyramid>,
+    /// The templates of one recovery attempt, kept between calls.
+    spare: Vec<Template>,
     tracks: Vec<Track>,
     /// The warped patch of one alignment.
     patch: Vec<f32>,
@@ -342,6 +353,8 @@ impl FeatureTracker {
         Ok(Self {
             settings,
             pyramid: Pyramid::default(),
+            reference: None,
+            spare: blank_templates(&settings),
             tracks: Vec::new(),
             patch: vec![0.0; (2 * settings.half_window + 1).pow(2)],
             size: None,
@@ -364,24 +377,16 @@ impl FeatureTracker {
         self.pyramid.build(image, self.settings.levels);
         self.tracks.clear();
         for (id, pixel) in seeds {
-            let n = (2 * self.settings.half_window + 1).pow(2);
             let mut track = Track {
                 id,
                 pixel,
                 state: TrackState::Live,
                 zncc: 1.0,
                 reanchors: 0,
+                in_reference: false,
                 linear: [1.0, 0.0, 0.0, 1.0],
                 velocity: Vec2::ZERO,
-                templates: (0..self.settings.levels)
-                    .map(|_| Template {
-                        values: vec![0.0; n],
-                        descent: vec![[0.0; 6]; n],
-                        affine_inverse: [[0.0; 6]; 6],
-                        translation_inverse: [[0.0; 2]; 2],
-                        contrast: 0.0,
-                    })
-                    .collect(),
+                templates: blank_templates(&self.settings),
             };
             if !pixel.is_finite() {
                 track.state = TrackState::Lost(Lost::LeftImage);
@@ -435,15 +440,88 @@ impl FeatureTracker {
         }
     }
 
+    /// Sets the reference image that [`FeatureTracker::recover`] takes templates from (the
+    /// teach image), of the tracks' image size.
+    pub fn set_reference(&mut self, image: &ImageView<'_>) -> Result<(), TrackError> {
+        if let Some((w, h)) = self.size {
+            image.expect_size(w, h)?;
+        }
+        let mut reference = self.reference.take().unwrap_or_default();
+        reference.build(image, self.settings.levels);
+        self.reference = Some(reference);
+        Ok(())
+    }
+
+    /// Tries to anchor the track of `id` in the reference image, after the last frame
+    /// tracked: the template cut at `reference_pixel` of the reference image is aligned with
+    /// the last frame from `predicted` with the warp `linear` (reference offsets to image
+    /// offsets). The track takes it, and is live from there, when the alignment converges
+    /// within `max_offset_px` of `predicted`, with a ZNCC of at least `reanchor_zncc` and a
+    /// warp within `max_scale_change`: so a lost track comes back, and a live one sheds the
+    /// error its earlier anchors kept. Returns whether it did; a rejected track stays lost.
+    pub fn recover(
+        &mut self,
+        id: u32,
+        reference_pixel: DVec2,
+        predicted: DVec2,
+        linear: [f32; 4],
+        max_offset_px: f64,
+    ) -> Result<bool, TrackError> {
+        let reference = self.reference.as_ref().ok_or(TrackError::NoReference)?;
+        let Some(index) = self.tracks.iter().position(|t| t.id == id) else {
+            return Ok(false);
+        };
+        if self.tracks[index].state == TrackState::Lost(Lost::Rejected)
+            || !(reference_pixel.is_finite() && predicted.is_finite())
+        {
+            return Ok(false);
+        }
+        let s = self.settings;
+        let mut spare = std::mem::take(&mut self.spare);
+        let accepted = cut(reference, &s, reference_pixel.as_vec2(), &mut spare).is_ok()
+            && match align(
+                &self.pyramid,
+                &s,
+                &mut self.patch,
+                &spare,
+                linear,
+                predicted.as_vec2(),
+                s.levels - 1,
+            ) {
+                Aligned::Found(linear, at, zncc, true) => {
+                    let ok = zncc >= s.reanchor_zncc
+                        && scale_within(linear, s.max_scale_change)
+                        && at.as_dvec2().distance(predicted) <= max_offset_px;
+                    if ok {
+                        let track = &mut self.tracks[index];
+                        if !track.is_live() {
+                            track.velocity = Vec2::ZERO;
+                        }
+                        std::mem::swap(&mut track.templates, &mut spare);
+                        track.state = TrackState::Live;
+                        track.pixel = at.as_dvec2();
+                        track.linear = linear;
+                        track.zncc = zncc;
+                        track.reanchors = 0;
+                        track.in_reference = true;
+                    }
+                    ok
+                }
+                _ => false,
+            };
+        self.spare = spare;
+        Ok(accepted)
+    }
+
     fn follow(&mut self, track: &mut Track) {
         let s = self.settings;
         let before = track.pixel.as_vec2();
         let predicted = before + track.velocity;
         // The image level alone first: from a good prediction (smooth motion) it converges in a
         // few iterations; the pyramid only when it does not (a jump, a fast turn).
-        let found = match self.align(track, track.linear, predicted, 0) {
+        let found = match self.align(&track.templates, track.linear, predicted, 0) {
             direct @ Aligned::Found(_, _, zncc, true) if zncc >= s.reanchor_zncc => direct,
-            _ => self.align(track, track.linear, predicted, s.levels - 1),
+            _ => self.align(&track.templates, track.linear, predicted, s.levels - 1),
         };
         let (linear, at, zncc) = match found {
             Aligned::Found(linear, at, zncc, _) => (linear, at, zncc),
@@ -477,228 +555,278 @@ impl FeatureTracker {
             }
             track.linear = [1.0, 0.0, 0.0, 1.0];
             track.reanchors += 1;
+            track.in_reference = false;
         }
     }
 
     /// Cuts the templates of `track` at its pixel from the current pyramid.
     fn anchor(&self, track: &mut Track) -> Result<(), Lost> {
-        let hw = self.settings.half_window as isize;
-        let side = 2 * hw + 1;
-        for (l, (plane, t)) in self
-            .pyramid
-            .levels
-            .iter()
-            .zip(&mut track.templates)
-            .enumerate()
-        {
-            let scale = (1u32 << l) as f32;
-            let c = track.pixel.as_vec2() / scale;
-            if !plane.contains(c.x, c.y, hw as f32 + 1.0) {
-                return Err(Lost::LeftImage);
-            }
-            let mut sum = 0.0;
-            let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
-            let mut k = 0;
-            for v in -hw..=hw {
-                for u in -hw..=hw {
-                    let (x, y) = (c.x + u as f32, c.y + v as f32);
-                    let value = plane.sample(x, y);
-                    let gx = 0.5 * (plane.sample(x + 1.0, y) - plane.sample(x - 1.0, y));
-                    let gy = 0.5 * (plane.sample(x, y + 1.0) - plane.sample(x, y - 1.0));
-                    let (uf, vf) = (u as f32, v as f32);
-                    t.values[k] = value;
-                    t.descent[k] = [gx * uf, gy * uf, gx * vf, gy * vf, gx, gy];
-                    sum += value;
-                    gxx += f64::from(gx * gx);
-                    gxy += f64::from(gx * gy);
-                    gyy += f64::from(gy * gy);
-                    k += 1;
-                }
-            }
-            let n = (side * side) as f32;
-            let mean = sum / n;
-            let mut energy = 0.0;
-            for value in &mut t.values {
-                *value -= mean;
-                energy += *value * *value;
-            }
-            t.contrast = (energy / n).sqrt();
-            // The residual is compared after removing its mean and scaling its contrast to
-            // the template's: the descent images must not move either, or Gauss-Newton
-            // overestimates the curvature and creeps (the linear part most). Remove each one's
-            // mean, then its component along the (zero-mean) template.
-            if energy > 0.0 {
-                for r in 0..6 {
-                    let mean_r = t.descent.iter().map(|d| d[r]).sum::<f32>() / n;
-                    let along = t
-                        .descent
-                        .iter()
-                        .zip(&t.values)
-                        .map(|(d, v)| (d[r] - mean_r) * v)
-                        .sum::<f32>()
-                        / energy;
-                    for (d, v) in t.descent.iter_mut().zip(&t.values) {
-                        d[r] -= mean_r + along * v;
-                    }
-                }
-            }
-            // Shi-Tomasi: the structure tensor's smaller eigenvalue, per element.
-            let (a, b, d) = (gxx / n as f64, gxy / n as f64, gyy / n as f64);
-            let min_eigen = 0.5 * (a + d - ((a - d).powi(2) + 4.0 * b * b).sqrt());
-            if l == 0 && min_eigen < f64::from(self.settings.min_eigenvalue) {
-                return Err(Lost::Texture);
-            }
-            let mut hessian = nalgebra::Matrix6::<f64>::zeros();
-            for sd in &t.descent {
-                for r in 0..6 {
-                    for q in r..6 {
-                        hessian[(r, q)] += f64::from(sd[r] * sd[q]);
-                    }
-                }
-            }
-            for r in 0..6 {
-                for q in 0..r {
-                    hessian[(r, q)] = hessian[(q, r)];
-                }
-            }
-            let translation = nalgebra::Matrix2::new(
-                hessian[(4, 4)],
-                hessian[(4, 5)],
-                hessian[(5, 4)],
-                hessian[(5, 5)],
-            );
-            let (Some(affine), Some(trans)) = (hessian.try_inverse(), translation.try_inverse())
-            else {
-                return Err(Lost::Texture);
-            };
-            for r in 0..6 {
-                for q in 0..6 {
-                    t.affine_inverse[r][q] = affine[(r, q)] as f32;
-                }
-            }
-            for r in 0..2 {
-                for q in 0..2 {
-                    t.translation_inverse[r][q] = trans[(r, q)] as f32;
-                }
-            }
-        }
-        Ok(())
+        cut(
+            &self.pyramid,
+            &self.settings,
+            track.pixel.as_vec2(),
+            &mut track.templates,
+        )
     }
 
     /// Aligns the templates of `track` with the current pyramid, coarse to fine from level
     /// `coarsest`, from the warp `(linear, at)`: the translation alone at the reduced levels
     /// (their windows cover more of the scene, where an affine warp fits less well), the full
     /// affine warp at the image's.
-    fn align(&mut self, track: &Track, linear: [f32; 4], at: Vec2, coarsest: usize) -> Aligned {
-        let s = self.settings;
-        let hw = s.half_window as isize;
-        let mut m = [linear[0], linear[1], at.x, linear[2], linear[3], at.y];
-        let mut zncc = 0.0;
-        let mut converged = false;
-        for l in (0..=coarsest).rev() {
-            let plane = &self.pyramid.levels[l];
-            let t = &track.templates[l];
-            let scale = (1u32 << l) as f32;
-            m[2] /= scale;
-            m[5] /= scale;
-            let affine = l == 0;
-            for iteration in 0..=s.max_iterations {
-                // A warp that shrinks or stretches the window far beyond what re-anchoring
-                // allows has diverged.
-                if !scale_within([m[0], m[1], m[3], m[4]], 2.0 * s.max_scale_change) {
-                    return Aligned::Diverged;
-                }
-                // Every element of the window stays inside while its corners do.
-                let reach =
-                    (hw as f32) * (m[0].abs() + m[1].abs()).max(m[3].abs() + m[4].abs()) + 1.0;
-                if !(m.iter().all(|v| v.is_finite()) && plane.contains(m[2], m[5], reach)) {
-                    return Aligned::LeftImage;
-                }
-                // The warped patch and its mean and contrast.
-                let mut k = 0;
-                let mut sum = 0.0;
-                for v in -hw..=hw {
-                    for u in -hw..=hw {
-                        let (uf, vf) = (u as f32, v as f32);
-                        let x = m[0] * uf + m[1] * vf + m[2];
-                        let y = m[3] * uf + m[4] * vf + m[5];
-                        let value = plane.sample(x, y);
-                        self.patch[k] = value;
-                        sum += value;
-                        k += 1;
-                    }
-                }
-                let n = k as f32;
-                let mean = sum / n;
-                let mut energy = 0.0;
-                let mut cross = 0.0;
-                for (p, tv) in self.patch.iter_mut().zip(&t.values) {
-                    *p -= mean;
-                    energy += *p * *p;
-                    cross += *p * tv;
-                }
-                let contrast = (energy / n).sqrt();
-                zncc = if contrast > 0.0 && t.contrast > 0.0 {
-                    cross / (n * contrast * t.contrast)
-                } else {
-                    0.0
-                };
-                if iteration == s.max_iterations || contrast <= 0.0 {
-                    break;
-                }
-                let gain = t.contrast / contrast;
-                let mut b = [0.0f32; 6];
-                for ((p, tv), sd) in self.patch.iter().zip(&t.values).zip(&t.descent) {
-                    let e = gain * p - tv;
-                    for r in 0..6 {
-                        b[r] += sd[r] * e;
-                    }
-                }
-                // The update of the template's warp, composed inversely into the image's.
-                let dp = if affine {
-                    let h = &t.affine_inverse;
-                    let mut dp = [0.0f32; 6];
-                    for r in 0..6 {
-                        dp[r] = (0..6).map(|q| h[r][q] * b[q]).sum();
-                    }
-                    dp
-                } else {
-                    let h = &t.translation_inverse;
-                    [
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                        h[0][0] * b[4] + h[0][1] * b[5],
-                        h[1][0] * b[4] + h[1][1] * b[5],
-                    ]
-                };
-                let Some(inverse) =
-                    invert_affine([1.0 + dp[0], dp[2], dp[4], dp[1], 1.0 + dp[3], dp[5]])
-                else {
-                    return Aligned::LeftImage;
-                };
-                m = compose(m, inverse);
-
-                let step = (dp[4] * dp[4] + dp[5] * dp[5]).sqrt()
-                    + hw as f32 * dp[..4].iter().map(|d| d.abs()).sum::<f32>();
-                // The ZNCC is that of the warp before this last update: below
-                // `convergence_px` apart, close enough to decide on.
-                if step < s.convergence_px {
-                    converged = l == 0;
-                    break;
-                }
-            }
-            m[2] *= scale;
-            m[5] *= scale;
-        }
-        Aligned::Found(
-            [m[0], m[1], m[3], m[4]],
-            Vec2::new(m[2], m[5]),
-            zncc,
-            converged,
+    fn align(
+        &mut self,
+        templates: &[Template],
+        linear: [f32; 4],
+        at: Vec2,
+        coarsest: usize,
+    ) -> Aligned {
+        align(
+            &self.pyramid,
+            &self.settings,
+            &mut self.patch,
+            templates,
+            linear,
+            at,
+            coarsest,
         )
     }
+}
+
+/// Templates of the settings' window at each level, zero until cut.
+fn blank_templates(settings: &TrackSettings) -> Vec<Template> {
+    let n = (2 * settings.half_window + 1).pow(2);
+    (0..settings.levels)
+        .map(|_| Template {
+            values: vec![0.0; n],
+            descent: vec![[0.0; 6]; n],
+            affine_inverse: [[0.0; 6]; 6],
+            translation_inverse: [[0.0; 2]; 2],
+            contrast: 0.0,
+        })
+        .collect()
+}
+
+/// Cuts `templates` at `pixel` from `pyramid`, with what alignment precomputes from them.
+fn cut(
+    pyramid: &Pyramid,
+    settings: &TrackSettings,
+    pixel: Vec2,
+    templates: &mut [Template],
+) -> Result<(), Lost> {
+    let hw = settings.half_window as isize;
+    let side = 2 * hw + 1;
+    for (l, (plane, t)) in pyramid.levels.iter().zip(templates).enumerate() {
+        let scale = (1u32 << l) as f32;
+        let c = pixel / scale;
+        if !plane.contains(c.x, c.y, hw as f32 + 1.0) {
+            return Err(Lost::LeftImage);
+        }
+        let mut sum = 0.0;
+        let (mut gxx, mut gxy, mut gyy) = (0.0f64, 0.0f64, 0.0f64);
+        let mut k = 0;
+        for v in -hw..=hw {
+            for u in -hw..=hw {
+                let (x, y) = (c.x + u as f32, c.y + v as f32);
+                let value = plane.sample(x, y);
+                let gx = 0.5 * (plane.sample(x + 1.0, y) - plane.sample(x - 1.0, y));
+                let gy = 0.5 * (plane.sample(x, y + 1.0) - plane.sample(x, y - 1.0));
+                let (uf, vf) = (u as f32, v as f32);
+                t.values[k] = value;
+                t.descent[k] = [gx * uf, gy * uf, gx * vf, gy * vf, gx, gy];
+                sum += value;
+                gxx += f64::from(gx * gx);
+                gxy += f64::from(gx * gy);
+                gyy += f64::from(gy * gy);
+                k += 1;
+            }
+        }
+        let n = (side * side) as f32;
+        let mean = sum / n;
+        let mut energy = 0.0;
+        for value in &mut t.values {
+            *value -= mean;
+            energy += *value * *value;
+        }
+        t.contrast = (energy / n).sqrt();
+        // The residual is compared after removing its mean and scaling its contrast to
+        // the template's: the descent images must not move either, or Gauss-Newton
+        // overestimates the curvature and creeps (the linear part most). Remove each one's
+        // mean, then its component along the (zero-mean) template.
+        if energy > 0.0 {
+            for r in 0..6 {
+                let mean_r = t.descent.iter().map(|d| d[r]).sum::<f32>() / n;
+                let along = t
+                    .descent
+                    .iter()
+                    .zip(&t.values)
+                    .map(|(d, v)| (d[r] - mean_r) * v)
+                    .sum::<f32>()
+                    / energy;
+                for (d, v) in t.descent.iter_mut().zip(&t.values) {
+                    d[r] -= mean_r + along * v;
+                }
+            }
+        }
+        // Shi-Tomasi: the structure tensor's smaller eigenvalue, per element.
+        let (a, b, d) = (gxx / n as f64, gxy / n as f64, gyy / n as f64);
+        let min_eigen = 0.5 * (a + d - ((a - d).powi(2) + 4.0 * b * b).sqrt());
+        if l == 0 && min_eigen < f64::from(settings.min_eigenvalue) {
+            return Err(Lost::Texture);
+        }
+        let mut hessian = nalgebra::Matrix6::<f64>::zeros();
+        for sd in &t.descent {
+            for r in 0..6 {
+                for q in r..6 {
+                    hessian[(r, q)] += f64::from(sd[r] * sd[q]);
+                }
+            }
+        }
+        for r in 0..6 {
+            for q in 0..r {
+                hessian[(r, q)] = hessian[(q, r)];
+            }
+        }
+        let translation = nalgebra::Matrix2::new(
+            hessian[(4, 4)],
+            hessian[(4, 5)],
+            hessian[(5, 4)],
+            hessian[(5, 5)],
+        );
+        let (Some(affine), Some(trans)) = (hessian.try_inverse(), translation.try_inverse()) else {
+            return Err(Lost::Texture);
+        };
+        for r in 0..6 {
+            for q in 0..6 {
+                t.affine_inverse[r][q] = affine[(r, q)] as f32;
+            }
+        }
+        for r in 0..2 {
+            for q in 0..2 {
+                t.translation_inverse[r][q] = trans[(r, q)] as f32;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Aligns `templates` with `pyramid` (see [`FeatureTracker::align`]); `patch` holds the warped
+/// window.
+fn align(
+    pyramid: &Pyramid,
+    settings: &TrackSettings,
+    patch: &mut [f32],
+    templates: &[Template],
+    linear: [f32; 4],
+    at: Vec2,
+    coarsest: usize,
+) -> Aligned {
+    let s = *settings;
+    let hw = s.half_window as isize;
+    let mut m = [linear[0], linear[1], at.x, linear[2], linear[3], at.y];
+    let mut zncc = 0.0;
+    let mut converged = false;
+    for l in (0..=coarsest).rev() {
+        let plane = &pyramid.levels[l];
+        let t = &templates[l];
+        let scale = (1u32 << l) as f32;
+        m[2] /= scale;
+        m[5] /= scale;
+        let affine = l == 0;
+        for iteration in 0..=s.max_iterations {
+            // A warp that shrinks or stretches the window far beyond what re-anchoring
+            // allows has diverged.
+            if !scale_within([m[0], m[1], m[3], m[4]], 2.0 * s.max_scale_change) {
+                return Aligned::Diverged;
+            }
+            // Every element of the window stays inside while its corners do.
+            let reach = (hw as f32) * (m[0].abs() + m[1].abs()).max(m[3].abs() + m[4].abs()) + 1.0;
+            if !(m.iter().all(|v| v.is_finite()) && plane.contains(m[2], m[5], reach)) {
+                return Aligned::LeftImage;
+            }
+            // The warped patch and its mean and contrast.
+            let mut k = 0;
+            let mut sum = 0.0;
+            for v in -hw..=hw {
+                for u in -hw..=hw {
+                    let (uf, vf) = (u as f32, v as f32);
+                    let x = m[0] * uf + m[1] * vf + m[2];
+                    let y = m[3] * uf + m[4] * vf + m[5];
+                    let value = plane.sample(x, y);
+                    patch[k] = value;
+                    sum += value;
+                    k += 1;
+                }
+            }
+            let n = k as f32;
+            let mean = sum / n;
+            let mut energy = 0.0;
+            let mut cross = 0.0;
+            for (p, tv) in patch.iter_mut().zip(&t.values) {
+                *p -= mean;
+                energy += *p * *p;
+                cross += *p * tv;
+            }
+            let contrast = (energy / n).sqrt();
+            zncc = if contrast > 0.0 && t.contrast > 0.0 {
+                cross / (n * contrast * t.contrast)
+            } else {
+                0.0
+            };
+            if iteration == s.max_iterations || contrast <= 0.0 {
+                break;
+            }
+            let gain = t.contrast / contrast;
+            let mut b = [0.0f32; 6];
+            for ((p, tv), sd) in patch.iter().zip(&t.values).zip(&t.descent) {
+                let e = gain * p - tv;
+                for r in 0..6 {
+                    b[r] += sd[r] * e;
+                }
+            }
+            // The update of the template's warp, composed inversely into the image's.
+            let dp = if affine {
+                let h = &t.affine_inverse;
+                let mut dp = [0.0f32; 6];
+                for r in 0..6 {
+                    dp[r] = (0..6).map(|q| h[r][q] * b[q]).sum();
+                }
+                dp
+            } else {
+                let h = &t.translation_inverse;
+                [
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    h[0][0] * b[4] + h[0][1] * b[5],
+                    h[1][0] * b[4] + h[1][1] * b[5],
+                ]
+            };
+            let Some(inverse) =
+                invert_affine([1.0 + dp[0], dp[2], dp[4], dp[1], 1.0 + dp[3], dp[5]])
+            else {
+                return Aligned::LeftImage;
+            };
+            m = compose(m, inverse);
+
+            let step = (dp[4] * dp[4] + dp[5] * dp[5]).sqrt()
+                + hw as f32 * dp[..4].iter().map(|d| d.abs()).sum::<f32>();
+            // The ZNCC is that of the warp before this last update: below
+            // `convergence_px` apart, close enough to decide on.
+            if step < s.convergence_px {
+                converged = l == 0;
+                break;
+            }
+        }
+        m[2] *= scale;
+        m[5] *= scale;
+    }
+    Aligned::Found(
+        [m[0], m[1], m[3], m[4]],
+        Vec2::new(m[2], m[5]),
+        zncc,
+        converged,
+    )
 }
 
 /// `a` after `b` for affine maps stored row-major as `[a11, a12, tx, a21, a22, ty]`.
@@ -723,7 +851,7 @@ fn invert_affine(m: [f32; 6]) -> Option<[f32; 6]> {
 }
 
 /// Whether the linear part's singular values both stay within `1/k ..= k`.
-fn scale_within(l: [f32; 4], k: f32) -> bool {
+pub(crate) fn scale_within(l: [f32; 4], k: f32) -> bool {
     // Singular values of [[a, b], [c, d]] from the invariants of A^T A.
     let (a, b, c, d) = (l[0], l[1], l[2], l[3]);
     let s = a * a + b * b + c * c + d * d;
@@ -843,5 +971,67 @@ mod tests {
                 "{track:?}"
             );
         }
+    }
+
+    /// The tracks start in one image and follow into a shifted one; the reference image is
+    /// the pattern unshifted. Taken back there, each lands where its reference point is in
+    /// the frame; a wrong prediction (beyond the offset allowed), a rejected track and a
+    /// tracker with no reference image are refused.
+    #[test]
+    fn lost_and_live_tracks_are_taken_back_from_the_reference_image() {
+        let reference = pattern(240, 200, Vec2::ZERO, ID, Vec2::ZERO);
+        let d = Vec2::new(4.6, -3.1);
+        let frame = pattern(240, 200, d, ID, Vec2::ZERO);
+        let mut t = FeatureTracker::new(TrackSettings::default()).unwrap();
+        t.start(&reference.view(), seeds()).unwrap();
+        t.track(&frame.view()).unwrap();
+        assert!(matches!(
+            t.recover(0, DVec2::new(60.0, 50.0), DVec2::new(60.0, 50.0), ID, 3.0),
+            Err(TrackError::NoReference)
+        ));
+        t.set_reference(&reference.view()).unwrap();
+        let live: Vec<u32> = t.live().map(|t| t.id).collect();
+        assert!(live.len() >= 20);
+        // Two lost ones (one rejected), the rest live.
+        let (lost, rejected) = (live[0], live[1]);
+        t.tracks.iter_mut().find(|t| t.id == lost).unwrap().state =
+            TrackState::Lost(Lost::Appearance);
+        assert!(t.reject(rejected));
+        let seed = |id: u32| seeds()[id as usize].1;
+        let dd = d.as_dvec2();
+        for &id in &live {
+            // Predicted 1.5 px off: the alignment finds the point.
+            let predicted = seed(id) + dd + DVec2::new(1.0, -1.1);
+            let taken = t.recover(id, seed(id), predicted, ID, 3.0).unwrap();
+            assert_eq!(taken, id != rejected, "track {id}");
+        }
+        for track in t.tracks() {
+            if track.id == rejected {
+                assert_eq!(track.state, TrackState::Lost(Lost::Rejected));
+                continue;
+            }
+            if !live.contains(&track.id) {
+                continue;
+            }
+            assert!(track.is_live() && track.in_reference, "{track:?}");
+            assert_eq!(track.reanchors, 0);
+            // As in the test above: these smooth waves fix the warp loosely (~0.06 px).
+            let err = (track.pixel - (seed(track.id) + dd)).length();
+            assert!(err < 0.1, "{err} {track:?}");
+        }
+        // The recovered templates are the reference's: the next frame follows from them.
+        assert_eq!(t.track(&frame.view()).unwrap(), live.len() - 1);
+        // A prediction 6 px off with 3 px allowed is refused, the track left as it was.
+        let id = live[2];
+        let before = t.tracks().iter().find(|t| t.id == id).unwrap().pixel;
+        let far = seed(id) + dd + DVec2::new(6.0, 0.0);
+        assert!(!t.recover(id, seed(id), far, ID, 3.0).unwrap());
+        assert_eq!(
+            t.tracks().iter().find(|t| t.id == id).unwrap().pixel,
+            before
+        );
+        // A reference of another size is refused.
+        let small = Image::new(120, 100).unwrap();
+        assert!(t.set_reference(&small.view()).is_err());
     }
 }

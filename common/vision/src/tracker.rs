@@ -9,6 +9,14 @@
 //!    keypoints first) start one track each at the initial keypoint, under the teach id.
 //! 3. **Follow** ([`ImageTracker::track`]): every later frame, each track is aligned with its
 //!    template from the initial image ([`crate::track`]: no drift from chaining frames).
+//! 4. **Recover** (in [`ImageTracker::track`], see [`RecoverSettings`]): as the robot nears
+//!    the target its view becomes the teach image's, where the initial image's templates fit
+//!    less and less (a perspective camera sees the scene ~2x larger at the end) and tracks end.
+//!    Each track not yet anchored in the teach image is tried there every few frames: its
+//!    teach keypoint's template, aligned where the live tracks around it in the teach image
+//!    say it is now. A lost track comes back under its teach id; a live one sheds the error
+//!    its re-anchorings kept, and measures from then on where the teach keypoint is, the very
+//!    point of the target view.
 //!
 //! Wrong associations that survive the check are expected (a few per cent): the tensor stage
 //! estimates robustly on image runs.
@@ -20,7 +28,7 @@ use trifocal_geometry::camera::Camera;
 use crate::associate::{AssociateError, VerifySettings, associate};
 use crate::detect::{DetectError, Detector, Features, Resolution};
 use crate::image::{ImageError, ImageView};
-use crate::track::{FeatureTracker, TrackError, TrackSettings};
+use crate::track::{FeatureTracker, Lost, TrackError, TrackSettings, TrackState, scale_within};
 
 /// How the tracker detects, associates and follows.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -39,6 +47,38 @@ pub struct TrackerSettings {
     /// Seed of the check's sampling.
     pub seed: u64,
     pub track: TrackSettings,
+    pub recover: RecoverSettings,
+}
+
+/// How tracks are taken back from the teach image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecoverSettings {
+    /// Each track is tried once every this many frames (a share of the tracks every frame,
+    /// so the cost is even); 0 never recovers.
+    pub every_frames: u32,
+    /// The live tracks nearest in the teach image that predict where a track is now (an
+    /// affine map of teach pixels to the frame's, by least squares).
+    pub neighbours: usize,
+    /// The prediction is used only where that map fits its neighbours within this RMS, px:
+    /// not across a depth discontinuity, where it does not hold.
+    pub max_fit_px: f64,
+    /// How far from the prediction a lost track may be found, px.
+    pub max_offset_lost_px: f64,
+    /// How far from where it is a live track may move when anchored in the teach image, px:
+    /// the error its earlier anchors kept, not another point.
+    pub max_offset_live_px: f64,
+}
+
+impl Default for RecoverSettings {
+    fn default() -> Self {
+        Self {
+            every_frames: 5,
+            neighbours: 8,
+            max_fit_px: 2.0,
+            max_offset_lost_px: 3.0,
+            max_offset_live_px: 1.5,
+        }
+    }
 }
 
 impl Default for TrackerSettings {
@@ -51,6 +91,7 @@ impl Default for TrackerSettings {
             min_shared: 12,
             seed: 1,
             track: TrackSettings::default(),
+            recover: RecoverSettings::default(),
         }
     }
 }
@@ -87,6 +128,68 @@ pub enum TrackerError {
     Size { got: (u32, u32), want: (u32, u32) },
 }
 
+/// The affine map `[a11, a12, tx, a21, a22, ty]` of teach pixels to the frame's that the
+/// `neighbours` anchors `(teach pixel, pixel)` nearest to `at` in the teach image give (least
+/// squares), or `None` where there are too few or it does not fit them within `max_fit_px`.
+/// An anchor at `at` itself (the track being tried) is left out.
+fn local_affine(
+    anchors: &[(DVec2, DVec2)],
+    nearest: &mut Vec<(f64, usize)>,
+    at: DVec2,
+    r: &RecoverSettings,
+) -> Option<[f64; 6]> {
+    nearest.clear();
+    nearest.extend(
+        anchors
+            .iter()
+            .enumerate()
+            .map(|(i, (t, _))| (t.distance_squared(at), i))
+            .filter(|&(d, _)| d > 0.0),
+    );
+    let k = r.neighbours.max(3);
+    if nearest.len() < k {
+        return None;
+    }
+    nearest.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    nearest.truncate(k);
+    // Centred on `at` for conditioning: x' = A (x - at) + c.
+    let mut normal = nalgebra::Matrix3::<f64>::zeros();
+    let mut rhs_x = nalgebra::Vector3::<f64>::zeros();
+    let mut rhs_y = nalgebra::Vector3::<f64>::zeros();
+    for &(_, i) in nearest.iter() {
+        let (t, p) = anchors[i];
+        let row = nalgebra::Vector3::new(t.x - at.x, t.y - at.y, 1.0);
+        normal += row * row.transpose();
+        rhs_x += row * p.x;
+        rhs_y += row * p.y;
+    }
+    let inverse = normal.try_inverse()?;
+    let (mx, my) = (inverse * rhs_x, inverse * rhs_y);
+    let squared: f64 = nearest
+        .iter()
+        .map(|&(_, i)| {
+            let (t, p) = anchors[i];
+            let d = t - at;
+            let fit = DVec2::new(
+                mx[0] * d.x + mx[1] * d.y + mx[2],
+                my[0] * d.x + my[1] * d.y + my[2],
+            );
+            fit.distance_squared(p)
+        })
+        .sum();
+    if !((squared / k as f64).sqrt() <= r.max_fit_px) {
+        return None;
+    }
+    Some([
+        mx[0],
+        mx[1],
+        mx[2] - mx[0] * at.x - mx[1] * at.y,
+        my[0],
+        my[1],
+        my[2] - my[0] * at.x - my[1] * at.y,
+    ])
+}
+
 /// What the start found.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StartReport {
@@ -109,6 +212,33 @@ pub struct ImageTracker {
     tracks: FeatureTracker,
     /// The teach ids tracked, in start order.
     ids: Vec<u32>,
+    /// Frames tracked since the start.
+    frames: u64,
+    /// Tracks taken back from the teach image since the start, lost ones and live ones.
+    recovered: Recovered,
+    /// Buffers of the recovery: live tracks (teach pixel, pixel), distances, candidates.
+    anchors: Vec<(DVec2, DVec2)>,
+    nearest: Vec<(f64, usize)>,
+    candidates: Vec<Candidate>,
+}
+
+/// How many tracks [`ImageTracker::track`] took back from the teach image.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Recovered {
+    /// Tracks that had ended and live again.
+    pub lost: u64,
+    /// Live tracks anchored in the teach image instead of an earlier frame.
+    pub live: u64,
+}
+
+/// One recovery attempt.
+#[derive(Clone, Copy, Debug)]
+struct Candidate {
+    id: u32,
+    teach_pixel: DVec2,
+    predicted: DVec2,
+    linear: [f32; 4],
+    live: bool,
 }
 
 impl ImageTracker {
@@ -120,6 +250,11 @@ impl ImageTracker {
             teach: None,
             tracks: FeatureTracker::new(settings.track)?,
             ids: Vec::new(),
+            frames: 0,
+            recovered: Recovered::default(),
+            anchors: Vec::new(),
+            nearest: Vec::new(),
+            candidates: Vec::new(),
         })
     }
 
@@ -147,6 +282,7 @@ impl ImageTracker {
             });
         }
         let n = features.len();
+        self.tracks.set_reference(image)?;
         self.teach = Some(features);
         Ok(n)
     }
@@ -190,6 +326,8 @@ impl ImageTracker {
         });
         pairs.truncate(self.settings.max_tracks);
         self.ids = pairs.iter().map(|&(t, _)| t as u32).collect();
+        self.frames = 0;
+        self.recovered = Recovered::default();
         let started = self.tracks.start(
             image,
             pairs
@@ -212,10 +350,86 @@ impl ImageTracker {
             .filter_map(move |&id| teach.map(|t| (id, t.keypoints[id as usize].pixel)))
     }
 
-    /// Follows the tracks into the next frame; returns how many are live.
+    /// Follows the tracks into the next frame, then tries a share of them in the teach image
+    /// ([`RecoverSettings`]); returns how many are live.
     pub fn track(&mut self, image: &ImageView<'_>) -> Result<usize, TrackerError> {
         self.expect_size(image)?;
-        Ok(self.tracks.track(image)?)
+        self.tracks.track(image)?;
+        self.frames += 1;
+        self.recover()?;
+        Ok(self.tracks.live().count())
+    }
+
+    /// How many tracks were taken back from the teach image since the start.
+    pub fn recovered(&self) -> Recovered {
+        self.recovered
+    }
+
+    fn recover(&mut self) -> Result<(), TrackerError> {
+        let r = self.settings.recover;
+        let Some(teach) = self.teach.as_ref() else {
+            return Ok(());
+        };
+        if r.every_frames == 0 {
+            return Ok(());
+        }
+        let every = u64::from(r.every_frames);
+        let teach_pixel = |id: u32| teach.keypoints[id as usize].pixel;
+        self.anchors.clear();
+        self.anchors
+            .extend(self.tracks.live().map(|t| (teach_pixel(t.id), t.pixel)));
+        self.candidates.clear();
+        for (k, track) in self.tracks.tracks().iter().enumerate() {
+            let skip = k as u64 % every != self.frames % every
+                || (track.is_live() && track.in_reference)
+                || track.state == TrackState::Lost(Lost::Rejected);
+            if skip {
+                continue;
+            }
+            let at = teach_pixel(track.id);
+            let Some(map) = local_affine(&self.anchors, &mut self.nearest, at, &r) else {
+                continue;
+            };
+            let linear = [map[0] as f32, map[1] as f32, map[3] as f32, map[4] as f32];
+            // Far from the target the teach image's scale is not the frame's: no template of
+            // it would align.
+            if !scale_within(linear, self.settings.track.max_scale_change) {
+                continue;
+            }
+            let predicted = DVec2::new(
+                map[0] * at.x + map[1] * at.y + map[2],
+                map[3] * at.x + map[4] * at.y + map[5],
+            );
+            self.candidates.push(Candidate {
+                id: track.id,
+                teach_pixel: at,
+                predicted: if track.is_live() {
+                    track.pixel
+                } else {
+                    predicted
+                },
+                linear,
+                live: track.is_live(),
+            });
+        }
+        for c in &self.candidates {
+            let max_offset = if c.live {
+                r.max_offset_live_px
+            } else {
+                r.max_offset_lost_px
+            };
+            if self
+                .tracks
+                .recover(c.id, c.teach_pixel, c.predicted, c.linear, max_offset)?
+            {
+                if c.live {
+                    self.recovered.live += 1;
+                } else {
+                    self.recovered.lost += 1;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The live tracks after the last frame: `(teach id, pixel)`.
@@ -324,5 +538,41 @@ mod tests {
             assert_eq!(t.features().collect::<Vec<_>>(), before);
         }
         assert_eq!(t.track(&initial.view()).unwrap(), before.len());
+    }
+
+    /// An exact affine map of teach pixels is found from the neighbours; a neighbourhood that
+    /// straddles a depth step (half the points moved 5 px more) or has too few points is not
+    /// used.
+    #[test]
+    fn the_local_map_is_the_neighbours_affine_map_or_none() {
+        let r = RecoverSettings::default();
+        let map = [1.1, -0.05, 12.0, 0.04, 0.95, -7.0];
+        let apply = |m: [f64; 6], p: DVec2| {
+            DVec2::new(
+                m[0] * p.x + m[1] * p.y + m[2],
+                m[3] * p.x + m[4] * p.y + m[5],
+            )
+        };
+        let teach: Vec<DVec2> = (0..40)
+            .map(|k| DVec2::new(100.0 + 17.0 * (k % 7) as f64, 80.0 + 13.0 * (k / 7) as f64))
+            .collect();
+        let anchors: Vec<(DVec2, DVec2)> = teach.iter().map(|&t| (t, apply(map, t))).collect();
+        let mut nearest = Vec::new();
+        let at = DVec2::new(150.0, 110.0);
+        let found = local_affine(&anchors, &mut nearest, at, &r).unwrap();
+        for (f, m) in found.iter().zip(map) {
+            assert!((f - m).abs() < 1e-9, "{found:?} vs {map:?}");
+        }
+        let stepped: Vec<(DVec2, DVec2)> = anchors
+            .iter()
+            .enumerate()
+            .map(|(k, &(t, p))| (t, p + DVec2::new(5.0 * (k % 2) as f64, 0.0)))
+            .collect();
+        assert!(local_affine(&stepped, &mut nearest, at, &r).is_none());
+        assert!(local_affine(&anchors[..r.neighbours - 1], &mut nearest, at, &r).is_none());
+        // The point itself is not its own neighbour.
+        let on_anchor = teach[3];
+        let found = local_affine(&anchors[..r.neighbours], &mut nearest, on_anchor, &r);
+        assert!(found.is_none());
     }
 }

@@ -8,8 +8,9 @@ use trifocal_geometry::camera::{Calibration, Camera};
 use trifocal_geometry::tensor::PlanarPose;
 use trifocal_vision::detect::{Detector, Resolution};
 use trifocal_vision::image::Image;
-use trifocal_vision::render::{Renderer, SensorSettings, World, WorldSettings};
+use trifocal_vision::render::{Block, Renderer, SensorSettings, World, WorldSettings};
 use trifocal_vision::track::{FeatureTracker, TrackSettings};
+use trifocal_vision::tracker::{ImageTracker, RecoverSettings, Recovered, TrackerSettings};
 
 /// A smooth drive from `start` to the target (the origin, heading 0): a cubic Bezier curve whose
 /// ends are tangent to the start's and the target's headings, at constant speed along the
@@ -203,6 +204,195 @@ fn every_camera_and_start_is_tracked_without_drift() {
             for seed in [3, 4] {
                 drive(camera_name, start, seed);
             }
+        }
+    }
+}
+
+/// The four blocks of the perspective scenario files (launch/scenarios/lN-perspective.toml).
+fn furnished() -> WorldSettings {
+    let block = |x_m, y_m, top_z_m| Block { x_m, y_m, top_z_m };
+    WorldSettings {
+        blocks: vec![
+            block([-6.0, -4.5], [6.0, 7.0], 2.0),
+            block([-1.5, 0.0], [9.0, 10.0], 1.5),
+            block([3.0, 4.5], [5.5, 6.5], 2.5),
+            block([1.5, 2.5], [11.0, 12.0], 3.0),
+        ],
+        ..WorldSettings::default()
+    }
+}
+
+/// Per frame: live tracks, those anchored in the teach image, median and p95 error of the
+/// correct ones (px) and the wrong ones; each track against where its *teach keypoint's*
+/// world point reprojects (the point the target view promises under its id).
+#[derive(Default)]
+struct TeachStats {
+    started: usize,
+    frames: Vec<(usize, usize, f64, f64, usize)>,
+    recovered: Recovered,
+}
+
+/// The whole tracker (teach at the target, association of the first image, then following)
+/// over a drive from `start` to the target, once per recovery setting, on the same frames.
+fn taught_drive(
+    camera: Camera,
+    world: &WorldSettings,
+    start: PlanarPose,
+    frames: usize,
+    seed: u64,
+    recover: &[RecoverSettings],
+) -> Vec<TeachStats> {
+    let world = World::new(world, seed).unwrap();
+    let mut renderer = Renderer::new(camera, SensorSettings::default(), seed).unwrap();
+    let mut image = Image::new(camera.width(), camera.height()).unwrap();
+    let target = PlanarPose::default();
+    // The teach image's noise is a frame's of its own.
+    renderer
+        .render(&world, target, u64::MAX, &mut image.view_mut())
+        .unwrap();
+    let mut trackers: Vec<ImageTracker> = recover
+        .iter()
+        .map(|&recover| {
+            let settings = TrackerSettings {
+                resolution: Resolution::Native,
+                seed,
+                recover,
+                ..TrackerSettings::default()
+            };
+            let mut tracker = ImageTracker::new(camera, settings).unwrap();
+            tracker.teach(&image.view()).unwrap();
+            tracker
+        })
+        .collect();
+    let teach: Vec<DVec2> = trackers[0]
+        .teach_features()
+        .unwrap()
+        .keypoints
+        .iter()
+        .map(|k| k.pixel)
+        .collect();
+    let poses = path(start, frames);
+    renderer
+        .render(&world, poses[0], 0, &mut image.view_mut())
+        .unwrap();
+    let mut stats: Vec<TeachStats> = trackers
+        .iter_mut()
+        .map(|t| TeachStats {
+            started: t.start(&image.view()).unwrap().tracks,
+            ..TeachStats::default()
+        })
+        .collect();
+    for (k, &pose) in poses.iter().enumerate().skip(1) {
+        renderer
+            .render(&world, pose, k as u64, &mut image.view_mut())
+            .unwrap();
+        for (tracker, stats) in trackers.iter_mut().zip(&mut stats) {
+            tracker.track(&image.view()).unwrap();
+            let mut errors = Vec::new();
+            let (mut wrong, mut in_teach) = (0, 0);
+            for t in tracker.tracks().live() {
+                in_teach += usize::from(t.in_reference);
+                match renderer.reproject(&world, target, teach[t.id as usize], pose) {
+                    Some(truth) if (truth - t.pixel).length() <= WRONG_PX => {
+                        errors.push((truth - t.pixel).length())
+                    }
+                    _ => wrong += 1,
+                }
+            }
+            errors.sort_by(f64::total_cmp);
+            let q = |p: f64| {
+                errors
+                    .get(((errors.len() as f64 - 1.0) * p) as usize)
+                    .copied()
+                    .unwrap_or(f64::NAN)
+            };
+            stats
+                .frames
+                .push((errors.len() + wrong, in_teach, q(0.5), q(0.95), wrong));
+            stats.recovered = tracker.recovered();
+        }
+    }
+    stats
+}
+
+fn report_taught(name: &str, s: &TeachStats) {
+    let f = &s.frames;
+    eprintln!(
+        "{name}: {} tracks started, recovered {:?}; frame: live (in the teach image), \
+         median/p95 px against the teach keypoints, wrong",
+        s.started, s.recovered
+    );
+    for i in [0, 24, 49, 74, 99, 124]
+        .into_iter()
+        .filter(|&i| i + 1 < f.len())
+        .chain([f.len() - 1])
+    {
+        let (live, in_teach, med, p95, wrong) = f[i];
+        eprintln!(
+            "  {:4}: {live:4} ({in_teach:3}) {med:.3}/{p95:.3} {wrong}",
+            i + 1
+        );
+    }
+}
+
+/// A perspective camera drives from `start` to the target in the furnished room: the initial
+/// image's templates fit less and less as the scene grows ~2x in the view, so tracks end and
+/// the re-anchored ones keep an error. Taken back from the teach image, more of them live to
+/// the end, closer to the teach keypoints they stand for, with no more wrong ones.
+fn taken_back(start: usize, seed: u64) {
+    let (name, [x, y, phi]) = STARTS[start];
+    let start = PlanarPose::new(x, y, phi.to_radians());
+    let never = RecoverSettings {
+        every_frames: 0,
+        ..RecoverSettings::default()
+    };
+    let runs = taught_drive(
+        camera("perspective"),
+        &furnished(),
+        start,
+        120,
+        seed,
+        &[RecoverSettings::default(), never],
+    );
+    let (with, without) = (&runs[0], &runs[1]);
+    let name = format!("{name} perspective seed {seed}");
+    report_taught(&format!("{name}, recovering"), with);
+    report_taught(&format!("{name}, not recovering"), without);
+    let (live, in_teach, median, p95, wrong) = *with.frames.last().unwrap();
+    let (live_without, _, median_without, ..) = *without.frames.last().unwrap();
+    let wrong_at_start = with.frames[0].4;
+    assert!(
+        with.recovered.lost > 0 && in_teach > live / 2,
+        "{name}: {in_teach} of {live} in the teach image, {:?}",
+        with.recovered
+    );
+    assert!(
+        live > live_without,
+        "{name}: {live} live tracks at the end recovering, {live_without} not"
+    );
+    assert!(
+        median <= 0.5 * median_without && median <= 0.05,
+        "{name}: median {median} px recovering, {median_without} px not"
+    );
+    assert!(p95 <= 0.5, "{name}: p95 {p95} px at the end");
+    assert!(
+        wrong <= wrong_at_start + 1,
+        "{name}: {wrong} of {live} wrong at the end, {wrong_at_start} at the start"
+    );
+}
+
+#[test]
+fn near_the_target_tracks_are_taken_back_from_the_teach_image() {
+    taken_back(0, 1);
+}
+
+/// L2 and L3 as well, two seeds (~2 min).
+#[test]
+#[ignore = "about 2 minutes; run with cargo test --release -p trifocal-vision --test track -- --ignored taken_back"]
+fn every_perspective_start_has_its_tracks_taken_back() {
+    for start in 0..3 {
+        for seed in [2, 3] {
+            taken_back(start, seed);
         }
     }
 }
