@@ -160,6 +160,32 @@ impl RobustEstimator {
         let th2 = self.config.threshold_rad * self.config.threshold_rad;
         let mut best: Option<Model> = None;
         let mut needed = self.config.max_samples;
+        // The fit on every triplet is the first hypothesis. With few wrong matches it is
+        // already the answer, and data that barely determine the tensor (a scene mostly on one
+        // plane) let a minimal sample, and the refits on its inliers, settle in a wrong
+        // solution that explains most triplets and drops exactly those that would tell it
+        // apart: measured on a perspective run from images, 100 of 111 triplets and
+        // xi1 = -0.112 where the fit on all gave -0.159 with 110 of 111 within the threshold.
+        if let Ok(all) = self.linear.estimate_selected(triplets, 0..n, set) {
+            let (cost, inliers) = evaluate(&all.tensor, triplets, th2);
+            let model = self.optimise(
+                triplets,
+                set,
+                th2,
+                Model {
+                    cost,
+                    inliers,
+                    estimate: Some(all),
+                },
+                true,
+            );
+            needed = samples_needed(
+                model.inliers.len() as f64 / n as f64,
+                m,
+                self.config.confidence,
+            );
+            best = Some(model);
+        }
         let mut samples = 0;
         let mut sample = [0usize; 7];
         while samples < needed.min(self.config.max_samples) {

@@ -3,12 +3,13 @@
 
 use glam::DVec3;
 use trifocal_geometry::angles::{angle_difference, planar_angles};
+use trifocal_geometry::camera::{Calibration, Camera as CameraModel};
 use trifocal_geometry::estimate::{
     BearingTriplet, EstimationError, TensorEstimator, UnknownSet, View,
 };
 use trifocal_geometry::robust::{RobustConfig, RobustEstimator, transfer_residual};
 use trifocal_geometry::synthetic::{Layout, SeededRng, ThreeViews, observe};
-use trifocal_geometry::tensor::TrifocalTensor;
+use trifocal_geometry::tensor::{Element, PlanarPose, TrifocalTensor};
 
 mod support;
 use support::{NOISE_PX, camera, exact_triplet, l2_poses, median, ring_points, views};
@@ -183,4 +184,50 @@ fn bad_input_is_a_clear_error() {
         strict.estimate(&garbage, UnknownSet::Planar12),
         Err(EstimationError::NoConsensus { .. })
     ));
+}
+
+/// A perspective camera near the end of a run from L3 sees mostly the wall ahead (one plane)
+/// and a few points at other depths, which alone tell the tensor's solutions apart. Minimal
+/// samples drawn from the wall, and the refits on their inliers, settle in a wrong tensor that
+/// explains ~90 % of the triplets (measured on a run from rendered images: xi1 = -0.112 for
+/// -0.159); the fit on every triplet is right, and the estimator must find it. Over 100 such
+/// scenes (tracker-like 0.1 px noise, the run's 0.5 px threshold) xi1 is within 0.01 every time.
+#[test]
+fn a_scene_mostly_on_one_plane_keeps_the_points_that_tell_the_solutions_apart() {
+    let camera = CameraModel::new(&Calibration::paper_perspective()).unwrap();
+    let c1 = PlanarPose::new(-5.0, -13.0, 0.0);
+    let c2 = PlanarPose::new(-0.05, -2.06, -6.35f64.to_radians());
+    let tz = -13.12;
+    let views = ThreeViews {
+        tz,
+        exact_target: true,
+        ..ThreeViews::new(camera, c1, c2, 0.1)
+    };
+    let truth = TrifocalTensor::from_planar_poses(c1, c2, tz)
+        .normalised_by(Element::T323)
+        .unwrap();
+    let mut robust = RobustEstimator::new(RobustConfig::for_noise(camera.angular_sigma(0.5)));
+    let mut rng = SeededRng::new(271);
+    let mut errors = Vec::new();
+    for _ in 0..100 {
+        // The wall at y = 14 m, and the faces of blocks 6-12 m ahead.
+        let mut points: Vec<DVec3> = (0..90)
+            .map(|_| DVec3::new(rng.range(-9.0, 9.0), 14.0, rng.range(-0.5, 2.5)))
+            .collect();
+        points.extend((0..20).map(|_| {
+            DVec3::new(
+                rng.range(-6.0, 4.5),
+                rng.range(5.5, 12.0),
+                rng.range(-0.5, 1.5),
+            )
+        }));
+        let (data, _) = views.observe_all(&mut rng, &points);
+        let r = robust.estimate(&data, UnknownSet::Virtual20).unwrap();
+        let t = r.estimate.tensor.normalised_by(Element::T323).unwrap();
+        errors.push((t.t332() - truth.t332()).abs());
+    }
+    let worst = errors.iter().copied().fold(0.0, f64::max);
+    let off = errors.iter().filter(|&&e| e > 0.01).count();
+    eprintln!("xi1 error: worst {worst:.4}, {off} of 100 beyond 0.01");
+    assert_eq!(off, 0, "xi1 off by {worst} (truth {})", truth.t332());
 }

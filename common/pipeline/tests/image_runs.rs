@@ -31,7 +31,7 @@ fn image_run(name: &str, overrides: &[&str]) -> Summary {
     sum
 }
 
-/// Every run converges within the scenario's tolerance (2 cm, 0.5 deg by default).
+/// Every run converges within the scenario's tolerance (5 cm, 1 deg by default).
 fn converges(name: &str, overrides: &[&str]) -> Summary {
     let sum = image_run(name, overrides);
     assert_eq!(sum.failure, None, "{name} {overrides:?}");
@@ -71,24 +71,27 @@ fn a_start_that_shares_too_few_features_with_the_teach_image_is_refused() {
     }
 }
 
-/// The README's table: hyper and para L1-L3 x 3 seeds, perspective L1-L3 (~15 min in
-/// release).
+/// The perspective camera from L3: its scene near the target is mostly the wall ahead, on
+/// which the loop's tensor is barely determined (the robust estimator used to settle in a wrong
+/// solution there, 0.5-2 m from the target); the tracker takes its tracks back from the teach
+/// image.
 #[test]
-#[ignore = "about 15 minutes; run with cargo test --release -p trifocal-pipeline --test image_runs -- --ignored --nocapture"]
+fn a_perspective_run_from_images_converges_from_l3() {
+    converges("l3-perspective", &["seed=1"]);
+}
+
+/// The README's tables: every camera, L1-L3 x 3 seeds (~25 min in release).
+#[test]
+#[ignore = "about 25 minutes; run with cargo test --release -p trifocal-pipeline --test image_runs -- --ignored --nocapture"]
 fn every_start_and_camera_from_images() {
     let mut failed = Vec::new();
     for camera in ["hypercatadioptric", "paracatadioptric", "perspective"] {
         for case in ["l1", "l2", "l3"] {
-            let seeds: &[u64] = if camera == "perspective" {
-                &[1]
-            } else {
-                &[1, 2, 3]
-            };
-            for seed in seeds {
+            for seed in 1..=3 {
                 let name = format!("{case}-{camera}");
                 let seed = format!("seed={seed}");
                 let sum = image_run(&name, &[&seed]);
-                if !(sum.converged && sum.failure.is_none()) && camera != "perspective" {
+                if !(sum.converged && sum.failure.is_none()) {
                     failed.push(format!("{name} {seed}"));
                 }
             }
