@@ -80,9 +80,9 @@ fn a_perspective_run_from_images_converges_from_l3() {
     converges("l3-perspective", &["seed=1"]);
 }
 
-/// The README's tables: every camera, L1-L3 x 3 seeds (~25 min in release).
+/// The README's tables: every camera, L1-L3 x 3 seeds (~8 min in release).
 #[test]
-#[ignore = "about 25 minutes; run with cargo test --release -p trifocal-pipeline --test image_runs -- --ignored --nocapture"]
+#[ignore = "about 8 minutes; run with cargo test --release -p trifocal-pipeline --test image_runs -- --ignored --nocapture"]
 fn every_start_and_camera_from_images() {
     let mut failed = Vec::new();
     for camera in ["hypercatadioptric", "paracatadioptric", "perspective"] {
