@@ -109,6 +109,10 @@ pub fn transfer_residual(t: &TrifocalTensor, triplet: &BearingTriplet) -> f64 {
     }
 }
 
+/// The inlier ratio the fit on all triplets may claim when it sets the number of samples
+/// (0.95: 27 samples of 5 triplets, 4 of 3, at confidence 0.999).
+const MAX_FIRST_INLIER_RATIO: f64 = 0.95;
+
 /// MSAC with local optimisation; reusable, allocation-free.
 pub struct RobustEstimator {
     config: RobustConfig,
@@ -179,8 +183,10 @@ impl RobustEstimator {
                 },
                 true,
             );
+            // As if at least 5 % were wrong: wrong matches close enough to pull the fit on
+            // all of them within the threshold would otherwise stop the sampling at once.
             needed = samples_needed(
-                model.inliers.len() as f64 / n as f64,
+                (model.inliers.len() as f64 / n as f64).min(MAX_FIRST_INLIER_RATIO),
                 m,
                 self.config.confidence,
             );

@@ -190,8 +190,9 @@ fn bad_input_is_a_clear_error() {
 /// and a few points at other depths, which alone tell the tensor's solutions apart. Minimal
 /// samples drawn from the wall, and the refits on their inliers, settle in a wrong tensor that
 /// explains ~90 % of the triplets (measured on a run from rendered images: xi1 = -0.112 for
-/// -0.159); the fit on every triplet is right, and the estimator must find it. Over 100 such
-/// scenes (tracker-like 0.1 px noise, the run's 0.5 px threshold) xi1 is within 0.01 every time.
+/// -0.159); the fit on every triplet is right, and the estimator must find it, and still reject
+/// a few wrong matches close to the truth. Over 100 such scenes (tracker-like 0.1 px noise, the
+/// run's 0.5 px threshold) xi1 is within 0.01 every time.
 #[test]
 fn a_scene_mostly_on_one_plane_keeps_the_points_that_tell_the_solutions_apart() {
     let camera = CameraModel::new(&Calibration::paper_perspective()).unwrap();
@@ -206,9 +207,12 @@ fn a_scene_mostly_on_one_plane_keeps_the_points_that_tell_the_solutions_apart() 
     let truth = TrifocalTensor::from_planar_poses(c1, c2, tz)
         .normalised_by(Element::T323)
         .unwrap();
-    let mut robust = RobustEstimator::new(RobustConfig::for_noise(camera.angular_sigma(0.5)));
+    let config = RobustConfig::for_noise(camera.angular_sigma(0.5));
+    let threshold = config.threshold_rad;
+    let mut robust = RobustEstimator::new(config);
     let mut rng = SeededRng::new(271);
     let mut errors = Vec::new();
+    let mut wrong_kept = 0;
     for _ in 0..100 {
         // The wall at y = 14 m, and the faces of blocks 6-12 m ahead.
         let mut points: Vec<DVec3> = (0..90)
@@ -221,13 +225,25 @@ fn a_scene_mostly_on_one_plane_keeps_the_points_that_tell_the_solutions_apart() 
                 rng.range(-0.5, 1.5),
             )
         }));
-        let (data, _) = views.observe_all(&mut rng, &points);
+        let (mut data, _) = views.observe_all(&mut rng, &points);
+        // Five wrong matches close to the truth (their C2 bearing turned by twice the
+        // threshold), near enough to pull a fit on all triplets towards them.
+        let turn = 2.0 * threshold;
+        for t in data.iter_mut().take(5) {
+            let (s, c) = turn.sin_cos();
+            t.c2 = DVec3::new(c * t.c2.x - s * t.c2.y, s * t.c2.x + c * t.c2.y, t.c2.z);
+        }
         let r = robust.estimate(&data, UnknownSet::Virtual20).unwrap();
+        wrong_kept += (0..5).filter(|&k| r.inliers.contains(k)).count();
         let t = r.estimate.tensor.normalised_by(Element::T323).unwrap();
         errors.push((t.t332() - truth.t332()).abs());
     }
     let worst = errors.iter().copied().fold(0.0, f64::max);
     let off = errors.iter().filter(|&&e| e > 0.01).count();
-    eprintln!("xi1 error: worst {worst:.4}, {off} of 100 beyond 0.01");
+    eprintln!(
+        "xi1 error: worst {worst:.4}, {off} of 100 beyond 0.01; {wrong_kept} of 500 wrong \
+         matches kept"
+    );
     assert_eq!(off, 0, "xi1 off by {worst} (truth {})", truth.t332());
+    assert!(wrong_kept <= 10, "{wrong_kept} of 500 wrong matches kept");
 }

@@ -420,6 +420,11 @@ impl FeatureTracker {
         Ok(self.live().count())
     }
 
+    /// Ends every track (a new start follows).
+    pub fn clear(&mut self) {
+        self.tracks.clear();
+    }
+
     /// Every track started, live or lost, in start order.
     pub fn tracks(&self) -> &[Track] {
         &self.tracks
@@ -549,13 +554,14 @@ impl FeatureTracker {
                 track.state = TrackState::Lost(Lost::Appearance);
                 return;
             }
+            // The templates are about to be the current frame's, not the reference's.
+            track.in_reference = false;
             if let Err(lost) = self.anchor(track) {
                 track.state = TrackState::Lost(lost);
                 return;
             }
             track.linear = [1.0, 0.0, 0.0, 1.0];
             track.reanchors += 1;
-            track.in_reference = false;
         }
     }
 
@@ -974,16 +980,19 @@ mod tests {
     }
 
     /// The tracks start in one image and follow into a shifted one; the reference image is
-    /// the pattern unshifted. Taken back there, each lands where its reference point is in
-    /// the frame; a wrong prediction (beyond the offset allowed), a rejected track and a
-    /// tracker with no reference image are refused.
+    /// the pattern shifted another way, so its templates are not the tracks' own. Taken back
+    /// there, each track lands where its reference point is in the frame (a lost one from a
+    /// wrong last position); a wrong prediction (beyond the offset allowed) leaves a lost track
+    /// lost; a rejected track and a tracker with no reference image are refused.
     #[test]
     fn lost_and_live_tracks_are_taken_back_from_the_reference_image() {
-        let reference = pattern(240, 200, Vec2::ZERO, ID, Vec2::ZERO);
+        let start = pattern(240, 200, Vec2::ZERO, ID, Vec2::ZERO);
+        let r = Vec2::new(-2.4, 1.9);
+        let reference = pattern(240, 200, r, ID, Vec2::ZERO);
         let d = Vec2::new(4.6, -3.1);
         let frame = pattern(240, 200, d, ID, Vec2::ZERO);
         let mut t = FeatureTracker::new(TrackSettings::default()).unwrap();
-        t.start(&reference.view(), seeds()).unwrap();
+        t.start(&start.view(), seeds()).unwrap();
         t.track(&frame.view()).unwrap();
         assert!(matches!(
             t.recover(0, DVec2::new(60.0, 50.0), DVec2::new(60.0, 50.0), ID, 3.0),
@@ -992,44 +1001,55 @@ mod tests {
         t.set_reference(&reference.view()).unwrap();
         let live: Vec<u32> = t.live().map(|t| t.id).collect();
         assert!(live.len() >= 20);
-        // Two lost ones (one rejected), the rest live.
-        let (lost, rejected) = (live[0], live[1]);
-        t.tracks.iter_mut().find(|t| t.id == lost).unwrap().state =
-            TrackState::Lost(Lost::Appearance);
+        // Three lost ones (one with a wrong last position, one for a wrong prediction), one
+        // rejected, the rest live.
+        let (lost, far, rejected) = (live[0], live[1], live[2]);
+        for id in [lost, far] {
+            let track = t.tracks.iter_mut().find(|t| t.id == id).unwrap();
+            track.state = TrackState::Lost(Lost::Appearance);
+            track.pixel += DVec2::new(7.0, -5.0);
+        }
         assert!(t.reject(rejected));
+        // A point at `q` in the reference is the pattern's `q - r`, at `q - r + d` in the frame.
         let seed = |id: u32| seeds()[id as usize].1;
-        let dd = d.as_dvec2();
+        let shift = (d - r).as_dvec2();
         for &id in &live {
+            if id == far {
+                // Predicted 6 px off, 3 px allowed.
+                let predicted = seed(id) + shift + DVec2::new(6.0, 0.0);
+                assert!(!t.recover(id, seed(id), predicted, ID, 3.0).unwrap());
+                continue;
+            }
             // Predicted 1.5 px off: the alignment finds the point.
-            let predicted = seed(id) + dd + DVec2::new(1.0, -1.1);
+            let predicted = seed(id) + shift + DVec2::new(1.0, -1.1);
             let taken = t.recover(id, seed(id), predicted, ID, 3.0).unwrap();
             assert_eq!(taken, id != rejected, "track {id}");
         }
-        for track in t.tracks() {
-            if track.id == rejected {
-                assert_eq!(track.state, TrackState::Lost(Lost::Rejected));
-                continue;
+        for track in t.tracks().iter().filter(|t| live.contains(&t.id)) {
+            match track.id {
+                id if id == rejected => {
+                    assert_eq!(track.state, TrackState::Lost(Lost::Rejected))
+                }
+                id if id == far => {
+                    assert_eq!(track.state, TrackState::Lost(Lost::Appearance));
+                    assert!(!track.in_reference);
+                }
+                id => {
+                    assert!(track.is_live() && track.in_reference, "{track:?}");
+                    assert_eq!(track.reanchors, 0);
+                    // As in the test above: these smooth waves fix the warp loosely (~0.06 px).
+                    let err = (track.pixel - (seed(id) + shift)).length();
+                    assert!(err < 0.1, "{err} {track:?}");
+                }
             }
-            if !live.contains(&track.id) {
-                continue;
-            }
-            assert!(track.is_live() && track.in_reference, "{track:?}");
-            assert_eq!(track.reanchors, 0);
-            // As in the test above: these smooth waves fix the warp loosely (~0.06 px).
-            let err = (track.pixel - (seed(track.id) + dd)).length();
+        }
+        // The templates are the reference's: a frame shifted as the reference is puts every
+        // recovered track back on its reference pixel.
+        assert_eq!(t.track(&reference.view()).unwrap(), live.len() - 2);
+        for track in t.live() {
+            let err = (track.pixel - seed(track.id)).length();
             assert!(err < 0.1, "{err} {track:?}");
         }
-        // The recovered templates are the reference's: the next frame follows from them.
-        assert_eq!(t.track(&frame.view()).unwrap(), live.len() - 1);
-        // A prediction 6 px off with 3 px allowed is refused, the track left as it was.
-        let id = live[2];
-        let before = t.tracks().iter().find(|t| t.id == id).unwrap().pixel;
-        let far = seed(id) + dd + DVec2::new(6.0, 0.0);
-        assert!(!t.recover(id, seed(id), far, ID, 3.0).unwrap());
-        assert_eq!(
-            t.tracks().iter().find(|t| t.id == id).unwrap().pixel,
-            before
-        );
         // A reference of another size is refused.
         let small = Image::new(120, 100).unwrap();
         assert!(t.set_reference(&small.view()).is_err());

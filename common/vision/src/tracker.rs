@@ -128,9 +128,14 @@ pub enum TrackerError {
     Size { got: (u32, u32), want: (u32, u32) },
 }
 
+/// The smallest standard deviation, px, of the neighbours of [`local_affine`] across their
+/// main direction.
+const MIN_SPREAD_PX: f64 = 3.0;
+
 /// The affine map `[a11, a12, tx, a21, a22, ty]` of teach pixels to the frame's that the
 /// `neighbours` anchors `(teach pixel, pixel)` nearest to `at` in the teach image give (least
-/// squares), or `None` where there are too few or it does not fit them within `max_fit_px`.
+/// squares), or `None` where there are too few, they lie along a line, or it does not fit them
+/// within `max_fit_px`.
 /// An anchor at `at` itself (the track being tried) is left out.
 fn local_affine(
     anchors: &[(DVec2, DVec2)],
@@ -152,6 +157,21 @@ fn local_affine(
     }
     nearest.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     nearest.truncate(k);
+    // Neighbours along a line (an edge of a block) fit any tilt across it: the map would
+    // extrapolate blindly there. Their spread must be at least MIN_SPREAD_PX either way.
+    let mean = nearest.iter().map(|&(_, i)| anchors[i].0).sum::<DVec2>() / k as f64;
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for &(_, i) in nearest.iter() {
+        let d = anchors[i].0 - mean;
+        sxx += d.x * d.x;
+        sxy += d.x * d.y;
+        syy += d.y * d.y;
+    }
+    let (sxx, sxy, syy) = (sxx / k as f64, sxy / k as f64, syy / k as f64);
+    let smallest = 0.5 * (sxx + syy - ((sxx - syy).powi(2) + 4.0 * sxy * sxy).sqrt());
+    if !(smallest >= MIN_SPREAD_PX * MIN_SPREAD_PX) {
+        return None;
+    }
     // Centred on `at` for conditioning: x' = A (x - at) + c.
     let mut normal = nalgebra::Matrix3::<f64>::zeros();
     let mut rhs_x = nalgebra::Vector3::<f64>::zeros();
@@ -284,6 +304,10 @@ impl ImageTracker {
         let n = features.len();
         self.tracks.set_reference(image)?;
         self.teach = Some(features);
+        // Tracks started against another teach image carry that one's ids: a new start is
+        // needed.
+        self.ids.clear();
+        self.tracks.clear();
         Ok(n)
     }
 
@@ -374,10 +398,14 @@ impl ImageTracker {
             return Ok(());
         }
         let every = u64::from(r.every_frames);
-        let teach_pixel = |id: u32| teach.keypoints[id as usize].pixel;
+        // Every id is a teach keypoint's index (`start`); `get` all the same.
+        let teach_pixel = |id: u32| teach.keypoints.get(id as usize).map(|k| k.pixel);
         self.anchors.clear();
-        self.anchors
-            .extend(self.tracks.live().map(|t| (teach_pixel(t.id), t.pixel)));
+        self.anchors.extend(
+            self.tracks
+                .live()
+                .filter_map(|t| Some((teach_pixel(t.id)?, t.pixel))),
+        );
         self.candidates.clear();
         for (k, track) in self.tracks.tracks().iter().enumerate() {
             let skip = k as u64 % every != self.frames % every
@@ -386,7 +414,9 @@ impl ImageTracker {
             if skip {
                 continue;
             }
-            let at = teach_pixel(track.id);
+            let Some(at) = teach_pixel(track.id) else {
+                continue;
+            };
             let Some(map) = local_affine(&self.anchors, &mut self.nearest, at, &r) else {
                 continue;
             };
@@ -570,6 +600,14 @@ mod tests {
             .collect();
         assert!(local_affine(&stepped, &mut nearest, at, &r).is_none());
         assert!(local_affine(&anchors[..r.neighbours - 1], &mut nearest, at, &r).is_none());
+        // Neighbours along a line (every x, one y) do not fix the map across it.
+        let line: Vec<(DVec2, DVec2)> = (0..20)
+            .map(|k| {
+                let t = DVec2::new(100.0 + 9.0 * k as f64, 90.0);
+                (t, apply(map, t))
+            })
+            .collect();
+        assert!(local_affine(&line, &mut nearest, at, &r).is_none());
         // The point itself is not its own neighbour.
         let on_anchor = teach[3];
         let found = local_affine(&anchors[..r.neighbours], &mut nearest, on_anchor, &r);

@@ -338,7 +338,8 @@ fn report_taught(name: &str, s: &TeachStats) {
 /// A perspective camera drives from `start` to the target in the furnished room: the initial
 /// image's templates fit less and less as the scene grows ~2x in the view, so tracks end and
 /// the re-anchored ones keep an error. Taken back from the teach image, more of them live to
-/// the end, closer to the teach keypoints they stand for, with no more wrong ones.
+/// the end, closer to the teach keypoints they stand for, with at most one more wrong one than
+/// after the first frame (the association's own wrong matches).
 fn taken_back(start: usize, seed: u64) {
     let (name, [x, y, phi]) = STARTS[start];
     let start = PlanarPose::new(x, y, phi.to_radians());
