@@ -24,7 +24,7 @@ fn main() -> ExitCode {
 
 /// The in-process runner's cameras: the same frames, the same images.
 enum Synthetic {
-    Features(SyntheticCamera),
+    Features(Box<SyntheticCamera>),
     Images(Box<ImageCamera>),
 }
 
@@ -41,7 +41,9 @@ impl FrameSource for Synthetic {
         let scenario = &ctx.scenario;
         let camera = Camera::new(&scenario.camera)?;
         Ok(match scenario.camera.output {
-            CameraOutput::Features => Self::Features(SyntheticCamera::new(scenario, camera)),
+            CameraOutput::Features => {
+                Self::Features(Box::new(SyntheticCamera::new(scenario, camera)))
+            }
             CameraOutput::Images => Self::Images(Box::new(ImageCamera::new(scenario, camera)?)),
         })
     }

@@ -46,6 +46,8 @@ use std::path::{Path, PathBuf};
 use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
+pub use crate::distortion::Distortion;
+
 /// Smallest accepted depth along the viewing axis (`by` for perspective, `bz + ζ` for unified) of
 /// a unit bearing. It rejects points on or numerically at the horizon of the model, whose
 /// projection is infinite or meaningless; a point that close projects at least ~1e9·f pixels away
@@ -77,8 +79,14 @@ pub struct Calibration {
     /// `perspective`, so that a stray value is never silently ignored.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub zeta: Option<f64>,
-    /// Focal length in pixels (square pixels, no skew).
+    /// Focal length in pixels (along u; along v too unless `fy_px` is given).
     pub f_px: f64,
+    /// Focal length along v, pixels, when the pixels are not square (OpenCV's `fy`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fy_px: Option<f64>,
+    /// Skew, pixels: `u = f_px x + skew_px y + cx` (OpenCV omnidir's `s`, `K[0][1]`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub skew_px: f64,
     /// Principal point, pixels. May lie outside the image (off-centre mirrors, crops).
     pub cx: f64,
     /// Principal point, pixels.
@@ -87,6 +95,14 @@ pub struct Calibration {
     pub width: u32,
     /// Image height in pixels.
     pub height: u32,
+    /// Lens distortion on the normalised plane ([`Distortion`]), e.g.
+    /// `distortion = { kind = "radtan", k1 = -0.28, k2 = 0.07, p1 = 0.0012, p2 = -0.0008 }`.
+    #[serde(default, skip_serializing_if = "Distortion::is_none")]
+    pub distortion: Distortion,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Why a calibration was rejected. Every message names the offending field (or the TOML key
@@ -127,6 +143,12 @@ pub enum CalibrationError {
         /// The operating system's message.
         message: String,
     },
+    /// `fy_px` is zero or negative.
+    #[error("fy_px must be > 0 (got {0})")]
+    NonPositiveFocalY(f64),
+    /// A distortion that the model does not have, or one that cannot be undone over the image.
+    #[error("distortion: {0}")]
+    Distortion(String),
     /// A calibration file was read but is invalid.
     #[error("{}: {source}", path.display())]
     File {
@@ -146,6 +168,8 @@ impl CalibrationError {
             Self::NonFinite { field, .. } | Self::EmptyImage(field) => Some(field),
             Self::ZetaOutOfRange(_) | Self::MissingZeta | Self::UnexpectedZeta(_) => Some("zeta"),
             Self::NonPositiveFocal(_) => Some("f_px"),
+            Self::NonPositiveFocalY(_) => Some("fy_px"),
+            Self::Distortion(_) => Some("distortion"),
             Self::File { source, .. } => source.field(),
             Self::Toml(_) | Self::Io { .. } => None,
         }
@@ -197,6 +221,13 @@ impl Calibration {
         if self.f_px <= 0.0 {
             return Err(CalibrationError::NonPositiveFocal(self.f_px));
         }
+        if let Some(fy) = self.fy_px {
+            finite("fy_px", fy)?;
+            if fy <= 0.0 {
+                return Err(CalibrationError::NonPositiveFocalY(fy));
+            }
+        }
+        finite("skew_px", self.skew_px)?;
         finite("cx", self.cx)?;
         finite("cy", self.cy)?;
         if self.width == 0 {
@@ -204,6 +235,52 @@ impl Calibration {
         }
         if self.height == 0 {
             return Err(CalibrationError::EmptyImage("height"));
+        }
+        for (name, value) in self.distortion.coefficients() {
+            if !value.is_finite() {
+                return Err(CalibrationError::Distortion(format!(
+                    "{name} must be finite (got {value})"
+                )));
+            }
+        }
+        if matches!(self.distortion, Distortion::Equidistant { .. })
+            && self.model == ModelKind::Unified
+        {
+            return Err(CalibrationError::Distortion(
+                "equidistant is a perspective (fisheye) lens's; the unified model takes radtan \
+                 (OpenCV omnidir's D)"
+                    .into(),
+            ));
+        }
+        if !self.distortion.is_none() {
+            self.check_invertible()?;
+        }
+        Ok(())
+    }
+
+    /// Every pixel on the image's border (every 4 px) must lift, and project back to itself:
+    /// a distortion that folds over inside the image (coefficients of another model, or a
+    /// sign error) would give some pixels no ray, or the ray of another pixel.
+    fn check_invertible(&self) -> Result<(), CalibrationError> {
+        let camera = Camera::from_valid(self);
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        let steps =
+            |n: f64| (0..=(n / 4.0).ceil() as u32).map(move |k| (f64::from(k) * 4.0).min(n));
+        let border = steps(w)
+            .flat_map(|u| [DVec2::new(u, 0.0), DVec2::new(u, h)])
+            .chain(steps(h).flat_map(|v| [DVec2::new(0.0, v), DVec2::new(w, v)]));
+        for pixel in border {
+            let back = camera.lift(pixel).and_then(|b| camera.project_unbounded(b));
+            match back {
+                Some(p) if (p - pixel).length() <= 1e-6 => {}
+                _ => {
+                    return Err(CalibrationError::Distortion(format!(
+                        "it cannot be undone at pixel ({:.0}, {:.0}) of the {}x{} image: the \
+                         coefficients fold the image over (another model's, or a sign error?)",
+                        pixel.x, pixel.y, self.width, self.height
+                    )));
+                }
+            }
         }
         Ok(())
     }
@@ -229,10 +306,13 @@ impl Calibration {
             model,
             zeta,
             f_px,
+            fy_px: None,
+            skew_px: 0.0,
             cx: 400.0,
             cy: 300.0,
             width: 800,
             height: 600,
+            distortion: Distortion::None,
         }
     }
 }
@@ -248,25 +328,36 @@ pub struct Camera {
     /// ζ for the unified model; unused (0) for perspective.
     zeta: f64,
     f_px: f64,
+    fy_px: f64,
+    skew_px: f64,
     cx: f64,
     cy: f64,
     width: u32,
     height: u32,
+    distortion: Distortion,
 }
 
 impl Camera {
     /// Builds a camera from a calibration, validating it first.
     pub fn new(cal: &Calibration) -> Result<Camera, CalibrationError> {
         cal.validate()?;
-        Ok(Camera {
+        Ok(Self::from_valid(cal))
+    }
+
+    /// The camera of a calibration whose fields have been checked.
+    fn from_valid(cal: &Calibration) -> Camera {
+        Camera {
             model: cal.model,
             zeta: cal.zeta.unwrap_or(0.0),
             f_px: cal.f_px,
+            fy_px: cal.fy_px.unwrap_or(cal.f_px),
+            skew_px: cal.skew_px,
             cx: cal.cx,
             cy: cal.cy,
             width: cal.width,
             height: cal.height,
-        })
+            distortion: cal.distortion,
+        }
     }
 
     /// A validated perspective camera.
@@ -281,10 +372,13 @@ impl Camera {
             model: ModelKind::Perspective,
             zeta: None,
             f_px,
+            fy_px: None,
+            skew_px: 0.0,
             cx,
             cy,
             width,
             height,
+            distortion: Distortion::None,
         })
     }
 
@@ -301,10 +395,13 @@ impl Camera {
             model: ModelKind::Unified,
             zeta: Some(zeta),
             f_px,
+            fy_px: None,
+            skew_px: 0.0,
             cx,
             cy,
             width,
             height,
+            distortion: Distortion::None,
         })
     }
 
@@ -314,10 +411,13 @@ impl Camera {
             model: self.model,
             zeta: self.zeta(),
             f_px: self.f_px,
+            fy_px: (self.fy_px != self.f_px).then_some(self.fy_px),
+            skew_px: self.skew_px,
             cx: self.cx,
             cy: self.cy,
             width: self.width,
             height: self.height,
+            distortion: self.distortion,
         }
     }
 
@@ -341,7 +441,19 @@ impl Camera {
         if depth <= MIN_DEPTH {
             return None;
         }
-        let px = num * (self.f_px / depth) + DVec2::new(self.cx, self.cy);
+        let px = if self.distortion.is_none() {
+            // The ideal lens, in the order of operations the reference data were checked in.
+            DVec2::new(
+                num.x * (self.f_px / depth) + self.skew_px * (num.y / depth) + self.cx,
+                num.y * (self.fy_px / depth) + self.cy,
+            )
+        } else {
+            let d = self.distortion.distort(num / depth);
+            DVec2::new(
+                self.f_px * d.x + self.skew_px * d.y + self.cx,
+                self.fy_px * d.y + self.cy,
+            )
+        };
         px.is_finite().then_some(px)
     }
 
@@ -352,7 +464,10 @@ impl Camera {
         if !pixel.is_finite() {
             return None;
         }
-        let m = (pixel - DVec2::new(self.cx, self.cy)) / self.f_px;
+        let my = (pixel.y - self.cy) / self.fy_px;
+        let d = DVec2::new((pixel.x - self.cx - self.skew_px * my) / self.f_px, my);
+        // No ray where the distortion cannot be undone.
+        let m = self.distortion.undistort(d)?;
         let ray = match self.model {
             ModelKind::Perspective => DVec3::new(m.x, 1.0, -m.y),
             ModelKind::Unified => {

@@ -10,6 +10,7 @@
 
 pub mod angles;
 pub mod camera;
+pub mod distortion;
 pub mod estimate;
 pub mod robust;
 pub mod synthetic;

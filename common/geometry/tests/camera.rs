@@ -5,7 +5,7 @@ use std::path::Path;
 
 use proptest::prelude::*;
 use serde::Deserialize;
-use trifocal_geometry::camera::{Calibration, CalibrationError, Camera, ModelKind};
+use trifocal_geometry::camera::{Calibration, CalibrationError, Camera, Distortion, ModelKind};
 use trifocal_geometry::{DVec2, DVec3};
 
 /// Pixel agreement required against reference data and in round trips.
@@ -41,10 +41,13 @@ impl RefCamera {
             model: self.model,
             zeta: self.zeta,
             f_px: self.f_px,
+            fy_px: None,
+            skew_px: 0.0,
             cx: self.cx,
             cy: self.cy,
             width: self.width,
             height: self.height,
+            distortion: Distortion::None,
         }
     }
 }
@@ -574,10 +577,13 @@ fn toml_parses_with_integer_floats() {
             model: ModelKind::Unified,
             zeta: Some(0.9),
             f_px: 178.1,
+            fy_px: None,
+            skew_px: 0.0,
             cx: 400.0,
             cy: 300.0,
             width: 800,
             height: 600,
+            distortion: Distortion::None,
         }
     );
     // Integers for every float, including zeta = 1 and the focal length.
@@ -728,4 +734,217 @@ fn load_names_the_path() {
     let err = Calibration::load(&missing).unwrap_err();
     assert!(matches!(err, CalibrationError::Io { .. }));
     assert!(err.to_string().contains("does-not-exist.toml"), "{err}");
+}
+
+/// One camera of `data/distortion.json` (tools/gen_distortion_vectors.py).
+#[derive(Deserialize)]
+struct DistortedCase {
+    name: String,
+    model: ModelKind,
+    xi: Option<f64>,
+    fx: f64,
+    fy: f64,
+    skew: f64,
+    cx: f64,
+    cy: f64,
+    width: u32,
+    height: u32,
+    distortion: Distortion,
+    /// In OpenCV's camera frame (x right, y down, z forward; the mirror axis for omnidir).
+    bearings: Vec<[f64; 3]>,
+    pixels: Vec<[f64; 2]>,
+    front: Vec<usize>,
+    undistorted: Vec<[f64; 2]>,
+}
+
+#[derive(Deserialize)]
+struct DistortedFile {
+    about: String,
+    cases: Vec<DistortedCase>,
+}
+
+impl DistortedCase {
+    fn calibration(&self) -> Calibration {
+        Calibration {
+            model: self.model,
+            zeta: self.xi,
+            f_px: self.fx,
+            fy_px: Some(self.fy),
+            skew_px: self.skew,
+            cx: self.cx,
+            cy: self.cy,
+            width: self.width,
+            height: self.height,
+            distortion: self.distortion,
+        }
+    }
+
+    /// A camera-frame bearing in the robot frame: the unified model's mirror axis is robot +z
+    /// as OpenCV's z; the perspective camera looks along robot +y, image v along robot -z.
+    fn robot(&self, b: [f64; 3]) -> DVec3 {
+        match self.model {
+            ModelKind::Unified => v3(b),
+            ModelKind::Perspective => DVec3::new(b[0], b[2], -b[1]),
+        }
+    }
+}
+
+fn distorted_cases() -> Vec<DistortedCase> {
+    let file: DistortedFile =
+        serde_json::from_str(include_str!("data/distortion.json")).expect("distortion.json");
+    assert!(file.about.contains("cv2.omnidir.projectPoints"));
+    file.cases
+}
+
+/// Projection with distortion equals OpenCV's (omnidir, pinhole radtan, fisheye) to 1e-6 px,
+/// and lifting OpenCV's pixels gives the normalised points OpenCV's undistortion recovers to
+/// 1e-6 px (at the focal length), and the bearings themselves.
+#[test]
+fn distorted_models_match_opencv() {
+    let cases = distorted_cases();
+    let kinds: Vec<_> = cases
+        .iter()
+        .map(|c| (c.model, std::mem::discriminant(&c.distortion)))
+        .collect();
+    assert!(kinds.len() >= 3);
+    for c in &cases {
+        let cam = Camera::new(&c.calibration()).unwrap_or_else(|e| panic!("{}: {e}", c.name));
+        assert_eq!(cam.calibration(), c.calibration(), "{}", c.name);
+        for (i, (&b, &p)) in c.bearings.iter().zip(&c.pixels).enumerate() {
+            let what = format!("{} #{i}", c.name);
+            let px = cam
+                .project_unbounded(c.robot(b))
+                .unwrap_or_else(|| panic!("{what}: no projection"));
+            assert!(
+                (px - v2(p)).length() <= 1e-6,
+                "{what}: {px} vs OpenCV {p:?}"
+            );
+            let lifted = cam.lift(v2(p)).unwrap_or_else(|| panic!("{what}: no ray"));
+            assert_bearing(lifted, c.robot(b), &what);
+        }
+        for (&i, &u) in c.front.iter().zip(&c.undistorted) {
+            let lifted = cam.lift(v2(c.pixels[i])).unwrap();
+            // Back to OpenCV's camera frame, then its normalised point.
+            let cv = match c.model {
+                ModelKind::Unified => lifted,
+                ModelKind::Perspective => DVec3::new(lifted.x, -lifted.z, lifted.y),
+            };
+            let m = DVec2::new(cv.x / cv.z, cv.y / cv.z);
+            assert!(
+                (m - v2(u)).length() * c.fx <= 1e-6,
+                "{} #{i}: {m} vs OpenCV {u:?}",
+                c.name
+            );
+        }
+    }
+}
+
+/// A distortion that folds the image over (coefficients of another model, a sign error) or
+/// that the model does not have is refused with the reason; non-finite coefficients too.
+#[test]
+fn a_distortion_that_cannot_be_undone_is_refused() {
+    let base = distorted_cases()
+        .into_iter()
+        .find(|c| c.name == "pinhole-radtan")
+        .unwrap()
+        .calibration();
+    let folding = Calibration {
+        distortion: Distortion::Radtan {
+            k1: -0.9,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 0.0,
+        },
+        ..base.clone()
+    };
+    let e = Camera::new(&folding).unwrap_err();
+    assert_eq!(e.field(), Some("distortion"));
+    assert!(e.to_string().contains("cannot be undone at pixel"), "{e}");
+    let fisheye_on_a_mirror = Calibration {
+        model: ModelKind::Unified,
+        zeta: Some(0.9),
+        distortion: Distortion::Equidistant {
+            k1: 0.0,
+            k2: 0.0,
+            k3: 0.0,
+            k4: 0.0,
+        },
+        ..base.clone()
+    };
+    assert!(
+        Camera::new(&fisheye_on_a_mirror)
+            .unwrap_err()
+            .to_string()
+            .contains("equidistant")
+    );
+    let nan = Calibration {
+        distortion: Distortion::Radtan {
+            k1: f64::NAN,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 0.0,
+        },
+        ..base.clone()
+    };
+    assert!(
+        Camera::new(&nan)
+            .unwrap_err()
+            .to_string()
+            .contains("k1 must be finite")
+    );
+    let bad_fy = Calibration {
+        fy_px: Some(0.0),
+        ..base
+    };
+    assert_eq!(Camera::new(&bad_fy).unwrap_err().field(), Some("fy_px"));
+}
+
+/// The distortion in a calibration file's TOML.
+#[test]
+fn a_distortion_reads_from_toml() {
+    let cal = Calibration::from_toml_str(
+        "model = \"perspective\"\nf_px = 402.5\nfy_px = 398.75\ncx = 401\ncy = 299\n\
+         width = 800\nheight = 600\n\
+         distortion = { kind = \"radtan\", k1 = -0.28, k2 = 0.07, p1 = 0.0012, p2 = -0.0008 }\n",
+    )
+    .unwrap();
+    assert_eq!(
+        cal.distortion,
+        Distortion::Radtan {
+            k1: -0.28,
+            k2: 0.07,
+            p1: 0.0012,
+            p2: -0.0008,
+            k3: 0.0
+        }
+    );
+    assert_eq!(cal.fy_px, Some(398.75));
+    let e = Calibration::from_toml_str(
+        "model = \"perspective\"\nf_px = 400\ncx = 400\ncy = 300\nwidth = 800\nheight = 600\n\
+         distortion = { kind = \"radtan\", k1 = -0.28, k9 = 1 }\n",
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("k9") || e.to_string().contains("k2"),
+        "{e}"
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Every pixel of a distorted camera's image lifts to a ray that projects back onto it.
+    #[test]
+    fn distorted_cameras_round_trip(case in 0..6usize, fracs in prop::collection::vec((0.0..1.0f64, 0.0..1.0f64), 32)) {
+        let c = &distorted_cases()[case];
+        let cam = Camera::new(&c.calibration()).unwrap();
+        for (fu, fv) in fracs {
+            let px = DVec2::new(fu * f64::from(cam.width()), fv * f64::from(cam.height()));
+            let b = cam.lift(px).expect("every image pixel of a valid calibration has a ray");
+            let back = cam.project_unbounded(b).expect("a lifted pixel projects");
+            prop_assert!((back - px).length() <= 1e-9, "{} {px} -> {b} -> {back}", c.name);
+        }
+    }
 }

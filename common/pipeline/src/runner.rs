@@ -512,7 +512,7 @@ fn run_loop(
 /// The camera stage of a scenario: ideal features of the point scene, or rendered images and
 /// the tracker.
 pub enum CameraStage {
-    Features(SyntheticCamera),
+    Features(Box<SyntheticCamera>),
     Images(Box<ImageStage>),
 }
 
@@ -527,7 +527,9 @@ pub struct ImageStage {
 impl CameraStage {
     pub fn new(scenario: &Scenario, camera: Camera) -> Result<Self, RunError> {
         Ok(match scenario.camera.output {
-            CameraOutput::Features => Self::Features(SyntheticCamera::new(scenario, camera)),
+            CameraOutput::Features => {
+                Self::Features(Box::new(SyntheticCamera::new(scenario, camera)))
+            }
             CameraOutput::Images => Self::Images(Box::new(ImageStage {
                 camera: ImageCamera::new(scenario, camera)?,
                 tracking: ImageTracking::new(scenario, camera)
