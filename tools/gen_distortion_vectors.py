@@ -27,7 +27,8 @@ import pathlib
 import cv2
 import numpy as np
 
-OUT = pathlib.Path(__file__).resolve().parent.parent / "common/geometry/tests/data/distortion.json"
+DATA = pathlib.Path(__file__).resolve().parent.parent / "common/geometry/tests/data"
+OUT = DATA / "distortion.json"
 SEED = 20261221
 PER_CAMERA = 40
 # OpenCV's iterative undistortion, run to convergence (its default stops after a few steps).
@@ -140,6 +141,30 @@ def main() -> None:
     }
     OUT.write_text(dump(doc) + "\n")
     print(f"wrote {OUT} ({OUT.stat().st_size} bytes)")
+    write_filestorage()
+
+
+def write_filestorage() -> None:
+    """Each case's calibration as cv2.FileStorage writes it, YAML and JSON, under the names a
+    calibration script typically uses (tests/data/calibrations/NAME.yaml, NAME.json)."""
+    folder = DATA / "calibrations"
+    folder.mkdir(exist_ok=True)
+    for name, model, xi, fx, fy, skew, cx, cy, width, height, dist in CAMERAS:
+        k = np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        d = coefficients(dist).reshape(1, -1)
+        for ext in ("yaml", "json"):
+            path = folder / f"{name}.{ext}"
+            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+            fs.write("image_width", width)
+            fs.write("image_height", height)
+            fs.write("K", k)
+            fs.write("D", d)
+            if xi is not None:
+                fs.write("xi", np.array([[xi]]))
+            if dist["kind"] == "equidistant":
+                fs.write("distortion_model", "equidistant")
+            fs.release()
+            print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -149,6 +149,10 @@ pub enum CalibrationError {
     /// A distortion that the model does not have, or one that cannot be undone over the image.
     #[error("distortion: {0}")]
     Distortion(String),
+    /// Another tool's calibration file (OpenCV, Kalibr) does not hold a calibration this
+    /// project can use.
+    #[error("{0}")]
+    Import(String),
     /// A calibration file was read but is invalid.
     #[error("{}: {source}", path.display())]
     File {
@@ -171,7 +175,7 @@ impl CalibrationError {
             Self::NonPositiveFocalY(_) => Some("fy_px"),
             Self::Distortion(_) => Some("distortion"),
             Self::File { source, .. } => source.field(),
-            Self::Toml(_) | Self::Io { .. } => None,
+            Self::Toml(_) | Self::Io { .. } | Self::Import(_) => None,
         }
     }
 }

@@ -9,6 +9,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
 pub mod angles;
+pub mod calibration_file;
 pub mod camera;
 pub mod distortion;
 pub mod estimate;

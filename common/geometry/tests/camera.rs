@@ -948,3 +948,80 @@ proptest! {
         }
     }
 }
+
+/// The calibrations of `data/distortion.json`, as `cv2.FileStorage` wrote them (YAML and JSON,
+/// tools/gen_distortion_vectors.py) and as a Kalibr camchain.yaml holds them, import to the
+/// same calibration, whose projections are OpenCV's (`distorted_models_match_opencv`).
+#[test]
+fn opencv_and_kalibr_files_import_to_the_calibration() {
+    use trifocal_geometry::calibration_file::{import, import_str};
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/calibrations");
+    let cases = distorted_cases();
+    for c in &cases {
+        for ext in ["yaml", "json"] {
+            let path = data.join(format!("{}.{ext}", c.name));
+            let cal = import(&path, None).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert_eq!(cal, c.calibration(), "{}", path.display());
+        }
+    }
+    let chain = data.join("kalibr-camchain.yaml");
+    let case = |name: &str| cases.iter().find(|c| c.name == name).unwrap().calibration();
+    assert_eq!(import(&chain, None).unwrap(), case("omnidir-para"));
+    assert_eq!(
+        import(&chain, Some("cam1")).unwrap(),
+        case("pinhole-equidistant")
+    );
+    let e = import(&chain, Some("cam7")).unwrap_err().to_string();
+    assert!(
+        e.contains("kalibr-camchain.yaml") && e.contains("no camera \"cam7\""),
+        "{e}"
+    );
+    assert!(e.contains("cam0, cam1"), "{e}");
+    // OpenCV 4's header, `%YAML:1.0`, and a single Kalibr camera.
+    let old = std::fs::read_to_string(data.join("omnidir-hyper.yaml"))
+        .unwrap()
+        .replacen("%YAML 1.2", "%YAML:1.0", 1);
+    assert_eq!(import_str(&old, None).unwrap(), case("omnidir-hyper"));
+    let single = "camera_model: pinhole\nintrinsics: [300.0, 301.5, 400.5, 300.5]\n\
+                  distortion_model: equidistant\n\
+                  distortion_coeffs: [0.043, -0.011, 0.0021, -0.00023]\nresolution: [800, 600]\n";
+    assert_eq!(
+        import_str(single, None).unwrap(),
+        case("pinhole-equidistant")
+    );
+}
+
+/// What is not a usable calibration says why, naming the file.
+#[test]
+fn a_bad_calibration_file_says_what_is_wrong() {
+    use trifocal_geometry::calibration_file::{import, import_str};
+    let err = |text: &str| import_str(text, None).unwrap_err().to_string();
+    assert!(err("").contains("empty"));
+    assert!(err("[1, 2").contains("neither OpenCV FileStorage nor Kalibr"));
+    assert!(err("image_width: 800\nimage_height: 600\n").contains("no camera matrix"));
+    let k = "K: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 400., 0., 400., 0., 400., 300., 0., 0., 1. ]\n";
+    assert!(err(k).contains("no image size"));
+    let sized = format!("image_width: 800\nimage_height: 600\n{k}");
+    assert!(import_str(&sized, None).is_ok());
+    assert!(
+        err(&format!(
+            "{sized}D: [0.1, 0.2, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0]\n"
+        ))
+        .contains("rational")
+    );
+    assert!(err(&format!("{sized}xi: 0.9\nD: [0.1, 0.2, 0.0]\n")).contains("omnidir's D"));
+    assert!(err(&sized.replace("cols: 3", "cols: 2")).contains("3x2 but holds 9"));
+    assert!(err(&sized.replace("800\n", "-5\n")).contains("not an image size"));
+    // Validation after import: a mirror parameter out of range is the model's own error.
+    assert!(err(&format!("{sized}xi: 1.7\nD: [0.0, 0.0, 0.0, 0.0]\n")).contains("zeta = 1.7"));
+    assert!(
+        err("camera_model: ds\nintrinsics: [1, 2, 3, 4]\nresolution: [8, 6]\n")
+            .contains("not supported")
+    );
+    assert!(
+        err("camera_model: omni\nintrinsics: [1, 2, 3, 4]\nresolution: [8, 6]\n")
+            .contains("5 numbers, got 4")
+    );
+    let missing = import(Path::new("/nonexistent/cam.yaml"), None).unwrap_err();
+    assert!(missing.to_string().contains("/nonexistent/cam.yaml"));
+}

@@ -1010,3 +1010,54 @@ fn injected_tracking_faults_are_refused_for_image_runs() {
         assert!(with(&[&format!("{key}=0.1")]).is_ok());
     }
 }
+
+/// `[camera] calibration = "FILE"` reads another tool's calibration (OpenCV FileStorage,
+/// Kalibr) relative to the scenario file, in place of the calibration keys; the scenario then
+/// holds it key by key (a run records it so), and it reads back equal.
+#[test]
+fn a_camera_calibration_file_gives_the_calibration() {
+    let data =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../geometry/tests/data/calibrations");
+    let dir = std::env::temp_dir().join(format!("trifocal-calibration-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(data.join("omnidir-hyper.yaml"), dir.join("mirror.yaml")).unwrap();
+    std::fs::copy(data.join("kalibr-camchain.yaml"), dir.join("camchain.yaml")).unwrap();
+    let scenario = |camera: &str| {
+        let path = dir.join("run.toml");
+        std::fs::write(
+            &path,
+            format!("start = [4, -9, 40]\n\n[camera]\n{camera}\n"),
+        )
+        .unwrap();
+        Scenario::load(&path)
+    };
+    let s = scenario("calibration = \"mirror.yaml\"\noutput = \"images\"").unwrap();
+    assert_eq!(s.camera.model, ModelKind::Unified);
+    assert_eq!(s.camera.zeta, Some(0.9));
+    assert_eq!(s.camera.fy_px, Some(176.5));
+    assert_eq!(s.camera.skew_px, 0.75);
+    assert!(!s.camera.distortion.is_none());
+    let back = Scenario::from_toml_str(&s.to_toml_string().unwrap(), "recorded.toml").unwrap();
+    assert_eq!(back, s);
+    let chain = scenario("calibration = \"camchain.yaml\"\ncalibration_camera = \"cam1\"").unwrap();
+    assert_eq!(chain.camera.model, ModelKind::Perspective);
+    assert_eq!(chain.camera.width, 800);
+    // The file and the keys both: one or the other.
+    let e = scenario("calibration = \"mirror.yaml\"\nf_px = 180")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("camera.calibration") && e.contains("camera.f_px"),
+        "{e}"
+    );
+    assert!(e.contains("keep one or the other"), "{e}");
+    let e = scenario("calibration = \"missing.yaml\"")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("run.toml") && e.contains("missing.yaml"), "{e}");
+    let e = scenario("calibration_camera = \"cam1\"\nmodel = \"perspective\"\nf_px = 400\ncx = 400\ncy = 300\nwidth = 800\nheight = 600")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("set camera.calibration too"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -51,7 +51,7 @@ impl Scenario {
             origin: origin.clone(),
             message: e.to_string(),
         })?;
-        Self::from_toml_str_checked(&text, &origin, overrides, check)
+        Self::parse(&text, &origin, path.parent(), overrides, check)
     }
 
     /// Parses and validates a scenario from TOML text; `origin` (usually the file name) starts
@@ -72,9 +72,21 @@ impl Scenario {
 
     /// [`Scenario::from_toml_str_with_overrides`] with a check of the caller's (see
     /// [`Scenario::load_checked`]).
+    /// A relative `camera.calibration` file is found from the current directory.
     pub fn from_toml_str_checked(
         text: &str,
         origin: &str,
+        overrides: &[String],
+        check: ExtraCheck<'_>,
+    ) -> Result<Scenario, ScenarioError> {
+        Self::parse(text, origin, None, overrides, check)
+    }
+
+    /// The text of a scenario in `dir` (where relative file names point).
+    fn parse(
+        text: &str,
+        origin: &str,
+        dir: Option<&Path>,
         overrides: &[String],
         check: ExtraCheck<'_>,
     ) -> Result<Scenario, ScenarioError> {
@@ -101,6 +113,7 @@ impl Scenario {
             origin,
             applied: &applied,
         };
+        import_calibration(&mut table, dir).map_err(|error| blame.invalid(error))?;
         let root = Value::Table(table);
         let scenario: Scenario = serde_path_to_error::deserialize(ValueDeserializer(&root))
             .map_err(|e| blame.deserialisation(&root, e))?;
@@ -117,6 +130,85 @@ impl Scenario {
     pub fn to_toml_string(&self) -> Result<String, toml::ser::Error> {
         toml::to_string(self)
     }
+}
+
+/// The `[camera]` keys a calibration gives.
+const CALIBRATION_KEYS: [&str; 10] = [
+    "model",
+    "zeta",
+    "f_px",
+    "fy_px",
+    "skew_px",
+    "cx",
+    "cy",
+    "width",
+    "height",
+    "distortion",
+];
+
+/// `[camera] calibration = "FILE"` (and `calibration_camera`, a Kalibr chain's camera): another
+/// tool's calibration file ([`trifocal_geometry::calibration_file`]: OpenCV FileStorage, Kalibr)
+/// in place of the calibration keys, which must then be absent. `dir` is where a relative name
+/// points (the scenario file's directory). The scenario holds the calibration itself from then
+/// on: a run records it key by key.
+fn import_calibration(table: &mut Table, dir: Option<&Path>) -> Result<(), InvalidValue> {
+    let Some(Value::Table(camera)) = table.get_mut("camera") else {
+        return Ok(());
+    };
+    let Some(file) = camera.remove("calibration") else {
+        if camera.contains_key("calibration_camera") {
+            return Err(InvalidValue::new(
+                "camera.calibration_camera",
+                "camera.calibration_camera names a camera of a calibration file: set \
+                 camera.calibration too",
+            ));
+        }
+        return Ok(());
+    };
+    let key = "camera.calibration";
+    let Value::String(file) = file else {
+        return Err(InvalidValue::new(
+            key,
+            format!("{key} must be a file name (a string), got {file}"),
+        ));
+    };
+    let which = match camera.remove("calibration_camera") {
+        None => None,
+        Some(Value::String(s)) => Some(s),
+        Some(v) => {
+            return Err(InvalidValue::new(
+                "camera.calibration_camera",
+                format!("camera.calibration_camera must be a camera's name (cam0, ...), got {v}"),
+            ));
+        }
+    };
+    let given: Vec<String> = CALIBRATION_KEYS
+        .iter()
+        .filter(|k| camera.contains_key(**k))
+        .map(|k| format!("camera.{k}"))
+        .collect();
+    if !given.is_empty() {
+        let mut e = InvalidValue::new(
+            key,
+            format!(
+                "{key} = {file:?} gives the calibration, and so do {}: keep one or the other",
+                given.join(", ")
+            ),
+        );
+        e.related = given;
+        return Err(e);
+    }
+    let path = dir.map_or_else(|| Path::new(&file).to_path_buf(), |d| d.join(&file));
+    let calibration = trifocal_geometry::calibration_file::import(&path, which.as_deref())
+        .map_err(|e| InvalidValue::new(key, format!("{key}: {e}")))?;
+    let Ok(Value::Table(fields)) = Value::try_from(&calibration) else {
+        return Err(InvalidValue::new(
+            key,
+            format!("{key}: {} holds values TOML cannot hold", path.display()),
+        ));
+    };
+    camera.extend(fields);
+    Ok(())
 }
 
 /// Where a problem came from: the last override that touched one of its keys, else the file
