@@ -12,6 +12,13 @@
 //!   `u = f·bx/(bz+ζ) + cx`, `v = f·by/(bz+ζ) + cy`. This is exactly OpenCV contrib's `omnidir`
 //!   (Mei) model with `xi = ζ`, `K = [f 0 cx; 0 f cy; 0 0 1]`, no distortion and identity pose.
 //!
+//! Real calibrations add what OpenCV's and Kalibr's do: a focal length along v of its own
+//! (`fy_px`), skew (`skew_px`), and lens distortion on the normalised plane between the model
+//! and `K` ([`Distortion`], module `distortion`): `u = f_px·d.x + skew_px·d.y + cx`,
+//! `v = fy_px·d.y + cy` with `d = D(m)` and `m` the model's normalised point above. Without
+//! them the formulas above are computed exactly as written (the same floating-point
+//! operations), so the ideal cameras' results do not change.
+//!
 //! # Visibility
 //!
 //! [`Camera::project`] returns `None` unless the bearing is really seen by the sensor:
