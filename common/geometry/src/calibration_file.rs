@@ -7,7 +7,9 @@
 //!   the names of its models, so: a file with `xi` is the unified model with omnidir's
 //!   `D = (k1, k2, p1, p2)`; without it, a pinhole whose `D` of 4, 5 (or more, zero beyond k3)
 //!   coefficients is radial-tangential, unless the file says `distortion_model: equidistant`
-//!   (or `fisheye`), which a `cv2.fisheye` calibration should add. The image size is
+//!   (or `fisheye`), which a `cv2.fisheye` calibration should add; a `D` of 4 with neither is
+//!   refused (`cv2.calibrateCamera` writes 5: it could be either), `distortion_model: radtan`
+//!   settles it. The image size is
 //!   `image_width` / `image_height` (also `width` / `height`, or `image_size: [w, h]`). Matrix
 //!   names accepted: `K`, `camera_matrix`, `cameraMatrix`; `D`, `dist_coeffs`,
 //!   `distortion_coefficients`, `distCoeffs`.
@@ -166,6 +168,15 @@ fn opencv(root: &Yaml) -> Result<Calibration, CalibrationError> {
     let coefficient = |i: usize| d.get(i).copied().unwrap_or(0.0);
     let distortion = if d.iter().all(|&c| c == 0.0) {
         Distortion::None
+    } else if xi.is_none() && d.len() == 4 && model_name.is_empty() {
+        // cv2.calibrateCamera writes 5 coefficients (k1 k2 p1 p2 k3), cv2.fisheye 4: a D of 4
+        // with no xi and no model named is either.
+        return Err(bad(
+            "D has 4 coefficients and there is no xi: a pinhole's radial-tangential k1 k2 p1 p2 or \
+             a fisheye's equidistant k1 k2 k3 k4? Add distortion_model: radtan or \
+             distortion_model: equidistant to the file"
+                .into(),
+        ));
     } else if matches!(model_name, "equidistant" | "fisheye") {
         if xi.is_some() || d.len() != 4 {
             return Err(bad(format!(
@@ -180,6 +191,10 @@ fn opencv(root: &Yaml) -> Result<Calibration, CalibrationError> {
             k3: d[2],
             k4: d[3],
         }
+    } else if !matches!(model_name, "" | "radtan" | "plumb_bob") {
+        return Err(bad(format!(
+            "distortion_model {model_name:?} is not supported (radtan or equidistant)"
+        )));
     } else {
         if xi.is_some() && d.len() != 4 {
             return Err(bad(format!(

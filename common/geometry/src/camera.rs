@@ -346,6 +346,8 @@ pub struct Camera {
     width: u32,
     height: u32,
     distortion: Distortion,
+    /// The distortion's [`Distortion::valid_radius`]: rays beyond it are not imaged.
+    valid_radius: f64,
 }
 
 impl Camera {
@@ -368,6 +370,7 @@ impl Camera {
             width: cal.width,
             height: cal.height,
             distortion: cal.distortion,
+            valid_radius: cal.distortion.valid_radius(),
         }
     }
 
@@ -459,7 +462,12 @@ impl Camera {
                 num.y * (self.fy_px / depth) + self.cy,
             )
         } else {
-            let d = self.distortion.distort(num / depth);
+            let m = num / depth;
+            // Beyond the fold the formula puts the ray over nearer ones: not imaged.
+            if !(m.length() < self.valid_radius) {
+                return None;
+            }
+            let d = self.distortion.distort(m);
             DVec2::new(
                 self.f_px * d.x + self.skew_px * d.y + self.cx,
                 self.fy_px * d.y + self.cy,
@@ -478,7 +486,7 @@ impl Camera {
         let my = (pixel.y - self.cy) / self.fy_px;
         let d = DVec2::new((pixel.x - self.cx - self.skew_px * my) / self.f_px, my);
         // No ray where the distortion cannot be undone.
-        let m = self.distortion.undistort(d)?;
+        let m = self.distortion.undistort(d, self.valid_radius)?;
         let ray = match self.model {
             ModelKind::Perspective => DVec3::new(m.x, 1.0, -m.y),
             ModelKind::Unified => {

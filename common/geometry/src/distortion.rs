@@ -37,6 +37,9 @@ pub enum Distortion {
     Equidistant { k1: f64, k2: f64, k3: f64, k4: f64 },
 }
 
+/// The largest normalised radius [`Distortion::valid_radius`] looks at.
+const MAX_RADIUS: f64 = 1e3;
+
 /// Newton iterations of [`Distortion::undistort`], at most.
 const MAX_ITERATIONS: usize = 30;
 /// Convergence of [`Distortion::undistort`]: the residual `|D(m) - d|`, relative to `1 + |d|`.
@@ -58,6 +61,43 @@ impl Distortion {
                 vec![("k1", k1), ("k2", k2), ("k3", k3), ("k4", k4)]
             }
         }
+    }
+
+    /// The normalised radius up to which the distortion's radial part keeps growing from the
+    /// centre: `r (1 + k1 r² + k2 r⁴ + k3 r⁶)` for radtan, `θd(θ)` for equidistant (and
+    /// `θ < 90 deg`). Beyond it the map folds back over points nearer the centre (or mirrors
+    /// them through it): those rays are not imaged where the formula puts them, and no pixel
+    /// lifts there. Infinite for an ideal lens; at most `MAX_RADIUS`.
+    pub fn valid_radius(&self) -> f64 {
+        let radial = |r: f64| -> f64 {
+            match *self {
+                Distortion::None => r,
+                Distortion::Radtan { k1, k2, k3, .. } => {
+                    let r2 = r * r;
+                    r * (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+                }
+                Distortion::Equidistant { k1, k2, k3, k4 } => {
+                    let t = r.atan();
+                    let t2 = t * t;
+                    t * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+                }
+            }
+        };
+        if self.is_none() {
+            return f64::INFINITY;
+        }
+        // Geometric steps of 0.1 %: fine near the centre, and 10^4 evaluations, once.
+        let mut r = 1e-6;
+        let mut previous = radial(r);
+        while r < MAX_RADIUS {
+            let next = r * 1.001;
+            let value = radial(next);
+            if !(value > previous) {
+                return r;
+            }
+            (r, previous) = (next, value);
+        }
+        MAX_RADIUS
     }
 
     /// The distorted point `D(m)`.
@@ -119,10 +159,11 @@ impl Distortion {
         }
     }
 
-    /// The normalised point `m` with `D(m) = d`, by Newton's method from `m = d`; `None` when
-    /// it does not converge (outside the region where the distortion is invertible, or a
-    /// non-finite input).
-    pub fn undistort(&self, d: DVec2) -> Option<DVec2> {
+    /// The normalised point `m` with `D(m) = d` within `max_radius` (the
+    /// [`Distortion::valid_radius`]), by Newton's method from `m = d`; `None` when it does not
+    /// converge there (the pixel is beyond where the distortion is invertible, or the input is
+    /// not finite): no ray rather than another ray's.
+    pub fn undistort(&self, d: DVec2, max_radius: f64) -> Option<DVec2> {
         if self.is_none() {
             return d.is_finite().then_some(d);
         }
@@ -140,7 +181,7 @@ impl Distortion {
             let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
             if e.length() <= tolerance {
                 // A root beyond the fold (where the map turns back) images another ray.
-                return (det > 0.0).then_some(m);
+                return (det > 0.0 && m.length() < max_radius).then_some(m);
             }
             if !(det.abs() > 1e-300) {
                 return None;
@@ -153,7 +194,7 @@ impl Distortion {
         }
         let (f, j) = self.distort_with_jacobian(m);
         let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-        ((f - d).length() <= tolerance * 1e3 && det > 0.0).then_some(m)
+        ((f - d).length() <= tolerance * 1e3 && det > 0.0 && m.length() < max_radius).then_some(m)
     }
 }
 
@@ -215,7 +256,7 @@ mod tests {
                 let a = f64::from(k) * 0.61;
                 let r = f64::from(k % 20) / 20.0;
                 let m = DVec2::new(r * a.cos(), r * a.sin());
-                let back = d.undistort(d.distort(m)).unwrap();
+                let back = d.undistort(d.distort(m), d.valid_radius()).unwrap();
                 assert!((back - m).length() < 1e-12, "{d:?} {m} {back}");
             }
         }
@@ -233,12 +274,35 @@ mod tests {
             k3: 0.0,
         };
         // x (1 - 0.5 x^2) peaks at x = sqrt(2/3), value 0.544.
-        assert!(d.undistort(DVec2::new(0.6, 0.0)).is_none());
-        assert!(d.undistort(DVec2::new(0.5, 0.0)).is_some());
-        assert!(d.undistort(DVec2::new(f64::NAN, 0.0)).is_none());
+        let limit = d.valid_radius();
+        assert!((limit - (2.0f64 / 3.0).sqrt()).abs() < 2e-3, "{limit}");
+        assert!(d.undistort(DVec2::new(0.6, 0.0), limit).is_none());
+        let m = d.undistort(DVec2::new(0.5, 0.0), limit).unwrap();
+        assert!(m.x > 0.5 && m.x < limit, "{m}");
+        // The mirrored roots (x < 0 for d > 0: the radial factor is negative there) and the
+        // roots beyond the fold are not the ray.
+        for x in [0.56, 0.9, -0.3] {
+            if let Some(m) = d.undistort(DVec2::new(x, 0.0), limit) {
+                assert!(m.x * x > 0.0 && m.length() < limit, "{x} -> {m}");
+            }
+        }
+        assert!(d.undistort(DVec2::new(f64::NAN, 0.0), limit).is_none());
         assert_eq!(
-            Distortion::None.undistort(DVec2::new(0.6, 0.1)),
+            Distortion::None.undistort(DVec2::new(0.6, 0.1), f64::INFINITY),
             Some(DVec2::new(0.6, 0.1))
+        );
+        // A radial curve that rises, dips and rises again: only its first rise is valid.
+        let wavy = Distortion::Radtan {
+            k1: -0.6,
+            k2: 0.1,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 0.0,
+        };
+        assert!(wavy.valid_radius() < 1.0, "{}", wavy.valid_radius());
+        assert!(
+            wavy.undistort(DVec2::new(1.0, 0.0), wavy.valid_radius())
+                .is_none()
         );
     }
 }

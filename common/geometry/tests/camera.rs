@@ -1025,3 +1025,59 @@ fn a_bad_calibration_file_says_what_is_wrong() {
     let missing = import(Path::new("/nonexistent/cam.yaml"), None).unwrap_err();
     assert!(missing.to_string().contains("/nonexistent/cam.yaml"));
 }
+
+/// Beyond the fold of a barrel distortion (where `r (1 + k1 r² + ...)` stops growing) the
+/// formula would put rays over nearer ones: they are not imaged, and a calibration whose image
+/// reaches past a fold inside it (a curve that rises, dips and rises again) is refused.
+#[test]
+fn rays_beyond_the_fold_are_not_imaged() {
+    let barrel = Calibration {
+        distortion: Distortion::Radtan {
+            k1: -0.28,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 0.0,
+        },
+        f_px: 800.0,
+        ..Calibration::paper_perspective()
+    };
+    let cam = Camera::new(&barrel).unwrap();
+    // r (1 - 0.28 r²) peaks at r = 1.09, at 0.73 (the image's corner is at 0.625); a ray at
+    // r = 1.45 (55 deg) would land at 0.60, inside the image, over a nearer ray.
+    let beyond = DVec3::new(1.45, 1.0, 0.0);
+    assert_eq!(cam.project_unbounded(beyond), None);
+    let within = DVec3::new(0.45, 1.0, 0.0);
+    let px = cam.project(within).unwrap();
+    assert_bearing(cam.lift(px).unwrap(), within.normalize(), "within the fold");
+    let wavy = Calibration {
+        distortion: Distortion::Radtan {
+            k1: -0.6,
+            k2: 0.1,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 0.0,
+        },
+        f_px: 300.0,
+        ..Calibration::paper_perspective()
+    };
+    let e = Camera::new(&wavy).unwrap_err().to_string();
+    assert!(e.contains("cannot be undone at pixel"), "{e}");
+}
+
+/// A D of 4 coefficients with no xi is a pinhole's radtan or a fisheye's equidistant: refused
+/// until the file says which.
+#[test]
+fn an_ambiguous_opencv_distortion_is_refused_until_named() {
+    use trifocal_geometry::calibration_file::import_str;
+    let base = "image_width: 800\nimage_height: 600\nK: [400., 0., 400., 0., 400., 300., 0., 0., 1.]\n\
+                D: [0.01, -0.002, 0.0001, 0.0002]\n";
+    let e = import_str(base, None).unwrap_err().to_string();
+    assert!(e.contains("distortion_model: radtan"), "{e}");
+    let radtan = import_str(&format!("{base}distortion_model: radtan\n"), None).unwrap();
+    assert!(matches!(radtan.distortion, Distortion::Radtan { p2, .. } if p2 == 0.0002));
+    let fisheye = import_str(&format!("{base}distortion_model: equidistant\n"), None).unwrap();
+    assert!(matches!(fisheye.distortion, Distortion::Equidistant { k4, .. } if k4 == 0.0002));
+    let e = import_str(&format!("{base}distortion_model: rational\n"), None).unwrap_err();
+    assert!(e.to_string().contains("not supported"), "{e}");
+}
