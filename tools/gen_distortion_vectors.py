@@ -27,6 +27,9 @@ import pathlib
 import cv2
 import numpy as np
 
+# The same diffable JSON layout as the omnidir vectors.
+from gen_omnidir_vectors import dump
+
 DATA = pathlib.Path(__file__).resolve().parent.parent / "common/geometry/tests/data"
 OUT = DATA / "distortion.json"
 SEED = 20261221
@@ -50,18 +53,6 @@ CAMERAS = [
     ("pinhole-equidistant", "perspective", None, 300.0, 301.5, 0.0, 400.5, 300.5, 800, 600,
      {"kind": "equidistant", "k1": 0.043, "k2": -0.011, "k3": 0.0021, "k4": -2.3e-4}),
 ]
-
-
-def dump(value, indent: str = "") -> str:
-    """JSON with one number list per line: diffable, and small enough to keep in git."""
-    inner = indent + "  "
-    if isinstance(value, dict):
-        items = [f"{inner}{json.dumps(k)}: {dump(v, inner)}" for k, v in value.items()]
-        return "{\n" + ",\n".join(items) + "\n" + indent + "}"
-    if isinstance(value, list) and value and isinstance(value[0], (dict, list)):
-        items = [inner + dump(v, inner) for v in value]
-        return "[\n" + ",\n".join(items) + "\n" + indent + "]"
-    return json.dumps(value)
 
 
 def coefficients(d):

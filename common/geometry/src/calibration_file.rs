@@ -222,22 +222,38 @@ fn opencv(root: &Yaml) -> Result<Calibration, CalibrationError> {
             "{k_name} must be [fx s cx; 0 fy cy; 0 0 1], got {k:?}"
         )));
     }
-    Ok(Calibration {
-        model: if xi.is_some() {
+    Ok(calibration(
+        xi,
+        [k[0], k[4], k[1], k[2], k[5]],
+        (width, height),
+        distortion,
+    ))
+}
+
+/// The calibration of a camera with mirror parameter `zeta` (the unified model) or none (a
+/// pinhole), intrinsics `[fx, fy, skew, cx, cy]`, image size and distortion.
+fn calibration(
+    zeta: Option<f64>,
+    [fx, fy, skew, cx, cy]: [f64; 5],
+    (width, height): (u32, u32),
+    distortion: Distortion,
+) -> Calibration {
+    Calibration {
+        model: if zeta.is_some() {
             ModelKind::Unified
         } else {
             ModelKind::Perspective
         },
-        zeta: xi,
-        f_px: k[0],
-        fy_px: Some(k[4]),
-        skew_px: k[1],
-        cx: k[2],
-        cy: k[5],
+        zeta,
+        f_px: fx,
+        fy_px: Some(fy),
+        skew_px: skew,
+        cx,
+        cy,
         width,
         height,
         distortion,
-    })
+    }
 }
 
 fn image_size(root: &Yaml) -> Result<(u32, u32), CalibrationError> {
@@ -340,20 +356,11 @@ fn kalibr(cam: &Yaml) -> Result<Calibration, CalibrationError> {
             )));
         }
     };
-    Ok(Calibration {
-        model: if zeta.is_some() {
-            ModelKind::Unified
-        } else {
-            ModelKind::Perspective
-        },
+    // Kalibr has no skew.
+    Ok(calibration(
         zeta,
-        f_px: f[0],
-        fy_px: Some(f[1]),
-        skew_px: 0.0,
-        cx: f[2],
-        cy: f[3],
-        width,
-        height,
+        [f[0], f[1], 0.0, f[2], f[3]],
+        (width, height),
         distortion,
-    })
+    ))
 }

@@ -172,25 +172,16 @@ impl RobustEstimator {
         // xi1 = -0.112 where the fit on all gave -0.159 with 110 of 111 within the threshold.
         if let Ok(all) = self.linear.estimate_selected(triplets, 0..n, set) {
             let (cost, inliers) = evaluate(&all.tensor, triplets, th2);
-            let model = self.optimise(
+            // As if at least 5 % were wrong: wrong matches close enough to pull the fit on
+            // all of them within the threshold would otherwise stop the sampling at once.
+            let (model, n_samples) = self.polish_new_best(
                 triplets,
                 set,
                 th2,
-                Model {
-                    cost,
-                    inliers,
-                    estimate: Some(all),
-                },
-                true,
+                (cost, inliers, Some(all)),
+                MAX_FIRST_INLIER_RATIO,
             );
-            // As if at least 5 % were wrong: wrong matches close enough to pull the fit on
-            // all of them within the threshold would otherwise stop the sampling at once.
-            needed = samples_needed(
-                (model.inliers.len() as f64 / n as f64).min(MAX_FIRST_INLIER_RATIO),
-                m,
-                self.config.confidence,
-            );
-            best = Some(model);
+            (best, needed) = (Some(model), n_samples);
         }
         let mut samples = 0;
         let mut sample = [0usize; 7];
@@ -205,26 +196,9 @@ impl RobustEstimator {
             };
             let (cost, inliers) = evaluate(&candidate.tensor, triplets, th2);
             if best.as_ref().is_none_or(|b| cost < b.cost) {
-                // LO-RANSAC: polish every new best at once, so that the inlier ratio that
-                // sets the number of samples is that of a refined model, not of a noisy
-                // minimal fit (which matters most for 20 unknowns from 5 triplets).
-                let model = self.optimise(
-                    triplets,
-                    set,
-                    th2,
-                    Model {
-                        cost,
-                        inliers,
-                        estimate: None,
-                    },
-                    true,
-                );
-                needed = samples_needed(
-                    model.inliers.len() as f64 / n as f64,
-                    m,
-                    self.config.confidence,
-                );
-                best = Some(model);
+                let (model, n_samples) =
+                    self.polish_new_best(triplets, set, th2, (cost, inliers, None), 1.0);
+                (best, needed) = (Some(model), n_samples);
             }
         }
         // A last polish that follows the inlier set to its fixed point whatever the cost does:
@@ -246,6 +220,34 @@ impl RobustEstimator {
                 need: consensus,
             }),
         }
+    }
+
+    /// A new best hypothesis `(cost, inliers, estimate)`, polished at once (LO-RANSAC: so
+    /// that the inlier ratio that sets the number of samples is that of a refined model, not
+    /// of a noisy minimal fit, which matters most for 20 unknowns from 5 triplets), and the
+    /// samples that ratio, at most `max_ratio`, needs.
+    fn polish_new_best(
+        &mut self,
+        triplets: &[BearingTriplet],
+        set: UnknownSet,
+        th2: f64,
+        (cost, inliers, estimate): (f64, IndexSet, Option<TensorEstimate>),
+        max_ratio: f64,
+    ) -> (Model, usize) {
+        let model = self.optimise(
+            triplets,
+            set,
+            th2,
+            Model {
+                cost,
+                inliers,
+                estimate,
+            },
+            true,
+        );
+        let ratio = (model.inliers.len() as f64 / triplets.len() as f64).min(max_ratio);
+        let needed = samples_needed(ratio, set.minimal_triplets(), self.config.confidence);
+        (model, needed)
     }
 
     /// Local optimisation: refit on the inliers until the set stops changing (and, with

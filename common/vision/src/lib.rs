@@ -26,6 +26,7 @@ pub mod associate;
 pub mod detect;
 pub mod image;
 pub mod png;
+mod pyramid;
 pub mod render;
 pub mod track;
 pub mod tracker;

@@ -44,6 +44,28 @@ struct Stats {
 /// A track is wrong when it is more than this far from its ground truth.
 const WRONG_PX: f64 = 3.0;
 
+/// Live tracks, the median and p95 error of the correct ones (px, NaN when none) and the
+/// wrong ones, from each live track's distance to its ground truth (`None`: its point is not
+/// seen from there).
+fn judge(distances: impl Iterator<Item = Option<f64>>) -> (usize, f64, f64, usize) {
+    let mut errors = Vec::new();
+    let mut wrong = 0;
+    for d in distances {
+        match d {
+            Some(d) if d <= WRONG_PX => errors.push(d),
+            _ => wrong += 1,
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        errors
+            .get(((errors.len() as f64 - 1.0) * p) as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    (errors.len() + wrong, q(0.5), q(0.95), wrong)
+}
+
 fn sequence(camera: Camera, start: PlanarPose, frames: usize, seed: u64) -> Stats {
     let world = World::new(&WorldSettings::default(), seed).unwrap();
     let mut renderer = Renderer::new(camera, SensorSettings::default(), seed).unwrap();
@@ -75,28 +97,11 @@ fn sequence(camera: Camera, start: PlanarPose, frames: usize, seed: u64) -> Stat
             .render(&world, pose, k as u64, &mut image.view_mut())
             .unwrap();
         tracker.track(&image.view()).unwrap();
-        let mut errors = Vec::new();
-        let mut wrong = 0;
-        for t in tracker.live() {
-            match renderer.reproject(&world, poses[0], seed_pixel(t.id), pose) {
-                Some(truth) if (truth - t.pixel).length() <= WRONG_PX => {
-                    errors.push((truth - t.pixel).length())
-                }
-                _ => wrong += 1,
-            }
-        }
-        errors.sort_by(f64::total_cmp);
-        let q = |p: f64| {
-            errors
-                .get(((errors.len() as f64 - 1.0) * p) as usize)
-                .copied()
-        };
-        stats.frames.push((
-            errors.len() + wrong,
-            q(0.5).unwrap_or(f64::NAN),
-            q(0.95).unwrap_or(f64::NAN),
-            wrong,
-        ));
+        stats.frames.push(judge(tracker.live().map(|t| {
+            renderer
+                .reproject(&world, poses[0], seed_pixel(t.id), pose)
+                .map(|truth| (truth - t.pixel).length())
+        })));
     }
     stats.reanchors = tracker.tracks().iter().map(|t| t.reanchors).sum();
     stats
@@ -288,27 +293,13 @@ fn taught_drive(
             .unwrap();
         for (tracker, stats) in trackers.iter_mut().zip(&mut stats) {
             tracker.track(&image.view()).unwrap();
-            let mut errors = Vec::new();
-            let (mut wrong, mut in_teach) = (0, 0);
-            for t in tracker.tracks().live() {
-                in_teach += usize::from(t.in_reference);
-                match renderer.reproject(&world, target, teach[t.id as usize], pose) {
-                    Some(truth) if (truth - t.pixel).length() <= WRONG_PX => {
-                        errors.push((truth - t.pixel).length())
-                    }
-                    _ => wrong += 1,
-                }
-            }
-            errors.sort_by(f64::total_cmp);
-            let q = |p: f64| {
-                errors
-                    .get(((errors.len() as f64 - 1.0) * p) as usize)
-                    .copied()
-                    .unwrap_or(f64::NAN)
-            };
-            stats
-                .frames
-                .push((errors.len() + wrong, in_teach, q(0.5), q(0.95), wrong));
+            let in_teach = tracker.tracks().live().filter(|t| t.in_reference).count();
+            let (live, median, p95, wrong) = judge(tracker.tracks().live().map(|t| {
+                renderer
+                    .reproject(&world, target, teach[t.id as usize], pose)
+                    .map(|truth| (truth - t.pixel).length())
+            }));
+            stats.frames.push((live, in_teach, median, p95, wrong));
             stats.recovered = tracker.recovered();
         }
     }
