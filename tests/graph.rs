@@ -589,7 +589,7 @@ fn image_camera() -> Result<(), Error> {
                 continue;
             }
             let pose = trifocal_geometry::tensor::PlanarPose::new(p.x_m, p.y_m, p.phi_rad);
-            render.render(pose, next, &mut image.view_mut())?;
+            render.render(pose, next, next as f64 * ts, &mut image.view_mut())?;
             let header = Header::new(next, monotonic_ns(), source);
             let header = msgs::ImageHeader::mono8(header, next as f64 * ts, width, height);
             match next {

@@ -58,6 +58,13 @@ impl FrameSource for Synthetic {
         }
     }
 
+    fn frames(&self) -> Option<u64> {
+        match self {
+            Self::Features(_) => None,
+            Self::Images(c) => c.frames(),
+        }
+    }
+
     fn target(&mut self, shot: Shot<'_>) -> Result<(), ServiceError> {
         match (self, shot) {
             (Self::Features(c), Shot::Features(view)) => c.render_target(view),
@@ -70,7 +77,9 @@ impl FrameSource for Synthetic {
     fn capture(&mut self, e: &Exposure, shot: Shot<'_>) -> Result<(), ServiceError> {
         match (self, shot) {
             (Self::Features(c), Shot::Features(frame)) => c.render(e.pose, e.seq, e.time_s, frame),
-            (Self::Images(c), Shot::Image(mut image)) => c.render(e.pose, e.seq, &mut image)?,
+            (Self::Images(c), Shot::Image(mut image)) => {
+                c.render(e.pose, e.seq, e.time_s, &mut image)?
+            }
             _ => return Err(wrong_shot()),
         }
         Ok(())

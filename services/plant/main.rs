@@ -195,7 +195,7 @@ impl Service for PlantService {
             odometry: Publisher::new(&node)?,
             poses: Publisher::new(&node)?,
             failures: Publisher::new(&node)?,
-            plant: Plant::new(scenario.start_pose()),
+            plant: Plant::for_scenario(scenario)?,
             applied: STOP,
             started: false,
             expected: 0,

@@ -176,16 +176,9 @@ impl ImageTracking {
     }
 }
 
-/// `from` into `to`, row by row (a received image may have a stride of its own). The sizes
-/// are the tracker's: it has refused any other.
+/// `from` into `to`. The sizes are the tracker's: it has refused any other.
 fn copy(from: &ImageView<'_>, to: &mut Image) {
-    let mut out = to.view_mut();
-    for j in 0..from.height().min(out.height()) {
-        let row = from.row(j);
-        let dst = out.row_mut(j);
-        let n = row.len().min(dst.len());
-        dst[..n].copy_from_slice(&row[..n]);
-    }
+    crate::image_camera::copy_rows(from, &mut to.view_mut());
 }
 
 /// Appends `(id, pixel)` features with their bearings; pixels the model cannot lift are left

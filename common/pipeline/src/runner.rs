@@ -16,7 +16,7 @@ use crate::control_stage::{
 use crate::frame::{
     Feature, FeatureFrame, ReferenceViews, TensorStageError, VelocityCommand, ViewSet,
 };
-use crate::image_camera::ImageCamera;
+use crate::image_camera::{ImageCamera, ImageCameraError};
 use crate::image_tracking::{ImageTracking, TrackedImages};
 use crate::plant::Plant;
 use crate::scenario::{CameraOutput, RobustMode, Scenario, TimingMode};
@@ -35,6 +35,26 @@ pub struct StepRecord {
     pub command: VelocityCommand,
     pub telemetry: Telemetry,
     pub phase: StepPhase,
+}
+
+impl StepRecord {
+    /// The pose in the target frame that this step's measurement implies, given the scale
+    /// `alpha` the virtual target recovered (from t = 0 on; `None` before, or where it is not
+    /// defined). The telemetry's outputs give it (docs/METHOD.md 3.7): `phi = -atan(xi2)`,
+    /// `x = y tan(psi)` and `xi1 = alpha (x sin phi - y cos phi)`: the same pose as the
+    /// tensor's `T331`, `T332` give inside the law's domain |phi| < 90 deg.
+    pub fn estimated_pose(&self, alpha: f64) -> Option<PlanarPose> {
+        let t = &self.telemetry;
+        let phi = -t.xi2.atan();
+        let (s, c) = phi.sin_cos();
+        let tan_psi = t.psi.tan();
+        let y = t.xi1 / alpha / (tan_psi * s - c);
+        let pose = PlanarPose::new(y * tan_psi, y, phi);
+        [pose.x, pose.y, pose.phi]
+            .iter()
+            .all(|v| v.is_finite())
+            .then_some(pose)
+    }
 }
 
 /// Why a run that started did not reach its end normally.
@@ -66,6 +86,10 @@ pub enum RunError {
     Camera(#[from] CalibrationError),
     #[error("images: {0}")]
     Render(#[from] RenderError),
+    /// The teach directory, the recording played or written (in words: the error is
+    /// neither `Clone` nor `PartialEq`, and the services report it as text too).
+    #[error("images: {0}")]
+    Images(String),
     /// Images: the tracker cannot teach from the target image or associate frame 0 with it
     /// (in both modes the same sentence: the tracker process reports it as text).
     #[error("the camera cannot start: {0}")]
@@ -75,6 +99,15 @@ pub enum RunError {
          view and from the start, at least {need} are needed"
     )]
     TooFewVisible { got: usize, need: usize },
+}
+
+impl From<ImageCameraError> for RunError {
+    fn from(e: ImageCameraError) -> Self {
+        match e {
+            ImageCameraError::Render(e) => RunError::Render(e),
+            other => RunError::Images(other.to_string()),
+        }
+    }
 }
 
 /// The stages of the pipeline, in order: their names in `summary.json`, the `.hgrm` files, the
@@ -261,6 +294,15 @@ impl RunLength {
         self.law_steps + self.move_steps + 1
     }
 
+    /// The law's steps (`t_end_s / Ts`) a run can take when it has only `frames` frames (a
+    /// replayed recording): `None` when they do not even cover the initial move.
+    pub fn law_steps_within(&self, frames: u64) -> Option<u64> {
+        frames
+            .checked_sub(self.move_steps + 1)
+            .filter(|&n| n > 0)
+            .map(|n| n.min(self.law_steps))
+    }
+
     /// The frame at which the law started (t = 0), once it has.
     pub fn t0_seq(&self) -> Option<u64> {
         self.t0_seq
@@ -400,7 +442,7 @@ fn run_loop(
 
     let mut tensor = tensor_stage(scenario, &camera);
     let mut control = control_stage(scenario, target_view);
-    let mut plant = Plant::new(scenario.start_pose());
+    let mut plant = Plant::for_scenario(scenario).map_err(ImageCameraError::from)?;
     let mut length = RunLength::new(scenario);
 
     let [mut camera_ns, mut tensor_ns, mut control_ns, mut plant_ns] =
@@ -572,7 +614,7 @@ impl CameraStage {
                 let failed =
                     |e: &dyn std::fmt::Display| Failure::Camera(format!("frame {seq}: {e}"));
                 s.camera
-                    .render(pose, seq, &mut s.image.view_mut())
+                    .render(pose, seq, time_s, &mut s.image.view_mut())
                     .map_err(|e| failed(&e))?;
                 s.tracking
                     .track(&s.image.view(), seq, time_s, frame)

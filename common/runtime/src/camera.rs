@@ -77,6 +77,12 @@ pub trait FrameSource: Sized {
     /// Exposes one frame; a feature frame is reset to the exposure's seq and time first.
     fn capture(&mut self, exposure: &Exposure, shot: Shot<'_>) -> Result<(), ServiceError>;
 
+    /// How many frames the source has, when it has an end (a recording): the harness
+    /// publishes none past it (the run ends there, or stalls and says so).
+    fn frames(&self) -> Option<u64> {
+        None
+    }
+
     /// At the end of the run: what the source leaves in the run directory (if there is one).
     fn stop(&mut self, _run_dir: Option<&std::path::Path>) -> Result<(), ServiceError> {
         Ok(())
@@ -131,6 +137,16 @@ pub struct CameraService<S: FrameSource> {
 
 impl<S: FrameSource> CameraService<S> {
     fn shoot(&mut self, exposure: Exposure, work: &mut Work) -> Result<(), ServiceError> {
+        if let Some(frames) = self.source.frames()
+            && exposure.seq >= frames
+        {
+            // Said once; the exposures after it find the same end.
+            if exposure.seq == frames {
+                tracing::info!(frames, "the source has no more frames: none published");
+                self.next_seq += 1;
+            }
+            return Ok(());
+        }
         let begun = work.begin(exposure.seq);
         let header = Header::new(exposure.seq, exposure.capture_ns, S::SOURCE);
         match &mut self.outlet {

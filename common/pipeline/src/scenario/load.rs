@@ -114,6 +114,7 @@ impl Scenario {
             applied: &applied,
         };
         import_calibration(&mut table, dir).map_err(|error| blame.invalid(error))?;
+        resolve_image_paths(&mut table, dir);
         let root = Value::Table(table);
         let scenario: Scenario = serde_path_to_error::deserialize(ValueDeserializer(&root))
             .map_err(|e| blame.deserialisation(&root, e))?;
@@ -209,6 +210,21 @@ fn import_calibration(table: &mut Table, dir: Option<&Path>) -> Result<(), Inval
     };
     camera.extend(fields);
     Ok(())
+}
+
+/// `[images]` paths relative to the scenario file's folder, as `camera.calibration`: the
+/// resolved scenario (what the services read from the run directory) holds them whole.
+fn resolve_image_paths(table: &mut Table, dir: Option<&Path>) {
+    let (Some(dir), Some(Value::Table(images))) = (dir, table.get_mut("images")) else {
+        return;
+    };
+    for key in ["teach", "replay", "record"] {
+        if let Some(Value::String(p)) = images.get_mut(key)
+            && Path::new(p.as_str()).is_relative()
+        {
+            *p = dir.join(p.as_str()).to_string_lossy().into_owned();
+        }
+    }
 }
 
 /// Where a problem came from: the last override that touched one of its keys, else the file

@@ -143,6 +143,9 @@ pub struct Scenario {
     /// How the simulated camera forms its images.
     #[serde(default)]
     pub render: Render,
+    /// Teach, replayed and recorded images.
+    #[serde(default)]
+    pub images: Images,
 }
 
 /// The synthetic scene.

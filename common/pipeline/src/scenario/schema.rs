@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use toml::{Table, Value};
 use trifocal_geometry::camera::Calibration;
 
-use super::{Faults, Scenario, ServiceSpec, Services, defaults};
+use super::{Faults, Images, Scenario, ServiceSpec, Services, defaults};
 
 /// The name that stands for any service in the schema's `services` table.
 const ANY_SERVICE: &str = "*";
@@ -47,6 +47,11 @@ pub(super) fn schema() -> Table {
         },
         world: Default::default(),
         render: Default::default(),
+        images: Images {
+            teach: Some("teach".into()),
+            replay: Some("recording".into()),
+            record: Some("recording".into()),
+        },
     };
     Table::try_from(&reference).expect("the reference scenario serialises to a table")
 }

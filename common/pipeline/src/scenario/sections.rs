@@ -447,6 +447,38 @@ impl World {
     }
 }
 
+/// Where an image run's images come from and go (`camera.output = "images"`): a teach
+/// directory instead of rendering the target image, a recorded folder instead of rendering the
+/// frames, and a folder to record them into. Paths are relative to the scenario file's folder.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Images {
+    /// A teach directory (`trifocal-servo teach`): its image is the target image p''.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub teach: Option<std::path::PathBuf>,
+    /// A recorded folder (`frames.csv` or `*.png`, docs/SCENARIOS.md) played as the frames; its
+    /// ground-truth poses, when it has them, are the plant's (the run is open loop). Without
+    /// `teach`, the folder's `teach/` is the teach directory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<std::path::PathBuf>,
+    /// Every frame, its capture time and ground-truth pose, the teach directory and the
+    /// scenario are written into this folder as a recording (`replay` plays it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub record: Option<std::path::PathBuf>,
+}
+
+impl Images {
+    /// The teach directory of the run, if it does not render its own: `teach`, or the
+    /// replayed recording's.
+    pub fn teach_dir(&self) -> Option<std::path::PathBuf> {
+        self.teach.clone().or_else(|| {
+            self.replay
+                .as_ref()
+                .map(|r| r.join(crate::recording::TEACH_DIR))
+        })
+    }
+}
+
 /// How the simulated camera forms an image of the world.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -170,6 +170,39 @@ impl Scenario {
         }
         positive("tracking.robust_threshold_sigma", t.robust_threshold_sigma)?;
 
+        // Images: teach, replay, record.
+        let i = &self.images;
+        for (key, path) in [
+            ("images.teach", &i.teach),
+            ("images.replay", &i.replay),
+            ("images.record", &i.record),
+        ] {
+            let Some(path) = path else { continue };
+            if self.camera.output != super::CameraOutput::Images {
+                return Err(InvalidValue::new(
+                    key,
+                    format!(
+                        "{key} = {:?} is for image runs: set camera.output = \"images\"",
+                        path.display().to_string()
+                    ),
+                ));
+            }
+            if key != "images.record" && !path.is_dir() {
+                return Err(InvalidValue::new(
+                    key,
+                    format!("{key} = {:?} is not a folder", path.display().to_string()),
+                ));
+            }
+        }
+        if let (Some(r), Some(w)) = (&i.replay, &i.record)
+            && r == w
+        {
+            return Err(InvalidValue::new(
+                "images.record",
+                "images.record is the folder images.replay plays: record elsewhere",
+            ));
+        }
+
         // Initial move.
         left_open("initial_move.d0_m", self.initial_move.d0_m, 0.0, 10.0)?;
         left_open(
