@@ -12,9 +12,11 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod multi;
 mod render;
+mod replay;
 mod run;
 mod sweep;
 mod table;
+mod teach;
 
 /// Exit status of a run that finished but did not converge (or failed on the way).
 const EXIT_NOT_CONVERGED: u8 = 3;
@@ -50,6 +52,63 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
         /// Run directory (default: runs/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Record an image run's frames, poses and teach directory into OUT/recording (what
+        /// `replay` plays; `images.record` in the scenario).
+        #[arg(long)]
+        record_images: bool,
+    },
+    /// The teach step of a real camera: detect the features of the image taken at the target
+    /// pose and write the teach directory (teach.toml, target.png, keypoints.bin and teach.png,
+    /// what was kept) that image runs and `replay` read (docs/CONTRACT.md section 3).
+    Teach {
+        /// The teach image (PNG, grey or colour), at the calibration's resolution.
+        image: PathBuf,
+        /// The camera's calibration: OpenCV FileStorage YAML/JSON, Kalibr camchain.yaml, or a
+        /// scenario / teach / calibration TOML (its [camera]).
+        #[arg(long)]
+        calibration: PathBuf,
+        /// Which camera of a Kalibr chain (default cam0).
+        #[arg(long)]
+        camera: Option<String>,
+        /// Free text kept in the teach file.
+        #[arg(long, default_value = "")]
+        description: String,
+        /// The teach directory (default: runs/teach-<image name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Play a recorded image folder (frames.csv or *.png, e.g. OUT/recording of `run
+    /// --record-images`) through the tracker, tensor and control: the pose recovered from
+    /// the tensor and the commands, per frame, against the recording's ground truth.
+    Replay {
+        /// The recording.
+        folder: PathBuf,
+        /// The teach directory (default: FOLDER/teach).
+        #[arg(long)]
+        teach: Option<PathBuf>,
+        /// The camera's calibration (default: the teach file's); must be the teach's.
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Which camera of a Kalibr chain.
+        #[arg(long)]
+        camera: Option<String>,
+        /// The scenario giving timing, initial move and control (default: FOLDER/scenario.toml,
+        /// else the default scenario).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Play at the recorded pace (realtime) instead of as fast as the pipeline goes.
+        #[arg(long)]
+        recorded_pace: bool,
+        /// In this process instead of as services.
+        #[arg(long)]
+        in_process: bool,
+        #[arg(long, default_value = trifocal_runtime::domain::DEFAULT_DOMAIN)]
+        domain: String,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Run directory (default: runs/replay-<folder name>).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -155,14 +214,50 @@ fn main() -> ExitCode {
             domain,
             overrides,
             out,
+            record_images,
         } => {
-            let mode = if in_process {
-                run::Mode::InProcess
-            } else {
-                run::Mode::MultiProcess { domain }
-            };
-            run::run(&scenario, &mode, &overrides, out).map(|converged| {
+            let mode = run::Mode::new(in_process, domain);
+            run::run(&scenario, &mode, &overrides, out, record_images).map(|converged| {
                 if converged {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::from(EXIT_NOT_CONVERGED)
+                }
+            })
+        }
+        Command::Teach {
+            image,
+            calibration,
+            camera,
+            description,
+            out,
+        } => teach::teach(&image, &calibration, camera.as_deref(), &description, out)
+            .map(|_| ExitCode::SUCCESS),
+        Command::Replay {
+            folder,
+            teach,
+            calibration,
+            camera,
+            scenario,
+            recorded_pace,
+            in_process,
+            domain,
+            overrides,
+            out,
+        } => {
+            let options = replay::ReplayOptions {
+                folder,
+                teach,
+                calibration,
+                camera,
+                scenario,
+                recorded_pace,
+                overrides,
+                out,
+            };
+            // Open loop: nothing to converge; a run that ended early (features lost ...) exits 3.
+            replay::replay(&options, &run::Mode::new(in_process, domain)).map(|r| {
+                if r.summary.failure.is_none() {
                     ExitCode::SUCCESS
                 } else {
                     ExitCode::from(EXIT_NOT_CONVERGED)

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use trifocal_pipeline::output::Summary;
 use trifocal_pipeline::report::write_run_dir;
-use trifocal_pipeline::runner::run_in_process_with_progress;
+use trifocal_pipeline::runner::{RunRecord, run_in_process_with_progress};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::graph::Graph;
 
@@ -20,6 +20,14 @@ pub enum Mode {
 }
 
 impl Mode {
+    pub fn new(in_process: bool, domain: String) -> Self {
+        if in_process {
+            Mode::InProcess
+        } else {
+            Mode::MultiProcess { domain }
+        }
+    }
+
     fn label(&self) -> &'static str {
         match self {
             Mode::InProcess => "in-process",
@@ -45,20 +53,45 @@ pub fn scenario_name(path: &Path) -> String {
         .unwrap_or_else(|| "scenario".into())
 }
 
-/// Runs a scenario and writes its run directory; `Ok(converged)`.
+/// Runs a scenario and writes its run directory; `Ok(converged)`. `record_images`: the
+/// frames of an image run are recorded into `OUT/recording` (`images.record`).
 pub fn run(
     path: &Path,
     mode: &Mode,
     overrides: &[String],
     out: Option<PathBuf>,
+    record_images: bool,
 ) -> anyhow::Result<bool> {
-    let scenario = load_scenario(path, overrides)?;
     let name = scenario_name(path);
+    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&name));
+    let mut overrides = overrides.to_vec();
+    if record_images {
+        let dir = std::path::absolute(out.join(RECORDING_DIR))
+            .with_context(|| format!("cannot resolve {}", out.display()))?;
+        let value = toml::Value::String(dir.to_string_lossy().into_owned());
+        overrides.push(format!("images.record={value}"));
+    }
+    let scenario = load_scenario(path, &overrides)?;
+    let (summary, _) = execute(&scenario, &name, &path.display().to_string(), mode, &out)?;
+    Ok(summary.converged)
+}
+
+/// Where `run --record-images` records, in the run directory.
+pub const RECORDING_DIR: &str = "recording";
+
+/// Runs a loaded scenario (`origin` names it in errors), writes the run directory `out` and
+/// prints the summary.
+pub fn execute(
+    scenario: &Scenario,
+    name: &str,
+    origin: &str,
+    mode: &Mode,
+    out: &Path,
+) -> anyhow::Result<(Summary, RunRecord)> {
     if let Some(w) = scenario.domain_warning() {
         eprintln!("warning: {w}");
     }
-    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&name));
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
 
     let record = match mode {
         Mode::InProcess => {
@@ -71,14 +104,14 @@ pub fn run(
             let terminal = std::io::stderr().is_terminal();
             let t_end = scenario.t_end_s;
             let mut shown = f64::NEG_INFINITY;
-            let record = run_in_process_with_progress(&scenario, |t| {
+            let record = run_in_process_with_progress(scenario, |t| {
                 // A progress line on a terminal, redrawn every simulated 10 s.
                 if terminal && t - shown >= 10.0 {
                     shown = t;
                     eprint!("\r  t = {t:5.1} s of {t_end} s");
                 }
             })
-            .with_context(|| path.display().to_string())?;
+            .with_context(|| origin.to_owned())?;
             if terminal {
                 eprintln!();
             }
@@ -90,14 +123,13 @@ pub fn run(
                 TimingMode::Realtime => "realtime",
             };
             eprintln!("running {name} as services ({timing}, domain `{domain}`) ...");
-            multi::run_multi_process(&scenario, domain, &out)
-                .with_context(|| path.display().to_string())?
+            multi::run_multi_process(scenario, domain, out).with_context(|| origin.to_owned())?
         }
     };
-    let summary = Summary::new(&name, &scenario, mode.label(), &record);
-    write_run_dir(&out, &name, &scenario, &summary, &record)?;
-    print_summary(&summary, &out);
-    Ok(summary.converged)
+    let summary = Summary::new(name, scenario, mode.label(), &record);
+    write_run_dir(out, name, scenario, &summary, &record)?;
+    print_summary(&summary, out);
+    Ok((summary, record))
 }
 
 fn print_summary(s: &Summary, out: &Path) {

@@ -128,15 +128,17 @@ enum Figure {
     Velocities,
     Outputs,
     Image,
+    Estimate,
 }
 
 impl Figure {
-    const ALL: [Figure; 5] = [
+    const ALL: [Figure; 6] = [
         Figure::Path,
         Figure::Pose,
         Figure::Velocities,
         Figure::Outputs,
         Figure::Image,
+        Figure::Estimate,
     ];
 
     fn stem(self) -> &'static str {
@@ -146,6 +148,7 @@ impl Figure {
             Figure::Velocities => "velocities",
             Figure::Outputs => "outputs",
             Figure::Image => "image",
+            Figure::Estimate => "estimate",
         }
     }
 }
@@ -253,6 +256,10 @@ impl<'a> Data<'a> {
                 let t = &s.telemetry;
                 [t.xi1, t.xi2, t.xi1d, t.xi2d].iter().any(|v| v.is_finite())
             }),
+            Figure::Estimate => self
+                .run
+                .virtual_target
+                .is_some_and(|vt| steps.iter().any(|s| s.estimated_pose(vt.alpha).is_some())),
             Figure::Image => {
                 !(self.initial.is_empty()
                     && self.target.is_empty()
@@ -274,6 +281,7 @@ impl<'a> Data<'a> {
             Figure::Velocities => self.draw_velocities(root),
             Figure::Outputs => self.draw_outputs(root),
             Figure::Image => self.draw_image(root),
+            Figure::Estimate => self.draw_estimate(root),
         }
     }
 

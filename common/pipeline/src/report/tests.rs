@@ -41,14 +41,14 @@ fn scenario() -> Scenario {
 }
 
 #[test]
-fn writes_all_ten_files_for_l2() {
+fn writes_all_twelve_files_for_l2() {
     let scenario = scenario();
     let run = run_in_process(&scenario).expect("run");
     let camera = scenario.camera_model().expect("camera");
     let dir = TempDir::new("l2");
     let files = write_plots(&dir.0, &run, &camera, "l2-hypercatadioptric").expect("plots");
-    assert_eq!(files.len(), 10, "{files:?}");
-    for stem in ["path", "pose", "velocities", "outputs", "image"] {
+    assert_eq!(files.len(), 12, "{files:?}");
+    for stem in ["path", "pose", "velocities", "outputs", "image", "estimate"] {
         for ext in ["png", "svg"] {
             let f = dir.0.join(format!("{stem}.{ext}"));
             let len = std::fs::metadata(&f).map(|m| m.len()).unwrap_or(0);
@@ -67,6 +67,36 @@ fn writes_all_ten_files_for_l2() {
         for f in &files {
             std::fs::copy(f, keep.join(f.file_name().expect("name"))).expect("copy");
         }
+    }
+}
+
+/// The estimate figure's pose, against the plant's ground truth: noise-free it is the truth;
+/// at 0.5 px within a few per cent of the distance to the goal (the scale and the reference
+/// views are measured once, with their noise, so the error is mostly a bias that shrinks with
+/// the distance).
+#[test]
+fn the_pose_from_the_tensor_is_the_ground_truth() {
+    for (noise, max_relative, max_deg) in [(0.0, 1e-6, 1e-6), (0.5, 0.1, 0.5)] {
+        let mut scenario = scenario();
+        scenario.noise_px = noise;
+        let run = run_in_process(&scenario).expect("run");
+        let alpha = run.virtual_target.expect("t = 0 reached").alpha;
+        let (mut n, mut worst, mut worst_deg) = (0, 0f64, 0f64);
+        // Away from the goal, where psi = atan(x / y) is 0/0.
+        for s in run.steps.iter().filter(|s| s.pose.x.hypot(s.pose.y) > 0.5) {
+            let Some(e) = s.estimated_pose(alpha) else {
+                continue;
+            };
+            n += 1;
+            let off = (e.x - s.pose.x).hypot(e.y - s.pose.y);
+            worst = worst.max(off / s.pose.x.hypot(s.pose.y));
+            worst_deg = worst_deg.max((e.phi - s.pose.phi).to_degrees().abs());
+        }
+        assert!(n > 200, "{n} estimates");
+        assert!(
+            worst < max_relative && worst_deg < max_deg,
+            "noise {noise}: {worst} of the distance, {worst_deg} deg"
+        );
     }
 }
 

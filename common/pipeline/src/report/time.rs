@@ -103,6 +103,44 @@ impl Data<'_> {
         Ok(())
     }
 
+    /// The pose the tensor measured (with the recovered scale) against the ground truth: what
+    /// the law saw. In a replay of a recording, the vision half's error.
+    pub(super) fn draw_estimate<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+    ) -> Result<(), String> {
+        let area = self.titled(root, "pose from the tensor against the ground truth")?;
+        let alpha = self.run.virtual_target.map_or(f64::NAN, |vt| vt.alpha);
+        let t = &self.time.t;
+        let steps = &self.run.steps;
+        type Curve = Vec<(f64, f64)>;
+        let panel = |f: fn(&PlanarPose) -> f64| -> (Curve, Curve) {
+            let truth = t.iter().zip(steps).map(|(&t, s)| (t, f(&s.pose))).collect();
+            let measured = t
+                .iter()
+                .zip(steps)
+                .filter_map(|(&t, s)| Some((t, f(&s.estimated_pose(alpha)?))))
+                .collect();
+            (truth, measured)
+        };
+        let panels = [
+            ("x (m)", panel(|p| p.x)),
+            ("y (m)", panel(|p| p.y)),
+            ("φ (deg)", panel(|p| p.phi.to_degrees())),
+        ];
+        let x_range = time_range(t.iter().copied());
+        let parts = area.split_evenly((panels.len(), 1));
+        for (i, ((desc, (truth, measured)), part)) in panels.into_iter().zip(&parts).enumerate() {
+            let last = i + 1 == parts.len();
+            let series = [
+                Series::solid("ground truth", BLUE, truth),
+                Series::dashed("from the tensor", RED, measured),
+            ];
+            self.panel(part, x_range.clone(), desc, last, &series, Some(0.0))?;
+        }
+        Ok(())
+    }
+
     pub(super) fn draw_velocities<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, Shift>,

@@ -1,0 +1,196 @@
+//! `trifocal-servo replay FOLDER`: the vision half of the pipeline on recorded images. The
+//! recording (`trifocal_pipeline::recording`) is played by the camera (`images.replay`), the
+//! tracker, tensor and control run as in any image run (as processes, or in process), and the
+//! plant follows the recorded poses when the recording has them: open loop, the commands are
+//! computed and reported but move nothing. The run directory gets what a run writes, and
+//! `replay.csv` / `replay.json`: per frame the features the tensor used, the pose recovered
+//! from the tensor, the command, and their errors against the ground truth.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use trifocal_pipeline::recording::{Recording, SCENARIO_FILE};
+use trifocal_pipeline::replay_report::{ErrorStats, NEAR_GOAL_M, ReplayReport};
+use trifocal_pipeline::runner::RunLength;
+use trifocal_pipeline::scenario::{CameraOutput, DEFAULT_SCENARIO, TimingMode};
+use trifocal_pipeline::teach::Teach;
+use trifocal_runtime::graph::Graph;
+
+use crate::run::{Mode, execute, load_scenario};
+use crate::teach::load_calibration;
+
+/// Frames of a recording a replay at the recorded pace leaves unplayed at its end.
+const PACED_MARGIN_FRAMES: u64 = 3;
+
+/// What `replay` was asked.
+pub struct ReplayOptions {
+    pub folder: PathBuf,
+    pub teach: Option<PathBuf>,
+    pub calibration: Option<PathBuf>,
+    pub camera: Option<String>,
+    pub scenario: Option<PathBuf>,
+    /// At the recorded pace (realtime) rather than as fast as the pipeline goes (lockstep).
+    pub recorded_pace: bool,
+    pub overrides: Vec<String>,
+    pub out: Option<PathBuf>,
+}
+
+/// Replays a recording; returns its report.
+pub fn replay(o: &ReplayOptions, mode: &Mode) -> anyhow::Result<ReplayReport> {
+    let folder = std::path::absolute(&o.folder)?;
+    let recording = Recording::open(&folder)?;
+    let teach_dir = match &o.teach {
+        Some(d) => std::path::absolute(d)?,
+        None => recording.teach_dir().with_context(|| {
+            format!(
+                "{} has no teach/ directory: give --teach DIR (written by `trifocal-servo \
+                 teach IMAGE`)",
+                folder.display()
+            )
+        })?,
+    };
+    let teach = Teach::load(&teach_dir)?;
+    let calibration = match &o.calibration {
+        Some(file) => load_calibration(file, o.camera.as_deref())?,
+        None => teach.calibration.clone(),
+    };
+    if calibration != teach.calibration {
+        bail!(
+            "--calibration {} is not the calibration of the teach directory {}: teach again \
+             with it",
+            o.calibration.as_deref().unwrap_or(Path::new("")).display(),
+            teach_dir.display()
+        );
+    }
+    // The recording's own scenario (timing, initial move, control) unless told otherwise.
+    let own = folder.join(SCENARIO_FILE);
+    let own_scenario = o.scenario.is_none() && own.is_file();
+    let base = match &o.scenario {
+        Some(s) => s.clone(),
+        None if own_scenario => own,
+        None => PathBuf::from(DEFAULT_SCENARIO),
+    };
+    let mut scenario = load_scenario(&base, &o.overrides)
+        .with_context(|| format!("the scenario of the replay ({})", base.display()))?;
+    scenario.camera.output = CameraOutput::Images;
+    scenario.camera.calibration = calibration;
+    scenario.images.teach = Some(teach_dir);
+    scenario.images.replay = Some(folder.clone());
+    scenario.images.record = None;
+    scenario.timing.mode = if o.recorded_pace {
+        TimingMode::Realtime
+    } else {
+        TimingMode::Lockstep
+    };
+    if let Some(period) = recording.period_s()
+        && (period - scenario.timing.period_s).abs() > 1e-6 * period
+    {
+        eprintln!(
+            "note: the recording's frames are {period} s apart: timing.period_s = {period} \
+             (the scenario said {})",
+            scenario.timing.period_s
+        );
+        scenario.timing.period_s = period;
+    }
+    // The run that recorded it ends where the recording does; another scenario's run is
+    // made as long as the recording at most (with the initial move's longest).
+    let frames = recording.frames.len() as u64;
+    if !own_scenario {
+        let Some(law_steps) = RunLength::new(&scenario).law_steps_within(frames) else {
+            bail!(
+                "{}: {frames} frames do not cover the initial move ({} m at {} m/s, every {} s)",
+                folder.display(),
+                scenario.initial_move.d0_m,
+                scenario.initial_move.speed_mps,
+                scenario.timing.period_s
+            );
+        };
+        let t_end_s = law_steps as f64 * scenario.timing.period_s;
+        if t_end_s < scenario.t_end_s - 0.5 * scenario.timing.period_s {
+            eprintln!(
+                "note: the recording's {frames} frames last t_end_s = {t_end_s:.3} s after the \
+                 initial move (the scenario said {})",
+                scenario.t_end_s
+            );
+            scenario.t_end_s = t_end_s;
+        }
+    }
+    // At the recorded pace the initial move may end a frame or two later than recorded
+    // (commands land between the camera's ticks): the run stops a little before the end.
+    if o.recorded_pace {
+        let margin = PACED_MARGIN_FRAMES as f64 * scenario.timing.period_s;
+        if scenario.t_end_s > 2.0 * margin {
+            scenario.t_end_s -= margin;
+        }
+    }
+    let poses = recording.poses();
+    if let Some(first) = poses.as_ref().and_then(|p| p.first()) {
+        scenario.start = [first.x, first.y, first.phi.to_degrees()];
+    }
+    scenario
+        .validate()
+        .and_then(|()| Graph::check_scenario(&scenario))
+        .map_err(|e| anyhow::anyhow!("{}: {}", base.display(), e.message))?;
+
+    let name = format!(
+        "replay-{}",
+        folder
+            .file_name()
+            .map_or("recording".into(), |n| n.to_string_lossy())
+    );
+    let out = o
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&name));
+    eprintln!(
+        "replaying {} frames of {}{}",
+        recording.frames.len(),
+        folder.display(),
+        if poses.is_some() {
+            " (with ground truth: the plant follows it)"
+        } else {
+            " (no ground truth: the plant integrates the commands, errors are not known)"
+        }
+    );
+    let (_, record) = execute(&scenario, &name, &folder.display().to_string(), mode, &out)?;
+    let report = ReplayReport::new(&record, poses.is_some());
+    report
+        .write(&out)
+        .with_context(|| format!("cannot write the replay report into {}", out.display()))?;
+    print_report(&report);
+    Ok(report)
+}
+
+fn print_report(r: &ReplayReport) {
+    let s = &r.summary;
+    println!(
+        "  replay: {} frames, {} with a pose from the tensor",
+        s.frames, s.estimated
+    );
+    let line = |what: &str, unit: &str, e: &Option<ErrorStats>| {
+        if let Some(e) = e {
+            println!(
+                "    {what}: median {:.4}{unit}, p95 {:.4}{unit}, max {:.4}{unit} ({} frames)",
+                e.median, e.p95, e.max, e.frames
+            );
+        }
+    };
+    if s.ground_truth {
+        line(
+            &format!("position error (farther than {NEAR_GOAL_M} m)"),
+            " m",
+            &s.position_error_m,
+        );
+        line("  relative to the distance", "", &s.relative_position_error);
+        line("heading error", " deg", &s.heading_error_deg);
+        if let (Some(p), Some(h)) = (s.last_position_error_m, s.last_heading_error_deg) {
+            println!("    last frame: {p:.4} m, {h:.3} deg");
+        }
+    } else {
+        println!(
+            "    no ground truth: the final pose above is the commands integrated from the \
+             scenario's start, not a measurement"
+        );
+    }
+    println!("    per frame: replay.csv, summary: replay.json, figure: estimate.png");
+}
