@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod contract;
 mod multi;
 mod render;
 mod run;
@@ -134,6 +135,15 @@ enum Command {
         #[arg(long)]
         image: Option<String>,
     },
+    /// The message contract as JSON, from the Rust types (for bindings in other languages:
+    /// apis/python); with --scene, what a simulated feature camera needs to render a scenario.
+    Contract {
+        /// Print the scene of this scenario (points, camera, noise, reference views) instead.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE", requires = "scene")]
+        overrides: Vec<String>,
+    },
     /// Final errors of the paper's cases: L1-L3 x cameras x {0, 0.5 px} x {robust,
     /// paper-literal} virtual target, in-process, as a Markdown table.
     Table {
@@ -227,6 +237,9 @@ fn main() -> ExitCode {
                     )
                 })
                 .map(|()| ExitCode::SUCCESS)
+        }
+        Command::Contract { scene, overrides } => {
+            contract::print(scene.as_deref(), &overrides).map(|()| ExitCode::SUCCESS)
         }
         Command::Table { scenarios, seed } => {
             table::table(&scenarios, seed).map(|()| ExitCode::SUCCESS)
