@@ -198,9 +198,16 @@ class Receiver:
         )
 
     def wait(self, timeout_s: float) -> bool:
-        """Sleeps until a notification or ``timeout_s``; True when woken by one."""
+        """Sleeps until a notification or ``timeout_s``; True when woken by one. A signal
+        (the launcher's SIGTERM) ends the wait early with False: check :class:`Stop` then."""
         assert self.listener is not None, "opened with listen=False"
-        return len(self.listener.timed_wait(iox2.Duration.from_secs_f64(timeout_s))) > 0
+        try:
+            return len(self.listener.timed_wait(iox2.Duration.from_secs_f64(timeout_s))) > 0
+        except iox2.ListenerWaitError as e:
+            # iceoryx2 reports the interrupted wait (EINTR) as an error; anything else is one.
+            if "Interrupt" in str(e):
+                return False
+            raise
 
     def drain(self) -> list[T]:
         """Every queued sample, oldest first, copied out (the samples are released at once)."""
