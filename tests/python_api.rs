@@ -1,0 +1,477 @@
+//! The Python API (apis/python) against the Rust side: `trifocal-servo contract` against the
+//! Rust types, the Python mirrors against that JSON, the Python renderer against the synthetic
+//! camera, iceoryx2 refusing a Python payload of the wrong size on a service Rust created, and a
+//! realtime run driven to convergence by the Python camera of examples/python/camera.py.
+//!
+//! The Python tests need `python3` with `venv`: they build a virtual environment under the
+//! target directory once (`pip install iceoryx2==0.10.0` and apis/python, pinned), and reuse it
+//! while apis/python is unchanged. Without python3 they fail and say what to install, unless
+//! `TRIFOCAL_SKIP_PYTHON=1`.
+
+use std::collections::hash_map::DefaultHasher;
+use std::hash::{Hash, Hasher};
+use std::mem::{align_of, offset_of, size_of};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::{Mutex, OnceLock};
+use std::time::Instant;
+
+use trifocal_msgs::{self as msgs, Message};
+
+mod support;
+use support::{Sandbox, read, scenario, summary};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+const LAUNCHER: &str = env!("CARGO_BIN_EXE_trifocal-servo");
+
+fn launcher_json(args: &[&str]) -> serde_json::Value {
+    let out = Command::new(LAUNCHER).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "trifocal-servo {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn message<'a>(contract: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    contract["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == name)
+        .unwrap_or_else(|| panic!("no {name} in the contract"))
+}
+
+fn field<'a>(layout: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    layout["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["name"] == name)
+        .unwrap_or_else(|| panic!("no field {name} in {}", layout["name"]))
+}
+
+#[test]
+fn the_contract_json_is_the_rust_types() {
+    let c = launcher_json(&["contract"]);
+    assert_eq!(c["contract_version"], msgs::CONTRACT_VERSION);
+    assert_eq!(c["max_features"], msgs::MAX_FEATURES);
+    let frame = message(&c, "FeatureFrame");
+    assert_eq!(frame["type_name"], msgs::FeatureFrame::TYPE_NAME);
+    assert_eq!(frame["size"], size_of::<msgs::FeatureFrame>());
+    assert_eq!(frame["align"], align_of::<msgs::FeatureFrame>());
+    let features = field(frame, "features");
+    assert_eq!(features["offset"], offset_of!(msgs::FeatureFrame, features));
+    assert_eq!(
+        features["size"],
+        msgs::MAX_FEATURES * size_of::<msgs::Feature>()
+    );
+    assert_eq!(frame["topic"]["service"], msgs::topic::FEATURE_FRAME);
+    assert_eq!(frame["topic"]["event"], msgs::event::FEATURE_FRAME);
+    let views = message(&c, "ReferenceViews");
+    assert_eq!(
+        field(views, "initial")["offset"],
+        offset_of!(msgs::ReferenceViews, initial)
+    );
+    let target = message(&c, "TargetView");
+    assert_eq!(target["topic"]["history"], msgs::TargetView::TOPIC.history);
+    let poses = message(&c, "GroundTruthPose");
+    assert_eq!(poses["topic"]["buffer"], msgs::RECORDER_BUFFER);
+    assert_eq!(
+        field(message(&c, "RunFailure"), "text")["size"],
+        msgs::FAILURE_TEXT_CAPACITY
+    );
+    assert_eq!(
+        c["messages"].as_array().unwrap().len(),
+        msgs::ALL_TOPICS.len()
+    );
+    let image = &c["images"]["user_header"];
+    assert_eq!(image["type_name"], "trifocal_servo/ImageHeader/v1");
+    assert_eq!(image["size"], size_of::<msgs::ImageHeader>());
+    assert_eq!(
+        field(image, "format")["offset"],
+        offset_of!(msgs::ImageHeader, format)
+    );
+    assert_eq!(c["domain"]["prefix_of_NAME"], "tfs_NAME.");
+    assert_eq!(c["event_ids"]["sent"], msgs::event_id::SENT);
+}
+
+/// The wheel the Python package asks for is the iceoryx2 of Cargo.lock: iceoryx2 refuses
+/// services another version created.
+#[test]
+fn the_python_package_pins_the_iceoryx2_of_cargo_lock() {
+    let lock = read(&Path::new(ROOT).join("Cargo.lock"));
+    let at = lock
+        .find("name = \"iceoryx2\"\nversion = \"")
+        .expect("iceoryx2 in Cargo.lock");
+    let version = lock[at..].split('"').nth(3).unwrap();
+    let pyproject = read(&Path::new(ROOT).join("apis/python/pyproject.toml"));
+    assert!(
+        pyproject.contains(&format!("\"iceoryx2=={version}\"")),
+        "apis/python/pyproject.toml must pin iceoryx2=={version}"
+    );
+    let ipc = read(&Path::new(ROOT).join("apis/python/trifocal_servo/ipc.py"));
+    assert!(
+        ipc.contains(&format!("ICEORYX2_VERSION = \"{version}\"")),
+        "trifocal_servo/ipc.py must check for iceoryx2 {version}"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// The virtual environment
+// ---------------------------------------------------------------------------------------------
+
+const ICEORYX2_WHEEL: &str = "iceoryx2==0.10.0";
+
+/// The venv's python, made once per test binary (the tests of this file share it), or `None`
+/// when the Python tests are skipped.
+fn python() -> Option<PathBuf> {
+    if std::env::var("TRIFOCAL_SKIP_PYTHON").is_ok_and(|v| v == "1") {
+        println!("skipped: TRIFOCAL_SKIP_PYTHON=1 (the Python API is not tested)");
+        return None;
+    }
+    static VENV: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    match VENV.get_or_init(make_venv) {
+        Ok(p) => Some(p.clone()),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn run(cmd: &mut Command) -> Result<Output, String> {
+    let out = cmd
+        .output()
+        .map_err(|e| format!("{cmd:?} cannot start: {e}"))?;
+    if out.status.success() {
+        Ok(out)
+    } else {
+        Err(format!(
+            "{cmd:?} failed ({}):\n{}{}",
+            out.status,
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ))
+    }
+}
+
+/// A hash of the package's files: the venv is reinstalled when they change.
+fn package_stamp() -> String {
+    let mut files = Vec::new();
+    let dir = Path::new(ROOT).join("apis/python");
+    for sub in [dir.join("pyproject.toml"), dir.join("trifocal_servo")] {
+        if sub.is_file() {
+            files.push(sub);
+        } else {
+            for e in std::fs::read_dir(&sub).unwrap().flatten() {
+                if e.path().extension().is_some_and(|x| x == "py") {
+                    files.push(e.path());
+                }
+            }
+        }
+    }
+    files.sort();
+    let mut h = DefaultHasher::new();
+    for f in files {
+        f.hash(&mut h);
+        std::fs::read(&f).unwrap().hash(&mut h);
+    }
+    format!("{ICEORYX2_WHEEL} {:016x}\n", h.finish())
+}
+
+fn make_venv() -> Result<PathBuf, String> {
+    let python3 = std::env::var("TRIFOCAL_PYTHON").unwrap_or_else(|_| "python3".into());
+    if Command::new(&python3).arg("--version").output().is_err() {
+        return Err(format!(
+            "`{python3}` is missing: the Python API tests need Python >= 3.9 with venv and pip \
+             (Debian/Ubuntu: apt-get install python3 python3-venv), or set TRIFOCAL_PYTHON to \
+             one; TRIFOCAL_SKIP_PYTHON=1 skips them"
+        ));
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-api-venv");
+    let py = venv.join("bin/python");
+    let stamp_path = venv.join("trifocal-stamp");
+    let stamp = package_stamp();
+    if std::fs::read_to_string(&stamp_path).is_ok_and(|s| s == stamp) && py.exists() {
+        return Ok(py);
+    }
+    let started = Instant::now();
+    if !py.exists() {
+        run(Command::new(&python3).args(["-m", "venv"]).arg(&venv)).map_err(|e| {
+            format!(
+                "{e}\n(python3 has no venv module? Debian/Ubuntu: apt-get install python3-venv)"
+            )
+        })?;
+    }
+    // `wheel` lets pip build the package without fetching a build environment.
+    run(Command::new(&py).args([
+        "-m",
+        "pip",
+        "install",
+        "--quiet",
+        "--disable-pip-version-check",
+        ICEORYX2_WHEEL,
+        "wheel",
+    ]))?;
+    run(Command::new(&py)
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "--no-build-isolation",
+            "--no-deps",
+            "--force-reinstall",
+        ])
+        .arg(Path::new(ROOT).join("apis/python")))?;
+    std::fs::write(&stamp_path, stamp).map_err(|e| e.to_string())?;
+    println!(
+        "python venv {} ready in {:.1} s",
+        venv.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(py)
+}
+
+fn python_ok(py: &Path, args: &[&str]) -> String {
+    let out = run(Command::new(py).args(args)).unwrap_or_else(|e| panic!("{e}"));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+// ---------------------------------------------------------------------------------------------
+// The layouts and the renderer
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn the_python_messages_match_the_rust_contract() {
+    let Some(py) = python() else { return };
+    let text = python_ok(&py, &["-m", "trifocal_servo.check", "--launcher", LAUNCHER]);
+    assert!(text.starts_with("ok: 14 structures"), "{text}");
+
+    // The check can fail: a contract whose FeatureFrame is 8 bytes longer and whose
+    // TargetView's features moved is refused, with both named.
+    let mut c = launcher_json(&["contract"]);
+    let messages = c["messages"].as_array_mut().unwrap();
+    let frame = messages
+        .iter_mut()
+        .find(|m| m["name"] == "FeatureFrame")
+        .unwrap();
+    frame["size"] = (size_of::<msgs::FeatureFrame>() + 8).into();
+    let view = messages
+        .iter_mut()
+        .find(|m| m["name"] == "TargetView")
+        .unwrap();
+    view["fields"][3]["offset"] = 48.into();
+    let sandbox = Sandbox::new("pycheck");
+    let path = sandbox.out("contract.json");
+    std::fs::write(&path, c.to_string()).unwrap();
+    let out = Command::new(&py)
+        .args(["-m", "trifocal_servo.check", "--json"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("FeatureFrame size: Python 12336, Rust 12344")
+            && err.contains("TargetView.features offset: Python 40, Rust 48")
+            && err.contains("2 differences"),
+        "{err}"
+    );
+}
+
+/// The Python renderer draws the synthetic camera's views (ids and bearings, noise-free) for
+/// both models.
+#[test]
+fn the_python_scene_renders_as_the_synthetic_camera() {
+    let Some(py) = python() else { return };
+    for name in ["l2-hypercatadioptric", "l1-perspective"] {
+        let path = scenario(name);
+        let code = format!(
+            "from trifocal_servo.scene import Scene\n\
+             s = Scene.load({:?}, {LAUNCHER:?})\n\
+             print(len(s.reference['start']['features']), s.check())",
+            path.display().to_string()
+        );
+        let text = python_ok(&py, &["-c", &code]);
+        let seen: usize = text.split_whitespace().next().unwrap().parse().unwrap();
+        assert!(seen >= 12, "{name}: {text}");
+    }
+}
+
+/// iceoryx2 compares what Python declares with the service Rust created: a payload of another
+/// size under the right type name is refused, the right one accepted.
+#[test]
+fn iceoryx2_refuses_a_python_payload_of_the_wrong_size() {
+    use iceoryx2::prelude::*;
+    let Some(py) = python() else { return };
+    let sandbox = Sandbox::new("pysize");
+    let domain = trifocal_runtime::domain::Domain::new(&sandbox.domain).unwrap();
+    {
+        let node = domain.node("rust-side").unwrap();
+        let t = msgs::FeatureFrame::TOPIC;
+        let _service = node
+            .service_builder(&ServiceName::new(t.service).unwrap())
+            .publish_subscribe::<msgs::FeatureFrame>()
+            .history_size(t.history)
+            .subscriber_max_buffer_size(t.buffer)
+            .max_publishers(t.max_publishers)
+            .max_subscribers(t.max_subscribers)
+            .create()
+            .unwrap();
+        let code = format!(
+            "import ctypes\n\
+             from trifocal_servo import ipc, msgs, topics\n\
+             node = ipc.open_node(ipc.run_config(domain={:?}), 'python-side')\n\
+             class FeatureFrame(ctypes.Structure):\n\
+             \x20   _fields_ = msgs.FeatureFrame._fields_ + [('extra', ctypes.c_uint64)]\n\
+             \x20   @staticmethod\n\
+             \x20   def type_name(): return msgs.FeatureFrame.type_name()\n\
+             try:\n\
+             \x20   ipc.open_topic(node, FeatureFrame, topics.FEATURE_FRAME)\n\
+             \x20   print('wrong size: accepted')\n\
+             except Exception as e:\n\
+             \x20   print('wrong size: refused', repr(e))\n\
+             ipc.open_topic(node, msgs.FeatureFrame, topics.FEATURE_FRAME)\n\
+             print('right size: opened')\n",
+            sandbox.domain
+        );
+        let text = python_ok(&py, &["-c", &code]);
+        assert!(
+            text.contains("wrong size: refused") && text.contains("IncompatibleTypes"),
+            "{text}"
+        );
+        assert!(text.contains("right size: opened"), "{text}");
+    }
+    let _ = domain.remove_dead_nodes();
+    domain.release_if_unused();
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+// ---------------------------------------------------------------------------------------------
+// A run
+// ---------------------------------------------------------------------------------------------
+
+/// The shortest realtime run that converges (~17 s of wall clock): Ts = 20 ms, a start 5 m
+/// from the target, the initial move at 0.5 m/s, a law horizon of 12 s instead of 90 s, and
+/// the tolerance of so short a horizon (the default 5 cm / 1 deg needs the paper's 90 s: it
+/// ends at ~5 cm / ~1.1 deg here).
+const SHORT_CONVERGING_RUN: [&str; 18] = [
+    "--set",
+    "timing.mode=\"realtime\"",
+    "--set",
+    "timing.period_s=0.02",
+    "--set",
+    "initial_move.speed_mps=0.5",
+    "--set",
+    "start=[1,-5,10]",
+    "--set",
+    "control.tau_s=12",
+    "--set",
+    "control.tau1_s=2",
+    "--set",
+    "t_end_s=15",
+    "--set",
+    "tolerance.position_m=0.15",
+    "--set",
+    "tolerance.orientation_deg=3",
+];
+
+/// The Python camera of examples/python drives a realtime run (20 ms ticks) to convergence: a
+/// short run from a start near the target, with a short law horizon.
+#[test]
+fn a_python_camera_drives_a_realtime_run_to_convergence() {
+    let Some(py) = python() else { return };
+    camera_run(&py, "pycamrt", &SHORT_CONVERGING_RUN);
+}
+
+/// In lockstep it renders frame n from pose n: the paper's L2 case, to the default tolerance
+/// (its own noise draws, so not the synthetic camera's run to the bit).
+#[test]
+fn a_python_camera_runs_the_paper_case_in_lockstep() {
+    let Some(py) = python() else { return };
+    let s = camera_run(&py, "pycamls", &[]);
+    assert_eq!(s["mode"], "multi-process", "{s}");
+}
+
+/// A run of `l2-hypercatadioptric` with `args` and the Python camera as `[services.camera]`,
+/// checked: converged, every frame the camera sent received and answered. Its summary.
+fn camera_run(py: &Path, tag: &str, args: &[&str]) -> serde_json::Value {
+    // Realtime runs are timed by the wall clock: one run at a time in this binary.
+    static ONE_RUN: Mutex<()> = Mutex::new(());
+    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
+    let sandbox = Sandbox::new(tag);
+    let camera_py = Path::new(ROOT).join("examples/python/camera.py");
+    let camera = format!(
+        "services.camera={{ command = [{:?}, {:?}] }}",
+        py.display().to_string(),
+        camera_py.display().to_string()
+    );
+    let started = Instant::now();
+    let (status, text) = sandbox.run(
+        "l2-hypercatadioptric",
+        "run",
+        &args
+            .iter()
+            .copied()
+            .chain(["--set", &camera])
+            .collect::<Vec<_>>(),
+    );
+    let wall = started.elapsed();
+    let dir = sandbox.out("run");
+    assert_eq!(
+        status.code(),
+        Some(0),
+        "{text}\n{}",
+        read(&dir.join("logs/camera.out"))
+    );
+    let s = summary(&dir);
+    assert_eq!(s["converged"], true, "{text}");
+    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
+    assert!(!text.contains("warning"), "{text}");
+    assert!(!text.contains("dropped"), "{text}");
+    let steps = s["steps"].as_u64().unwrap();
+    // What the camera sent, by its own count; what the stages received, by theirs.
+    let sent: serde_json::Value =
+        serde_json::from_str(&read(&dir.join("camera_frames.json"))).unwrap();
+    let frames_sent = sent["frames_sent"].as_u64().unwrap();
+    assert_eq!(
+        sent["last_seq"].as_u64().unwrap() + 1,
+        frames_sent,
+        "{sent}"
+    );
+    assert!(
+        sent["target_view_features"].as_u64().unwrap() >= 12,
+        "{sent}"
+    );
+    let tensor = s["latency_us"]["tensor"]["count"].as_u64().unwrap();
+    let control = s["latency_us"]["control"]["count"].as_u64().unwrap();
+    // Every frame up to the end was received and answered; the stop order reaches the camera
+    // and the stages at once, so at most the frame in flight is sent but not processed.
+    assert!(
+        steps <= tensor && tensor <= frames_sent && frames_sent <= tensor + 2,
+        "sent {frames_sent}, tensor {tensor}, steps {steps}: {text}"
+    );
+    assert!(
+        steps <= control && control <= tensor,
+        "control {control}, tensor {tensor}"
+    );
+    // Every step's frame is in steps.csv, in order, none missing.
+    let csv = read(&dir.join("steps.csv"));
+    let seqs: Vec<u64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(seqs, (0..steps).collect::<Vec<_>>());
+    assert!(s["latency_us"].get("camera").is_none(), "{s}");
+    assert!(read(&dir.join("logs/camera.out")).contains("camera: stopped after"));
+    println!(
+        "python camera run ({tag}): {steps} steps, {frames_sent} frames sent, final error {} m / {} deg, {:.1} s",
+        s["final_error"]["position_m"],
+        s["final_error"]["orientation_deg"],
+        wall.as_secs_f64()
+    );
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+    s
+}
