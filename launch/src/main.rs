@@ -37,18 +37,37 @@ struct Cli {
     command: Command,
 }
 
+/// Where a run's stages execute (`run`, `replay`).
+#[derive(clap::Args)]
+struct Execution {
+    /// Run the stages in this process (lockstep, simulated time) instead of as services.
+    #[arg(long)]
+    in_process: bool,
+    /// The iceoryx2 domain of a multi-process run (`default`: iceoryx2's default config).
+    #[arg(long, default_value = trifocal_runtime::domain::DEFAULT_DOMAIN)]
+    domain: String,
+}
+
+impl Execution {
+    fn mode(self) -> run::Mode {
+        if self.in_process {
+            run::Mode::InProcess
+        } else {
+            run::Mode::MultiProcess {
+                domain: self.domain,
+            }
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run one scenario and write its run directory.
     Run {
         /// The scenario file (see docs/SCENARIOS.md; the paper's cases are in launch/scenarios/).
         scenario: PathBuf,
-        /// Run the stages in this process (lockstep, simulated time) instead of as services.
-        #[arg(long)]
-        in_process: bool,
-        /// The iceoryx2 domain of a multi-process run (`default`: iceoryx2's default config).
-        #[arg(long, default_value = trifocal_runtime::domain::DEFAULT_DOMAIN)]
-        domain: String,
+        #[command(flatten)]
+        execution: Execution,
         /// Override a scenario key with a TOML value, e.g. --set noise_px=0 --set start=[4,-9,40].
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
@@ -102,11 +121,8 @@ enum Command {
         /// Play at the recorded pace (realtime) instead of as fast as the pipeline goes.
         #[arg(long)]
         recorded_pace: bool,
-        /// In this process instead of as services.
-        #[arg(long)]
-        in_process: bool,
-        #[arg(long, default_value = trifocal_runtime::domain::DEFAULT_DOMAIN)]
-        domain: String,
+        #[command(flatten)]
+        execution: Execution,
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
         /// Run directory (default: runs/replay-<folder name>).
@@ -220,13 +236,12 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run {
             scenario,
-            in_process,
-            domain,
+            execution,
             overrides,
             out,
             record_images,
         } => {
-            let mode = run::Mode::new(in_process, domain);
+            let mode = execution.mode();
             run::run(&scenario, &mode, &overrides, out, record_images).map(|converged| {
                 if converged {
                     ExitCode::SUCCESS
@@ -250,8 +265,7 @@ fn main() -> ExitCode {
             camera,
             scenario,
             recorded_pace,
-            in_process,
-            domain,
+            execution,
             overrides,
             out,
         } => {
@@ -266,7 +280,7 @@ fn main() -> ExitCode {
                 out,
             };
             // Open loop: nothing to converge; a run that ended early (features lost ...) exits 3.
-            replay::replay(&options, &run::Mode::new(in_process, domain)).map(|r| {
+            replay::replay(&options, &execution.mode()).map(|r| {
                 if r.summary.failure.is_none() {
                     ExitCode::SUCCESS
                 } else {

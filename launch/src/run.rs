@@ -20,14 +20,6 @@ pub enum Mode {
 }
 
 impl Mode {
-    pub fn new(in_process: bool, domain: String) -> Self {
-        if in_process {
-            Mode::InProcess
-        } else {
-            Mode::MultiProcess { domain }
-        }
-    }
-
     fn label(&self) -> &'static str {
         match self {
             Mode::InProcess => "in-process",
