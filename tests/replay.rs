@@ -134,7 +134,13 @@ fn same_commands(recorded: &str, replayed: &str) -> usize {
             .collect()
     };
     let (a, b) = (rows(recorded), rows(replayed));
-    assert_eq!(a.len(), b.len(), "steps recorded vs replayed");
+    // The replay stops where the recording surely covers its frames: at most a few early.
+    assert!(
+        b.len() <= a.len() && b.len() + 3 >= a.len(),
+        "{} steps recorded, {} replayed",
+        a.len(),
+        b.len()
+    );
     for (x, y) in a.iter().zip(&b) {
         // v_mps, w_dps (columns 5 and 6 of steps.csv).
         for c in [5, 6] {
@@ -142,7 +148,7 @@ fn same_commands(recorded: &str, replayed: &str) -> usize {
             assert!((p - q).abs() < 1e-9, "step {}: {p} vs {q}", x[0]);
         }
     }
-    a.len()
+    b.len()
 }
 
 #[test]
@@ -190,8 +196,9 @@ fn a_recorded_image_run_replays_as_processes_against_its_ground_truth() {
     assert_eq!(report["frames"].as_u64(), Some(n as u64), "{report}");
     assert_eq!(report["ground_truth"], true);
     assert_eq!(report["failure"], serde_json::Value::Null);
-    // Every frame from t = 0 on has a pose from the tensor; 12 s of the law at 0.3 s.
-    assert!(report["estimated"].as_u64().unwrap() >= 40, "{report}");
+    // A pose from the tensor for nearly every frame of the law: 12 s at 0.3 s, the last
+    // few left to the recording's end.
+    assert!(report["estimated"].as_u64().unwrap() >= 35, "{report}");
     // The pose from the tensor against the recording's ground truth: at 0.5 px and 8-9 m
     // from the goal, a few centimetres (the scale is measured once, at the initial move).
     let position = &report["position_error_m"];
@@ -207,6 +214,34 @@ fn a_recorded_image_run_replays_as_processes_against_its_ground_truth() {
     let csv = read(&fast.join("replay.csv"));
     assert_eq!(csv.lines().count(), n + 1);
     assert!(fast.join("estimate.png").is_file());
+
+    // A scenario of the user's naming the teach directory relative to itself, run from its
+    // own folder as processes: the services read the paths whole from the run directory.
+    let scenario_text = format!(
+        "{}\n[images]\nteach = \"recorded/recording/teach\"\n",
+        read(&l2)
+    );
+    std::fs::write(sandbox.dir.join("mine.toml"), scenario_text).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_trifocal-servo"))
+        .current_dir(&sandbox.dir)
+        .args([
+            "run",
+            "mine.toml",
+            "--domain",
+            &sandbox.domain,
+            "--out",
+            "taught",
+        ])
+        .args(SHORT_PACED_RUN)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (status, text) = finish(child);
+    assert_eq!(status.code(), Some(0), "{text}");
+    let resolved = read(&sandbox.dir.join("taught/scenario.toml"));
+    let teach = recording.join("teach");
+    assert!(resolved.contains(&*teach.to_string_lossy()), "{resolved}");
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 
@@ -264,6 +299,27 @@ fn a_recording_replays_at_its_recorded_pace_and_bad_recordings_are_refused() {
         "{report}"
     );
     assert_eq!(summary(&paced)["mode"], "multi-process");
+    // Each step is judged against the recorded pose of the very frame it was computed from.
+    let recorded_rows: Vec<Vec<String>> = read(&recording.join("frames.csv"))
+        .lines()
+        .filter(|l| l.contains(".png,"))
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect();
+    let mut judged = 0;
+    for row in read(&paced.join("replay.csv")).lines().skip(1) {
+        let cells: Vec<&str> = row.split(',').collect();
+        let seq: usize = cells[0].parse().unwrap();
+        // true_x_m, true_y_m against frames.csv's x_m, y_m.
+        for (replayed, recorded) in [(7, 2), (8, 3)] {
+            let (a, b): (f64, f64) = (
+                cells[replayed].parse().unwrap(),
+                recorded_rows[seq][recorded].parse().unwrap(),
+            );
+            assert!((a - b).abs() < 1e-12, "frame {seq}: {a} vs {b}");
+        }
+        judged += 1;
+    }
+    assert!(judged >= 10, "{judged}");
 
     // A recording whose images went missing, or of another size, or without a teach image.
     let broken = sandbox.out("broken");

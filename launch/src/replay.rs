@@ -19,7 +19,7 @@ use trifocal_runtime::graph::Graph;
 use crate::run::{Mode, execute, load_scenario};
 use crate::teach::load_calibration;
 
-/// Frames of a recording a replay at the recorded pace leaves unplayed at its end.
+/// Frames of a recording a replay at the recorded pace leaves unplayed at its end, at least.
 const PACED_MARGIN_FRAMES: u64 = 3;
 
 /// What `replay` was asked.
@@ -68,7 +68,7 @@ pub fn replay(o: &ReplayOptions, mode: &Mode) -> anyhow::Result<ReplayReport> {
     let base = match &o.scenario {
         Some(s) => s.clone(),
         None if own_scenario => own,
-        None => PathBuf::from(DEFAULT_SCENARIO),
+        None => default_scenario(),
     };
     let mut scenario = load_scenario(&base, &o.overrides)
         .with_context(|| format!("the scenario of the replay ({})", base.display()))?;
@@ -92,36 +92,50 @@ pub fn replay(o: &ReplayOptions, mode: &Mode) -> anyhow::Result<ReplayReport> {
         );
         scenario.timing.period_s = period;
     }
-    // The run that recorded it ends where the recording does; another scenario's run is
-    // made as long as the recording at most (with the initial move's longest).
+    // No longer than the recording: a run that asks for a frame past its end waits for it
+    // (the camera has none to send). The bound is the lockstep initial move's longest, and a
+    // few frames more at the recorded pace, where the move may end a tick or two later.
     let frames = recording.frames.len() as u64;
-    if !own_scenario {
-        let Some(law_steps) = RunLength::new(&scenario).law_steps_within(frames) else {
-            bail!(
-                "{}: {frames} frames do not cover the initial move ({} m at {} m/s, every {} s)",
-                folder.display(),
-                scenario.initial_move.d0_m,
-                scenario.initial_move.speed_mps,
-                scenario.timing.period_s
-            );
-        };
-        let t_end_s = law_steps as f64 * scenario.timing.period_s;
-        if t_end_s < scenario.t_end_s - 0.5 * scenario.timing.period_s {
+    let margin = if o.recorded_pace {
+        PACED_MARGIN_FRAMES
+    } else {
+        0
+    };
+    let mut lockstep = scenario.clone();
+    lockstep.timing.mode = TimingMode::Lockstep;
+    let law_steps = frames
+        .checked_sub(margin)
+        .and_then(|f| RunLength::new(&lockstep).law_steps_within(f));
+    let Some(law_steps) = law_steps else {
+        bail!(
+            "{}: {frames} frames do not cover the initial move ({} m at {} m/s, every {} s): \
+             record it from the placement on",
+            folder.display(),
+            scenario.initial_move.d0_m,
+            scenario.initial_move.speed_mps,
+            scenario.timing.period_s
+        );
+    };
+    let t_end_s = law_steps as f64 * scenario.timing.period_s;
+    if t_end_s < scenario.t_end_s - 0.5 * scenario.timing.period_s {
+        if !own_scenario {
             eprintln!(
                 "note: the recording's {frames} frames last t_end_s = {t_end_s:.3} s after the \
                  initial move (the scenario said {})",
                 scenario.t_end_s
             );
-            scenario.t_end_s = t_end_s;
         }
+        scenario.t_end_s = t_end_s;
     }
-    // At the recorded pace the initial move may end a frame or two later than recorded
-    // (commands land between the camera's ticks): the run stops a little before the end.
-    if o.recorded_pace {
-        let margin = PACED_MARGIN_FRAMES as f64 * scenario.timing.period_s;
-        if scenario.t_end_s > 2.0 * margin {
-            scenario.t_end_s -= margin;
-        }
+    let uneven = recording.uneven_steps(scenario.timing.period_s);
+    if uneven > 0 {
+        eprintln!(
+            "warning: {uneven} of the recording's {} time steps differ from {} s by more than \
+             10 % (dropped frames, jitter): the replay takes every frame as one period after \
+             the last",
+            frames - 1,
+            scenario.timing.period_s
+        );
     }
     let poses = recording.poses();
     if let Some(first) = poses.as_ref().and_then(|p| p.first()) {
@@ -153,12 +167,22 @@ pub fn replay(o: &ReplayOptions, mode: &Mode) -> anyhow::Result<ReplayReport> {
         }
     );
     let (_, record) = execute(&scenario, &name, &folder.display().to_string(), mode, &out)?;
-    let report = ReplayReport::new(&record, poses.is_some());
+    let report = ReplayReport::new(&record, poses.as_deref());
     report
         .write(&out)
         .with_context(|| format!("cannot write the replay report into {}", out.display()))?;
     print_report(&report);
     Ok(report)
+}
+
+/// The default scenario from the current directory (a checkout's root), else from the
+/// checkout this binary was built in.
+fn default_scenario() -> PathBuf {
+    let here = PathBuf::from(DEFAULT_SCENARIO);
+    if here.is_file() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_SCENARIO)
 }
 
 fn print_report(r: &ReplayReport) {

@@ -68,10 +68,17 @@ struct PlantService {
 impl PlantService {
     /// The state of frame `seq`: odometry (stamped with the command's capture) and the pose.
     fn publish(&self, seq: u64, cmd_capture_ns: u64, at_ns: u64) -> Result<(), ServiceError> {
+        // A replaying plant is where the recording was: the commands move it nowhere, and a
+        // pose moved on with them (`pose_at`) would not be the recording's.
+        let applied = if self.plant.is_replaying() {
+            STOP
+        } else {
+            self.applied
+        };
         let reading = OdometryReading {
             distance_m: self.plant.odometry_m(),
-            v_mps: self.applied.v,
-            w_radps: self.applied.w,
+            v_mps: applied.v,
+            w_radps: applied.w,
         };
         self.odometry.send(|m| {
             odometry_to_msg(&reading, Header::new(seq, cmd_capture_ns, source::PLANT), m)
@@ -79,7 +86,7 @@ impl PlantService {
         self.poses.send(|m| {
             pose_to_msg(
                 &self.plant.pose(),
-                &self.applied,
+                &applied,
                 Header::new(seq, at_ns, source::PLANT),
                 m,
             )

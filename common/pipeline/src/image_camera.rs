@@ -121,9 +121,10 @@ impl ImageCamera {
         let recorder = match &images.record {
             None => None,
             Some(dir) => {
-                // The scenario a replay of this recording runs (it records nothing itself).
+                // The scenario a replay of this recording runs: `replay` gives it the images (a
+                // moved recording must not point at where it was).
                 let mut replayed = scenario.clone();
-                replayed.images.record = None;
+                replayed.images = Default::default();
                 let text = replayed
                     .to_toml_string()
                     .map_err(|e| ImageCameraError::Record(e.to_string()))?;

@@ -64,6 +64,11 @@ impl Plant {
         }
     }
 
+    /// Whether it follows a recording (the commands move nothing).
+    pub fn is_replaying(&self) -> bool {
+        self.replay.is_some()
+    }
+
     /// Ground truth (simulation only).
     pub fn pose(&self) -> PlanarPose {
         self.pose
@@ -128,5 +133,19 @@ mod tests {
         // Past the end: the last pose.
         p.step(&stop, 0.3);
         assert_eq!(p.pose(), poses[3]);
+
+        // Facing -x (phi = 90 deg): forward is -x, backward +x.
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        let poses = vec![
+            PlanarPose::new(2.0, 1.0, half_pi),
+            PlanarPose::new(1.7, 1.0, half_pi),
+            PlanarPose::new(1.8, 1.0, half_pi),
+        ];
+        let mut p = Plant::replaying(poses, 0.1);
+        p.step(&stop, 0.1);
+        assert!((p.odometry_m() - 0.3).abs() < 1e-12, "{}", p.odometry_m());
+        p.step(&stop, 0.1);
+        assert!((p.odometry_m() - 0.2).abs() < 1e-12, "{}", p.odometry_m());
+        assert!(p.is_replaying() && !Plant::new(PlanarPose::default()).is_replaying());
     }
 }

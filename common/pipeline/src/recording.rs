@@ -102,7 +102,8 @@ impl Recording {
                     p.is_file() && p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"))
                 })
                 .collect();
-            files.sort();
+            // In name order as a person reads it: frame2.png before frame10.png.
+            files.sort_by_cached_key(|p| natural_key(&p.to_string_lossy()));
             files
                 .into_iter()
                 .map(|file| RecordedFrame {
@@ -147,6 +148,16 @@ impl Recording {
         Some(steps[steps.len() / 2])
     }
 
+    /// How many of the time steps differ from the period by more than 10 % (dropped frames,
+    /// jitter): a replay takes every frame as one period after the last.
+    pub fn uneven_steps(&self, period_s: f64) -> usize {
+        let times: Vec<f64> = self.frames.iter().filter_map(|f| f.time_s).collect();
+        times
+            .windows(2)
+            .filter(|w| ((w[1] - w[0]) - period_s).abs() > 0.1 * period_s)
+            .count()
+    }
+
     /// Reads frame `seq` into `image` (of the camera's size).
     pub fn read(&self, seq: u64, image: &mut Image) -> Result<(), RecordingError> {
         let frame = self
@@ -173,6 +184,29 @@ impl Recording {
     }
 }
 
+/// A file name split into text and numbers, so that numbers sort by value.
+fn natural_key(name: &str) -> Vec<(String, u128)> {
+    let mut key = Vec::new();
+    let mut text = String::new();
+    let mut digits = String::new();
+    for c in name.chars() {
+        if c.is_ascii_digit() {
+            digits.push(c);
+        } else {
+            if !digits.is_empty() {
+                key.push((
+                    std::mem::take(&mut text),
+                    digits.parse().unwrap_or(u128::MAX),
+                ));
+                digits.clear();
+            }
+            text.push(c);
+        }
+    }
+    key.push((text, digits.parse().unwrap_or(0)));
+    key
+}
+
 fn read_frames(list: &Path, dir: &Path) -> Result<Vec<RecordedFrame>, RecordingError> {
     let text = std::fs::read_to_string(list).map_err(|source| RecordingError::Io {
         path: list.to_path_buf(),
@@ -180,6 +214,8 @@ fn read_frames(list: &Path, dir: &Path) -> Result<Vec<RecordedFrame>, RecordingE
     })?;
     let mut frames = Vec::new();
     let mut header_seen = false;
+    // The header's columns, when there is one: every row has as many.
+    let mut columns: Option<usize> = None;
     let mut last_time = f64::NEG_INFINITY;
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -192,18 +228,24 @@ fn read_frames(list: &Path, dir: &Path) -> Result<Vec<RecordedFrame>, RecordingE
         };
         if !header_seen {
             header_seen = true;
-            if line.starts_with("file") {
-                let given: Vec<&str> = line.split(',').map(str::trim).collect();
+            let given: Vec<&str> = line.split(',').map(str::trim).collect();
+            if given[0] == "file" {
                 let known: Vec<&str> = HEADER.split(',').collect();
                 if given.len() != 2 && given.len() != 5 || given[..] != known[..given.len()] {
                     return Err(bad(format!(
                         "the header must be `file,time_s` or `{HEADER}`, got `{line}`"
                     )));
                 }
+                columns = Some(given.len());
                 continue;
             }
         }
         let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if let Some(n) = columns
+            && cells.len() != n
+        {
+            return Err(bad(format!("{} columns, the header has {n}", cells.len())));
+        }
         if cells.len() != 2 && cells.len() != 5 {
             return Err(bad(format!(
                 "{} columns, expected 2 (file, time_s) or 5 (and x_m, y_m, phi_deg)",
@@ -274,6 +316,19 @@ impl Recorder {
             move |source| RecordingError::Io { path, source }
         };
         std::fs::create_dir_all(dir).map_err(io(dir))?;
+        // An earlier recording's frames and teach directory would pass for this one's.
+        for entry in std::fs::read_dir(dir).map_err(io(dir))?.flatten() {
+            let path = entry.path();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let frame = name.len() == 10
+                && name.ends_with(".png")
+                && name[..6].bytes().all(|b| b.is_ascii_digit());
+            if frame {
+                std::fs::remove_file(&path).map_err(io(&path))?;
+            } else if name == TEACH_DIR && path.is_dir() {
+                std::fs::remove_dir_all(&path).map_err(io(&path))?;
+            }
+        }
         let path = dir.join(FRAMES_FILE);
         let mut list = std::fs::File::create(&path).map_err(io(&path))?;
         writeln!(
@@ -357,10 +412,15 @@ mod tests {
         expect("file,time_s\na.png,x\n", "line 2: \"x\" is not a number");
         expect(
             "file,time_s,x_m,y_m,phi_deg\na.png,0,1,2,3\nb.png,1\n",
-            "1 of 2 frames",
+            "line 3: 2 columns, the header has 5",
         );
+        expect("a.png,0,1,2,3\nb.png,1\n", "1 of 2 frames");
         expect("file,when\n", "the header must be");
         expect("a.png,0,NaN,1,2\n", "NaN is not finite");
+        expect(
+            "file,time_s\na.png,0,1,2,3\n",
+            "5 columns, the header has 2",
+        );
 
         std::fs::write(
             &list,
@@ -378,11 +438,22 @@ mod tests {
         let e = r.read(2, &mut wrong).unwrap_err().to_string();
         assert!(e.contains("has 2 frames"), "{e}");
 
-        // No list: the images in name order, no time, no pose.
+        // No header: rows from the first line.
+        std::fs::write(&list, "a.png,0\nb.png,0.5\n").unwrap();
+        assert_eq!(Recording::open(&dir).unwrap().frames.len(), 2);
+
+        // No list: the images in name order (numbers by value), no time, no pose.
         std::fs::remove_file(&list).unwrap();
+        for f in ["f2.png", "f10.png"] {
+            write_png(&image.view(), &dir.join(f)).unwrap();
+        }
         let r = Recording::open(&dir).unwrap();
-        assert_eq!(r.frames.len(), 2);
-        assert!(r.frames[0].file.ends_with("a.png"));
+        let names: Vec<String> = r
+            .frames
+            .iter()
+            .map(|f| f.file.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["a.png", "b.png", "f2.png", "f10.png"]);
         assert!(r.poses().is_none() && r.period_s().is_none());
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -26,7 +26,7 @@ pub struct ReplayRow {
     pub features_used: usize,
     /// From the tensor, from t = 0 on.
     pub estimate: Option<PlanarPose>,
-    /// The recording's pose (the plant's, which followed it).
+    /// The recording's pose of the frame played.
     pub truth: Option<PlanarPose>,
     pub v_mps: f64,
     pub w_radps: f64,
@@ -94,9 +94,10 @@ pub struct ReplayReport {
 }
 
 impl ReplayReport {
-    /// The report of a run that replayed a recording; `ground_truth`: whether the plant's
-    /// poses are the recording's.
-    pub fn new(run: &RunRecord, ground_truth: bool) -> Self {
+    /// The report of a run that replayed a recording; `truth`: the recording's poses, frame
+    /// by frame, when it has them (frame `seq` is the image the step was computed from).
+    pub fn new(run: &RunRecord, truth: Option<&[PlanarPose]>) -> Self {
+        let ground_truth = truth.is_some();
         let alpha = run.virtual_target.map(|vt| vt.alpha);
         let rows: Vec<ReplayRow> = run
             .steps
@@ -107,7 +108,7 @@ impl ReplayReport {
                 phase: s.phase.label(),
                 features_used: s.telemetry.features_used,
                 estimate: alpha.and_then(|a| s.estimated_pose(a)),
-                truth: ground_truth.then_some(s.pose),
+                truth: truth.and_then(|t| t.get(s.seq as usize).copied()),
                 v_mps: s.command.v,
                 w_radps: s.command.w,
             })

@@ -37,18 +37,33 @@ pub struct StepRecord {
     pub phase: StepPhase,
 }
 
+/// Smallest `|tan(psi) sin(phi) - cos(phi)|` [`StepRecord::estimated_pose`] divides by.
+const MIN_ALONG: f64 = 0.05;
+
 impl StepRecord {
     /// The pose in the target frame that this step's measurement implies, given the scale
     /// `alpha` the virtual target recovered (from t = 0 on; `None` before, or where it is not
     /// defined). The telemetry's outputs give it (docs/METHOD.md 3.7): `phi = -atan(xi2)`,
     /// `x = y tan(psi)` and `xi1 = alpha (x sin phi - y cos phi)`: the same pose as the
-    /// tensor's `T331`, `T332` give inside the law's domain |phi| < 90 deg.
+    /// tensor's `T331`, `T332` give inside the law's domain |phi| < 90 deg. `None` outside the
+    /// law's phases and abeam of the goal (the robot beside it, along its own axis).
     pub fn estimated_pose(&self, alpha: f64) -> Option<PlanarPose> {
+        // The law's phases only: the approach may turn the robot beyond 90 deg, where
+        // -atan(xi2) is the heading half a turn off.
+        if !self.phase.is_law() {
+            return None;
+        }
         let t = &self.telemetry;
         let phi = -t.xi2.atan();
         let (s, c) = phi.sin_cos();
         let tan_psi = t.psi.tan();
-        let y = t.xi1 / alpha / (tan_psi * s - c);
+        // (x sin phi - y cos phi) / y: near 0 abeam of the goal, where xi1 and this ratio
+        // are both ~0 and their quotient is noise.
+        let along = tan_psi * s - c;
+        if along.is_nan() || along.abs() < MIN_ALONG {
+            return None;
+        }
+        let y = t.xi1 / alpha / along;
         let pose = PlanarPose::new(y * tan_psi, y, phi);
         [pose.x, pose.y, pose.phi]
             .iter()

@@ -25,6 +25,7 @@ use trifocal_geometry::camera::{Calibration, CalibrationError, Camera};
 use trifocal_vision::detect::{DESCRIPTOR_LEN, Detector, Features, Keypoint, Resolution};
 use trifocal_vision::image::Image;
 use trifocal_vision::png::{Mark, Shape, read_png, write_png, write_png_with_marks};
+use trifocal_vision::tracker::TrackerSettings;
 
 use crate::frame::MAX_FEATURES;
 use crate::scenario::MIN_POINTS;
@@ -41,6 +42,14 @@ pub const KEYPOINTS_FILE: &str = "keypoints.bin";
 pub const PREVIEW_FILE: &str = "teach.png";
 /// The detector the built-in tracker runs: SIFT from a doubled first octave.
 pub const DETECTOR: &str = "sift-double";
+
+/// The name of the tracker's detector, as the teach file records it.
+fn detector_name() -> &'static str {
+    match TrackerSettings::default().resolution {
+        Resolution::Double => DETECTOR,
+        Resolution::Native => "sift-native",
+    }
+}
 
 /// `keypoints.bin` starts with these 8 bytes, then (little-endian) `u32` count, `u32`
 /// descriptor length (128), and per keypoint `f64` u, `f64` v (pixels), `f32` size (px),
@@ -146,7 +155,8 @@ impl Teach {
             source,
         })?;
         check_size(&image, &camera, origin)?;
-        let keypoints = Detector::new(Resolution::Double)
+        // The tracker's own detector: it detects the same keypoints again on the image.
+        let keypoints = Detector::new(TrackerSettings::default().resolution)
             .detect(&image.view())
             .map_err(|e| TeachError::Detect {
                 path: origin.to_path_buf(),
@@ -227,7 +237,7 @@ impl Teach {
             description: self.description.clone(),
             image: self.image.as_ref().map(|_| TEACH_IMAGE.to_owned()),
             keypoints: self.keypoints.as_ref().map(|_| KEYPOINTS_FILE.to_owned()),
-            detector: self.keypoints.as_ref().map(|_| DETECTOR.to_owned()),
+            detector: self.keypoints.as_ref().map(|_| detector_name().to_owned()),
             camera: self.calibration.clone(),
             point: self.points.clone(),
         };
@@ -285,11 +295,12 @@ impl Teach {
         let keypoints = match &parsed.keypoints {
             None => None,
             Some(name) => {
-                if parsed.detector.as_deref() != Some(DETECTOR) {
+                if parsed.detector.as_deref() != Some(detector_name()) {
                     return Err(bad(format!(
                         "detector = {:?}: the keypoints must be the built-in tracker's \
-                         ({DETECTOR:?})",
-                        parsed.detector.as_deref().unwrap_or("")
+                         ({:?}): teach again",
+                        parsed.detector.as_deref().unwrap_or(""),
+                        detector_name()
                     )));
                 }
                 let path = dir.join(name);
@@ -392,13 +403,22 @@ fn read_keypoints(path: &Path) -> Result<Features, TeachError> {
         path: path.to_path_buf(),
         message,
     };
+    let io = |source| TeachError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    // A keypoint per 28 + 512 bytes; more than a 4096 x 4096 image could hold is not ours.
+    const MAX_BYTES: u64 = 16 + 4096 * 4096 * (28 + 4 * DESCRIPTOR_LEN as u64) / 16;
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > MAX_BYTES {
+        return Err(bad(format!(
+            "{len} bytes: not a keypoints file of this project"
+        )));
+    }
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|source| TeachError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        .map_err(io)?;
     if bytes.len() < 16 || &bytes[..8] != KEYPOINTS_MAGIC {
         return Err(bad(
             "not a keypoints file (it starts with TFSKEYS1)".to_owned()
@@ -424,14 +444,15 @@ fn read_keypoints(path: &Path) -> Result<Features, TeachError> {
         let f64_at = |at: usize| f64::from_le_bytes(chunk[at..at + 8].try_into().expect("8"));
         let f32_at = |at: usize| f32::from_le_bytes(chunk[at..at + 4].try_into().expect("4"));
         let pixel = DVec2::new(f64_at(0), f64_at(8));
-        if !pixel.is_finite() {
+        let (size, angle, response) = (f32_at(16), f32_at(20), f32_at(24));
+        if !(pixel.is_finite() && size.is_finite() && angle.is_finite() && response.is_finite()) {
             return Err(bad(format!("keypoint {} is not finite", features.len())));
         }
         features.keypoints.push(Keypoint {
             pixel,
-            size: f32_at(16),
-            angle: f32_at(20),
-            response: f32_at(24),
+            size,
+            angle,
+            response,
         });
         let mut d = [0f32; DESCRIPTOR_LEN];
         for (i, v) in d.iter_mut().enumerate() {

@@ -213,7 +213,8 @@ fn import_calibration(table: &mut Table, dir: Option<&Path>) -> Result<(), Inval
 }
 
 /// `[images]` paths relative to the scenario file's folder, as `camera.calibration`: the
-/// resolved scenario (what the services read from the run directory) holds them whole.
+/// resolved scenario (what the services read from the run directory) holds them whole. A
+/// scenario given as text (no folder) keeps its names, relative to the current directory.
 fn resolve_image_paths(table: &mut Table, dir: Option<&Path>) {
     let (Some(dir), Some(Value::Table(images))) = (dir, table.get_mut("images")) else {
         return;
@@ -222,7 +223,11 @@ fn resolve_image_paths(table: &mut Table, dir: Option<&Path>) {
         if let Some(Value::String(p)) = images.get_mut(key)
             && Path::new(p.as_str()).is_relative()
         {
-            *p = dir.join(p.as_str()).to_string_lossy().into_owned();
+            // Absolute, not only joined: the services read the resolved scenario from the run
+            // directory, where a relative name would point elsewhere.
+            let joined = dir.join(p.as_str());
+            let whole = std::path::absolute(&joined).unwrap_or(joined);
+            *p = whole.to_string_lossy().into_owned();
         }
     }
 }

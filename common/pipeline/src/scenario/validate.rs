@@ -194,12 +194,14 @@ impl Scenario {
                 ));
             }
         }
+        let whole =
+            |p: &std::path::Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
         if let (Some(r), Some(w)) = (&i.replay, &i.record)
-            && r == w
+            && whole(w).starts_with(whole(r))
         {
             return Err(InvalidValue::new(
                 "images.record",
-                "images.record is the folder images.replay plays: record elsewhere",
+                "images.record is (inside) the folder images.replay plays: record elsewhere",
             ));
         }
 
