@@ -72,6 +72,7 @@ def differences(contract: dict) -> list[str]:
     for t, rust in zip(topics.IMAGE_TOPICS, images["topics"]):
         _compare_topic(t, rust, out)
     _compare("pixel format mono8", msgs.PIXEL_FORMAT_MONO8, images["pixel_format_mono8"], out)
+    _compare("image limits (width, height, stride)", (msgs.MAX_IMAGE_WIDTH, msgs.MAX_IMAGE_HEIGHT, msgs.MAX_IMAGE_STRIDE), (images["max_width"], images["max_height"], images["max_stride"]), out)
     ids = contract["event_ids"]
     _compare("event ids", (topics.event_id.SENT, topics.event_id.NOTIFIER_DEAD, topics.event_id.MAX), (ids["sent"], ids["notifier_dead"], ids["max"]), out)
     s = msgs.source

@@ -22,7 +22,15 @@ from pathlib import Path
 from typing import Iterator, Sequence, TypeVar
 
 from . import msgs
-from .topics import FEATURE_FRAME, GROUND_TRUTH_POSE, TARGET_VIEW, Topic, event_id
+from .topics import (
+    FEATURE_FRAME,
+    GROUND_TRUTH_POSE,
+    IMAGE,
+    TARGET_IMAGE,
+    TARGET_VIEW,
+    Topic,
+    event_id,
+)
 
 #: The iceoryx2 release the Rust side is built with (Cargo.lock): iceoryx2 refuses a service
 #: that another version created, so the wheel must be exactly this one.
@@ -133,6 +141,22 @@ def open_topic(node, payload: type[ctypes.Structure], topic: Topic):
     )
 
 
+def open_image_topic(node, topic: Topic):
+    """The publish-subscribe service of an image topic (``topics.IMAGE``,
+    ``topics.TARGET_IMAGE``): a dynamic slice of bytes (``[u8]`` in Rust, element type name
+    ``u8``) with an :class:`msgs.ImageHeader` user header, with the contract's settings."""
+    return (
+        node.service_builder(iox2.ServiceName.new(topic.service))
+        .publish_subscribe(iox2.Slice[ctypes.c_uint8])
+        .user_header(msgs.ImageHeader)
+        .history_size(topic.history)
+        .subscriber_max_buffer_size(topic.buffer)
+        .max_publishers(topic.max_publishers)
+        .max_subscribers(topic.max_subscribers)
+        .open_or_create()
+    )
+
+
 def open_event(node, topic: Topic):
     """The event service of ``topic`` (iceoryx2's default settings, as the Rust side)."""
     return node.service_builder(iox2.ServiceName.new(topic.event)).event().open_or_create()
@@ -182,6 +206,80 @@ class Sender:
     def update_connections(self) -> None:
         """Delivers the history to subscribers that connected since (iceoryx2 issue #1641:
         only the publisher does it): call before each wake-up's data samples."""
+        self.publisher.update_connections()
+
+
+@dataclass
+class ImageSample:
+    """A loaned image in shared memory: its user header (width, height, stride and format
+    already set) and its pixels, a writable ``memoryview`` of ``stride * height`` bytes, zeroed
+    (``sample.pixels[:] = grey_bytes`` copies a frame in)."""
+
+    header: msgs.ImageHeader
+    pixels: memoryview
+
+
+class ImageSender:
+    """A publisher of ``width`` x ``height`` mono8 images (tight stride) on an image topic, and
+    the notifier of its event service, as the Rust ``ImagePublisher``: its shared memory holds
+    frames of exactly that size. :meth:`loan` gives an :class:`ImageSample` to fill in place;
+    leaving the ``with`` block stamps ``publish_ns``, sends and notifies (event id 1)."""
+
+    def __init__(self, node, topic: Topic, width: int, height: int) -> None:
+        if not (1 <= width <= msgs.MAX_IMAGE_WIDTH and 1 <= height <= msgs.MAX_IMAGE_HEIGHT):
+            raise ValueError(
+                f"an image of {width} x {height} px: each side must be 1 to "
+                f"{msgs.MAX_IMAGE_WIDTH} x {msgs.MAX_IMAGE_HEIGHT}"
+            )
+        self.topic = topic
+        self.width, self.height = width, height
+        self.service = open_image_topic(node, topic)
+        self.publisher = (
+            self.service.publisher_builder().initial_max_slice_len(width * height).create()
+        )
+        self.notifier = open_event(node, topic).notifier_builder().create()
+        self._sent = iox2.EventId.new(event_id.SENT)
+        self.count = 0
+
+    @contextlib.contextmanager
+    def loan(self, seq: int, capture_ns: int, source: int, time_s: float) -> Iterator[ImageSample]:
+        """A zeroed frame whose header has ``seq``, ``capture_ns``, ``source`` and ``time_s``;
+        the shape is the sender's (a block cannot announce another size). An exception in the
+        block sends nothing."""
+        n = self.width * self.height
+        sample = self.publisher.loan_slice_uninit(n)
+        ctypes.memset(sample.payload_ptr, 0, n)
+        header = sample.user_header().contents
+        ctypes.memset(ctypes.addressof(header), 0, ctypes.sizeof(msgs.ImageHeader))
+        header.header.set(seq, capture_ns, source)
+        header.time_s = time_s
+        pixels = sample.payload().as_memory_view().cast("B")
+        try:
+            yield ImageSample(header, pixels)
+        finally:
+            pixels.release()
+        header.width, header.height = self.width, self.height
+        header.stride, header.format = self.width, msgs.PIXEL_FORMAT_MONO8
+        header.header.stamp_publish()
+        sample.assume_init().send()
+        self.notifier.notify_with_custom_event_id(self._sent)
+        self.count += 1
+
+    def send(self, pixels: bytes, seq: int, capture_ns: int, source: int, time_s: float) -> None:
+        """One frame of ``width * height`` grey bytes (rows top to bottom), copied in."""
+        if len(pixels) != self.width * self.height:
+            raise ValueError(
+                f"{len(pixels)} B for a {self.width} x {self.height} image on {self.topic.service}"
+            )
+        with self.loan(seq, capture_ns, source, time_s) as image:
+            image.pixels[:] = pixels
+
+    def subscribers(self) -> int:
+        """Subscribers connected to the topic now (every process's)."""
+        return self.service.dynamic_config.number_of_subscribers
+
+    def update_connections(self) -> None:
+        """Delivers the history to late subscribers (see :meth:`Sender.update_connections`)."""
         self.publisher.update_connections()
 
 
@@ -244,4 +342,24 @@ class CameraPorts:
             poses=Receiver(node, msgs.GroundTruthPose, GROUND_TRUTH_POSE, buffer=4)
             if ground_truth
             else None,
+        )
+
+
+@dataclass
+class ImageCameraPorts:
+    """The ports of an image camera (``camera.output = "images"``, docs/CONTRACT.md, "Images"):
+    ``target_image`` (the teach image, once) and ``frames`` (``image``, a frame per tick),
+    publisher + notifier each, at the scenario's ``[camera]`` size. The built-in tracker does the
+    rest."""
+
+    node: object
+    target_image: ImageSender
+    frames: ImageSender
+
+    @classmethod
+    def open(cls, node, width: int, height: int) -> "ImageCameraPorts":
+        return cls(
+            node=node,
+            target_image=ImageSender(node, TARGET_IMAGE, width, height),
+            frames=ImageSender(node, IMAGE, width, height),
         )

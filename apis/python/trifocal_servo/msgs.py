@@ -327,6 +327,10 @@ class ImageHeader(_Named):
 
 
 PIXEL_FORMAT_MONO8 = 1
+#: Largest image a sample may carry (``trifocal_msgs::image``), and the largest row stride.
+MAX_IMAGE_WIDTH = 4096
+MAX_IMAGE_HEIGHT = 2048
+MAX_IMAGE_STRIDE = 4096
 
 #: The elements messages are made of, then every message, in the contract's order.
 ELEMENTS: tuple[type[ctypes.Structure], ...] = (Header, Feature, IdBearing)
