@@ -10,9 +10,10 @@
 
 use std::collections::hash_map::DefaultHasher;
 use std::hash::{Hash, Hasher};
+use std::io::{BufRead, BufReader};
 use std::mem::{align_of, offset_of, size_of};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 use std::sync::{Mutex, OnceLock};
 use std::time::Instant;
 
@@ -352,6 +353,12 @@ fn iceoryx2_refuses_a_python_payload_of_the_wrong_size() {
 // A run
 // ---------------------------------------------------------------------------------------------
 
+/// Realtime runs are timed by the wall clock: one run at a time in this binary.
+fn one_run() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_RUN: Mutex<()> = Mutex::new(());
+    ONE_RUN.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The shortest realtime run that converges (~17 s of wall clock): Ts = 20 ms, a start 5 m
 /// from the target, the initial move at 0.5 m/s, a law horizon of 12 s instead of 90 s, and
 /// the tolerance of so short a horizon (the default 5 cm / 1 deg needs the paper's 90 s: it
@@ -397,9 +404,7 @@ fn a_python_camera_runs_the_paper_case_in_lockstep() {
 /// A run of `l2-hypercatadioptric` with `args` and the Python camera as `[services.camera]`,
 /// checked: converged, every frame the camera sent received and answered. Its summary.
 fn camera_run(py: &Path, tag: &str, args: &[&str]) -> serde_json::Value {
-    // Realtime runs are timed by the wall clock: one run at a time in this binary.
-    static ONE_RUN: Mutex<()> = Mutex::new(());
-    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_run();
     let sandbox = Sandbox::new(tag);
     let camera_py = Path::new(ROOT).join("examples/python/camera.py");
     let camera = format!(
@@ -474,4 +479,228 @@ fn camera_run(py: &Path, tag: &str, args: &[&str]) -> serde_json::Value {
     );
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
     s
+}
+
+// ---------------------------------------------------------------------------------------------
+// Images
+// ---------------------------------------------------------------------------------------------
+
+/// A PNG the Rust side wrote, read by the Python PNG reader and sent by `ipc.ImageSender`,
+/// reaches a Rust `ImageSubscriber` as written: the image services Python opens are the ones
+/// Rust opens (else one of them would fail to open), the header is stamped and shaped, the
+/// pixels are the file's. What the Python side refuses: a frame of another byte count, a size
+/// beyond the contract's limits, a PNG it does not read.
+#[test]
+fn a_python_image_reaches_rust_as_the_png_holds_it() {
+    use trifocal_msgs::image::IMAGE;
+    let Some(py) = python() else { return };
+    let sandbox = Sandbox::new("pyimgipc");
+    let (w, h) = (97u32, 61u32);
+    let mut image = trifocal_vision::image::Image::new(w, h).unwrap();
+    {
+        let mut v = image.view_mut();
+        for j in 0..h {
+            for (i, px) in v.row_mut(j).iter_mut().enumerate() {
+                *px = ((i as u32 * 7 + j * 13 + (i as u32 * j) % 11) % 256) as u8;
+            }
+        }
+    }
+    let png = sandbox.out("grey.png");
+    trifocal_vision::png::write_png(&image.view(), &png).unwrap();
+    let broken = sandbox.out("broken.png");
+    std::fs::write(&broken, b"\x89PNG\r\n\x1a\nnot a png at all").unwrap();
+    let domain = trifocal_runtime::domain::Domain::new(&sandbox.domain).unwrap();
+    {
+        let node = domain.node("rust-side").unwrap();
+        let images = trifocal_runtime::ipc::ImageSubscriber::new(&node, IMAGE).unwrap();
+        let code = format!(
+            "import sys\n\
+             from trifocal_servo import ipc, png, topics\n\
+             node = ipc.open_node(ipc.run_config(domain={domain:?}), 'python-side')\n\
+             img = png.read_grey({png:?})\n\
+             sender = ipc.ImageSender(node, topics.IMAGE, img.width, img.height)\n\
+             print('subscribers', sender.subscribers())\n\
+             sender.send(img.pixels, 7, 1234, 101, 2.5)\n\
+             for bad in (lambda: sender.send(img.pixels[1:], 8, 1, 101, 0.0),\n\
+             \x20           lambda: ipc.ImageSender(node, topics.IMAGE, 4097, 10),\n\
+             \x20           lambda: png.read_grey({broken:?})):\n\
+             \x20   try:\n\
+             \x20       bad()\n\
+             \x20       print('accepted')\n\
+             \x20   except ValueError as e:\n\
+             \x20       print('refused:', e)\n\
+             print('sent', flush=True)\n\
+             sys.stdin.readline()\n",
+            domain = sandbox.domain,
+            png = png.display().to_string(),
+            broken = broken.display().to_string(),
+        );
+        // The Python side keeps its publisher until the image is read (a publisher that goes
+        // takes its samples with it): it waits on its stdin.
+        let mut child = Command::new(&py)
+            .args(["-c", &code])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut text = String::new();
+        let mut lines = BufReader::new(child.stdout.take().unwrap());
+        while !text.ends_with("sent\n") {
+            let before = text.len();
+            lines.read_line(&mut text).unwrap();
+            assert!(text.len() > before, "python exited early: {text}");
+        }
+        let mut got = Vec::new();
+        let n = images
+            .drain(|header, pixels| got.push((*header, pixels.to_vec())))
+            .unwrap();
+        drop(child.stdin.take());
+        assert!(child.wait().unwrap().success(), "{text}");
+        assert!(text.contains("subscribers 1"), "{text}");
+        assert!(!text.contains("accepted"), "{text}");
+        assert!(
+            text.contains(&format!("{} B for a {w} x {h} image", w * h - 1))
+                && text.contains("4097 x 10 px")
+                && text.contains("broken.png"),
+            "{text}"
+        );
+        assert_eq!(n, 1, "one image, the refused ones unsent");
+        let (header, pixels) = &got[0];
+        assert_eq!(
+            (header.width, header.height, header.stride, header.format),
+            (w, h, w, msgs::image::pixel_format::MONO8)
+        );
+        assert_eq!(
+            (
+                header.header.seq,
+                header.header.capture_ns,
+                header.header.source
+            ),
+            (7, 1234, 101)
+        );
+        assert!(
+            header.header.publish_ns > 0 && header.time_s == 2.5,
+            "{header:?}"
+        );
+        assert!(
+            pixels.as_slice() == image.data(),
+            "the pixels are the PNG's"
+        );
+    }
+    let _ = domain.remove_dead_nodes();
+    domain.release_if_unused();
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+/// examples/python/camera.py --images plays a recorded image run as a real camera streams: it
+/// reads no pose (`subscribes = []`, realtime), publishes the teach image, then one recorded
+/// frame per Ts, and the built-in tracker does the rest. The robot does not move the images, so
+/// the run is open loop: judged by the frames the tracker tracked and the run's end, not by
+/// convergence.
+#[test]
+fn a_python_image_camera_plays_a_recording_through_the_tracker() {
+    let Some(py) = python() else { return };
+    let _one = one_run();
+    let sandbox = Sandbox::new("pyimgcam");
+    // A short initial move (2 s instead of 10) in both runs, a loose tolerance: the play is
+    // open loop.
+    let common = [
+        "--set",
+        "initial_move.speed_mps=0.5",
+        "--set",
+        "tolerance.position_m=100",
+        "--set",
+        "tolerance.orientation_deg=90",
+    ];
+    // The recording: an image run in process, 2 + 10 s at Ts = 0.3 s: 41 frames.
+    let record: Vec<&str> = [
+        "--in-process",
+        "--record-images",
+        "--set",
+        "camera.output=\"images\"",
+        "--set",
+        "t_end_s=10",
+    ]
+    .into_iter()
+    .chain(common)
+    .collect();
+    let started = Instant::now();
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "rec", &record);
+    assert_eq!(status.code(), Some(0), "{text}");
+    let recorded = started.elapsed();
+    let recording = sandbox.out("rec").join("recording");
+    let frames = read(&recording.join("frames.csv"))
+        .lines()
+        .filter(|l| l.contains(".png,"))
+        .count() as u64;
+    assert!(frames >= 40, "{frames} frames recorded");
+    assert!(recording.join("teach/target.png").is_file());
+
+    // The play: a realtime run well within the recording: 2 + 3 s of run, after the seconds
+    // of the tracker's start (the frames exposed meanwhile are dropped), ~28 frames of 41.
+    let camera_py = Path::new(ROOT).join("examples/python/camera.py");
+    let camera = format!(
+        "services.camera={{ command = [{:?}, {:?}, \"--images\", {:?}], subscribes = [] }}",
+        py.display().to_string(),
+        camera_py.display().to_string(),
+        recording.display().to_string()
+    );
+    let play: Vec<&str> = [
+        "--set",
+        "timing.mode=\"realtime\"",
+        "--set",
+        "camera.output=\"images\"",
+        "--set",
+        "t_end_s=3",
+        "--set",
+        &camera,
+    ]
+    .into_iter()
+    .chain(common)
+    .collect();
+    let started = Instant::now();
+    let (status, text) = sandbox.run("l2-hypercatadioptric", "play", &play);
+    let played = started.elapsed();
+    let dir = sandbox.out("play");
+    let camera_log = read(&dir.join("logs/camera.out"));
+    let s = summary(&dir);
+    // Open loop: the loose tolerance may or may not be met; never a failure.
+    assert_eq!(
+        s["failure"],
+        serde_json::Value::Null,
+        "{text}\n{camera_log}"
+    );
+    assert!(
+        status.code() == Some(0) || status.code() == Some(3),
+        "{status}: {text}\n{camera_log}"
+    );
+    let sent: serde_json::Value =
+        serde_json::from_str(&read(&dir.join("camera_frames.json"))).unwrap();
+    let frames_sent = sent["frames_sent"].as_u64().unwrap();
+    assert_eq!(
+        sent["last_seq"].as_u64().unwrap() + 1,
+        frames_sent,
+        "{sent}"
+    );
+    assert_eq!(sent["recording_frames"].as_u64().unwrap(), frames, "{sent}");
+    assert!(frames_sent <= frames, "{sent}");
+    // The tracker tracked the frames after its start, the stages answered them.
+    let tracked = s["latency_us"]["tracker"]["count"].as_u64().unwrap_or(0);
+    let steps = s["steps"].as_u64().unwrap();
+    assert!(
+        tracked >= 5 && steps >= 5,
+        "tracked {tracked}, steps {steps}: {s}"
+    );
+    assert!(
+        tracked <= frames_sent,
+        "tracked {tracked}, sent {frames_sent}"
+    );
+    assert!(camera_log.contains("camera: stopped after"), "{camera_log}");
+    println!(
+        "python image camera: {frames} frames recorded in {:.1} s; played {frames_sent}, \
+         tracked {tracked}, {steps} steps in {:.1} s ({status})",
+        recorded.as_secs_f64(),
+        played.as_secs_f64()
+    );
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
