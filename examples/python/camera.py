@@ -18,10 +18,9 @@ With ``--images FOLDER`` (a recording, ``trifocal-servo run --record-images``, o
 PNGs with ``teach/target.png``) it is an image camera that reads no pose: declare it with
 ``subscribes = []``, ``camera.output = "images"`` and ``timing.mode = "realtime"``:
 
+    CAMERA='{ command = ["python3", "examples/python/camera.py", "--images", "DIR/recording"], subscribes = [] }'
     trifocal-servo run launch/scenarios/l2-hypercatadioptric.toml \
-        --set timing.mode=realtime --set camera.output=images \
-        --set 'services.camera={ command = ["python3", "examples/python/camera.py",
-                                 "--images", "OUT/recording"], subscribes = [] }'
+        --set timing.mode=realtime --set camera.output=images --set "services.camera=$CAMERA"
 
 It publishes the teach image once on ``target_image``, waits until the tracker listens on
 ``image`` (a camera that streams to nobody loses its first frames), then sends one recorded
@@ -35,7 +34,6 @@ import argparse
 import json
 import sys
 import time
-
 from pathlib import Path
 
 from trifocal_servo import ipc, msgs, png
@@ -171,7 +169,9 @@ def play_images(run: ipc.RunArgs, opts, stop: ipc.Stop) -> int:
         seq += 1
         # The next frame is decoded while waiting for its tick; ticks slept through are
         # skipped (not fired in a burst), as the Rust camera does.
-        upcoming = png.read_grey(recording.frames[seq]).pixels if seq < len(recording.frames) else None
+        upcoming = None
+        if seq < len(recording.frames):
+            upcoming = png.read_grey(recording.frames[seq]).pixels
         due += period_s
         late = time.monotonic() - due
         if late > 0:
