@@ -6,6 +6,9 @@
 - :mod:`trifocal_servo.ipc`: the launcher's arguments, the run's iceoryx2 config, a node, a
   camera's ports (needs the ``iceoryx2`` wheel of the Rust side's version, 0.10.0);
 - :mod:`trifocal_servo.scene`: the synthetic camera's scene and models, to simulate a camera;
+- :mod:`trifocal_servo.png` and :mod:`trifocal_servo.recording`: 8-bit PNG images (zlib only)
+  and recorded image folders (``frames.csv`` or ``*.png``, ``teach/target.png``), for an image
+  camera that plays a recording;
 - ``python -m trifocal_servo.check``: this package against ``trifocal-servo contract``.
 """
 
