@@ -213,6 +213,23 @@ fn a_recorded_image_run_replays_as_processes_against_its_ground_truth() {
     );
     let csv = read(&fast.join("replay.csv"));
     assert_eq!(csv.lines().count(), n + 1);
+    // The tracker's features and the tensor's choice among them, frame by frame.
+    let law_rows: Vec<(usize, usize)> = csv
+        .lines()
+        .skip(1)
+        .filter(|l| l.contains(",track,"))
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c[3].parse().unwrap(), c[4].parse().unwrap())
+        })
+        .collect();
+    assert!(!law_rows.is_empty(), "{csv}");
+    assert!(
+        law_rows
+            .iter()
+            .all(|&(tracked, used)| used <= tracked && used >= 12),
+        "{law_rows:?}"
+    );
     assert!(fast.join("estimate.png").is_file());
 
     // A scenario of the user's naming the teach directory relative to itself, run from its
@@ -310,7 +327,7 @@ fn a_recording_replays_at_its_recorded_pace_and_bad_recordings_are_refused() {
         let cells: Vec<&str> = row.split(',').collect();
         let seq: usize = cells[0].parse().unwrap();
         // true_x_m, true_y_m against frames.csv's x_m, y_m.
-        for (replayed, recorded) in [(7, 2), (8, 3)] {
+        for (replayed, recorded) in [(8, 2), (9, 3)] {
             let (a, b): (f64, f64) = (
                 cells[replayed].parse().unwrap(),
                 recorded_rows[seq][recorded].parse().unwrap(),

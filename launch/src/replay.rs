@@ -3,7 +3,7 @@
 //! tracker, tensor and control run as in any image run (as processes, or in process), and the
 //! plant follows the recorded poses when the recording has them: open loop, the commands are
 //! computed and reported but move nothing. The run directory gets what a run writes, and
-//! `replay.csv` / `replay.json`: per frame the features the tensor used, the pose recovered
+//! `replay.csv` / `replay.json`: per frame the features tracked and used, the pose recovered
 //! from the tensor, the command, and their errors against the ground truth.
 
 use std::path::{Path, PathBuf};

@@ -1,5 +1,5 @@
 //! What a replay of a recording measured, frame by frame (`replay.csv`) and in sum
-//! (`replay.json`): the features the tensor used, the pose recovered from the tensor (with the
+//! (`replay.json`): the features tracked and those the tensor used, the pose recovered from the tensor (with the
 //! scale the virtual target recovered), the command control would send, and, when the
 //! recording has ground truth, the pose's error against it. The run is open loop: the robot
 //! drove as recorded, whatever control commanded.
@@ -23,6 +23,8 @@ pub struct ReplayRow {
     /// Controller time, s (NaN before t = 0).
     pub t_s: f64,
     pub phase: &'static str,
+    /// Features of the frame (tracked) and those the tensor's robust estimate kept.
+    pub features_tracked: usize,
     pub features_used: usize,
     /// From the tensor, from t = 0 on.
     pub estimate: Option<PlanarPose>,
@@ -106,6 +108,7 @@ impl ReplayReport {
                 seq: s.seq,
                 t_s: s.telemetry.t_s,
                 phase: s.phase.label(),
+                features_tracked: s.features_tracked,
                 features_used: s.telemetry.features_used,
                 estimate: alpha.and_then(|a| s.estimated_pose(a)),
                 truth: truth.and_then(|t| t.get(s.seq as usize).copied()),
@@ -159,7 +162,7 @@ impl ReplayReport {
     pub fn write_csv(&self, mut out: impl Write) -> io::Result<()> {
         writeln!(
             out,
-            "seq,t_s,phase,features_used,est_x_m,est_y_m,est_phi_deg,true_x_m,true_y_m,\
+            "seq,t_s,phase,features_tracked,features_used,est_x_m,est_y_m,est_phi_deg,true_x_m,true_y_m,\
              true_phi_deg,position_error_m,heading_error_deg,v_mps,w_dps"
         )?;
         let cell = |v: Option<f64>| {
@@ -178,10 +181,11 @@ impl ReplayReport {
             let e = r.error();
             writeln!(
                 out,
-                "{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{}",
                 r.seq,
                 cell(Some(r.t_s)),
                 r.phase,
+                r.features_tracked,
                 r.features_used,
                 pose(r.estimate),
                 pose(r.truth),

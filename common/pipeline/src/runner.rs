@@ -32,6 +32,8 @@ pub use crate::control_stage::MIN_VISIBLE_POINTS;
 pub struct StepRecord {
     pub seq: u64,
     pub pose: PlanarPose,
+    /// Features of the frame (tracked, in an image run) before the tensor's robust choice.
+    pub features_tracked: usize,
     pub command: VelocityCommand,
     pub telemetry: Telemetry,
     pub phase: StepPhase,
@@ -518,6 +520,7 @@ fn run_loop(
         steps.push(StepRecord {
             seq,
             pose,
+            features_tracked: frame.len(),
             command: out.command,
             telemetry: out.telemetry,
             phase: out.phase,

@@ -302,12 +302,15 @@ impl RunAssembler {
             };
             self.telemetry.remove(&seq);
             self.commands.remove(&seq);
+            let mut features_tracked = 0;
             if let Some((_, features)) = self.recent_frames.iter().find(|(s, _)| *s == seq) {
                 self.images.last.clone_from(features);
+                features_tracked = features.len();
             }
             self.steps.push(StepRecord {
                 seq,
                 pose,
+                features_tracked,
                 command,
                 telemetry,
                 phase,
