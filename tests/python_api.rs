@@ -437,14 +437,7 @@ fn camera_run(py: &Path, tag: &str, args: &[&str]) -> serde_json::Value {
     assert!(!text.contains("dropped"), "{text}");
     let steps = s["steps"].as_u64().unwrap();
     // What the camera sent, by its own count; what the stages received, by theirs.
-    let sent: serde_json::Value =
-        serde_json::from_str(&read(&dir.join("camera_frames.json"))).unwrap();
-    let frames_sent = sent["frames_sent"].as_u64().unwrap();
-    assert_eq!(
-        sent["last_seq"].as_u64().unwrap() + 1,
-        frames_sent,
-        "{sent}"
-    );
+    let (sent, frames_sent) = camera_sent(&dir);
     assert!(
         sent["target_view_features"].as_u64().unwrap() >= 12,
         "{sent}"
@@ -674,14 +667,7 @@ fn a_python_image_camera_plays_a_recording_through_the_tracker() {
         status.code() == Some(0) || status.code() == Some(3),
         "{status}: {text}\n{camera_log}"
     );
-    let sent: serde_json::Value =
-        serde_json::from_str(&read(&dir.join("camera_frames.json"))).unwrap();
-    let frames_sent = sent["frames_sent"].as_u64().unwrap();
-    assert_eq!(
-        sent["last_seq"].as_u64().unwrap() + 1,
-        frames_sent,
-        "{sent}"
-    );
+    let (sent, frames_sent) = camera_sent(&dir);
     assert_eq!(sent["recording_frames"].as_u64().unwrap(), frames, "{sent}");
     assert!(frames_sent <= frames, "{sent}");
     // The tracker tracked the frames after its start, the stages answered them.
@@ -703,4 +689,18 @@ fn a_python_image_camera_plays_a_recording_through_the_tracker() {
         played.as_secs_f64()
     );
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+/// What the Python camera says it sent (`RUN_DIR/camera_frames.json`), and how many frames:
+/// seq from 0 with no gap.
+fn camera_sent(dir: &Path) -> (serde_json::Value, u64) {
+    let sent: serde_json::Value =
+        serde_json::from_str(&read(&dir.join("camera_frames.json"))).unwrap();
+    let frames_sent = sent["frames_sent"].as_u64().unwrap();
+    assert_eq!(
+        sent["last_seq"].as_u64().unwrap() + 1,
+        frames_sent,
+        "{sent}"
+    );
+    (sent, frames_sent)
 }
