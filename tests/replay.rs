@@ -230,6 +230,11 @@ fn a_recorded_image_run_replays_as_processes_against_its_ground_truth() {
             .all(|&(tracked, used)| used <= tracked && used >= 12),
         "{law_rows:?}"
     );
+    // Every frame of the law has the tensor's quality: a small residual.
+    for l in csv.lines().skip(1).filter(|l| l.contains(",track,")) {
+        let rms: f64 = l.split(',').nth(5).unwrap().parse().unwrap();
+        assert!(rms.is_finite() && (0.0..0.01).contains(&rms), "{l}");
+    }
     assert!(fast.join("estimate.png").is_file());
 
     // A scenario of the user's naming the teach directory relative to itself, run from its
@@ -327,7 +332,7 @@ fn a_recording_replays_at_its_recorded_pace_and_bad_recordings_are_refused() {
         let cells: Vec<&str> = row.split(',').collect();
         let seq: usize = cells[0].parse().unwrap();
         // true_x_m, true_y_m against frames.csv's x_m, y_m.
-        for (replayed, recorded) in [(8, 2), (9, 3)] {
+        for (replayed, recorded) in [(10, 2), (11, 3)] {
             let (a, b): (f64, f64) = (
                 cells[replayed].parse().unwrap(),
                 recorded_rows[seq][recorded].parse().unwrap(),

@@ -26,6 +26,8 @@ pub struct ReplayRow {
     /// Features of the frame (tracked) and those the tensor's robust estimate kept.
     pub features_tracked: usize,
     pub features_used: usize,
+    /// The tensor's estimate of the frame: how well it was determined.
+    pub tensor: Option<crate::runner::TensorQuality>,
     /// From the tensor, from t = 0 on.
     pub estimate: Option<PlanarPose>,
     /// The recording's pose of the frame played.
@@ -110,6 +112,7 @@ impl ReplayReport {
                 phase: s.phase.label(),
                 features_tracked: s.features_tracked,
                 features_used: s.telemetry.features_used,
+                tensor: s.tensor,
                 estimate: alpha.and_then(|a| s.estimated_pose(a)),
                 truth: truth.and_then(|t| t.get(s.seq as usize).copied()),
                 v_mps: s.command.v,
@@ -162,7 +165,8 @@ impl ReplayReport {
     pub fn write_csv(&self, mut out: impl Write) -> io::Result<()> {
         writeln!(
             out,
-            "seq,t_s,phase,features_tracked,features_used,est_x_m,est_y_m,est_phi_deg,true_x_m,true_y_m,\
+            "seq,t_s,phase,features_tracked,features_used,tensor_rms_residual,\
+             tensor_singular_ratio,est_x_m,est_y_m,est_phi_deg,true_x_m,true_y_m,\
              true_phi_deg,position_error_m,heading_error_deg,v_mps,w_dps"
         )?;
         let cell = |v: Option<f64>| {
@@ -181,12 +185,14 @@ impl ReplayReport {
             let e = r.error();
             writeln!(
                 out,
-                "{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 r.seq,
                 cell(Some(r.t_s)),
                 r.phase,
                 r.features_tracked,
                 r.features_used,
+                cell(r.tensor.map(|t| t.rms_residual)),
+                cell(r.tensor.map(|t| t.singular_ratio)),
                 pose(r.estimate),
                 pose(r.truth),
                 cell(e.map(|e| e.0)),

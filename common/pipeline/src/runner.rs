@@ -34,9 +34,35 @@ pub struct StepRecord {
     pub pose: PlanarPose,
     /// Features of the frame (tracked, in an image run) before the tensor's robust choice.
     pub features_tracked: usize,
+    /// How well the tensor of this frame was determined, when it was estimated.
+    pub tensor: Option<TensorQuality>,
     pub command: VelocityCommand,
     pub telemetry: Telemetry,
     pub phase: StepPhase,
+}
+
+/// What the tensor stage says of one estimate (the `TensorEstimate` message's counts).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TensorQuality {
+    /// Triplets matched between the frame and both reference views.
+    pub matched: usize,
+    /// Triplets the estimate used (the inliers when robust).
+    pub used: usize,
+    /// Smallest over second-smallest singular value of the linear system.
+    pub singular_ratio: f64,
+    /// RMS over the used triplets of the incidence residual (`TrifocalTensor::incidence_residual`).
+    pub rms_residual: f64,
+}
+
+impl From<&crate::frame::TensorOutput> for TensorQuality {
+    fn from(o: &crate::frame::TensorOutput) -> Self {
+        Self {
+            matched: o.matched,
+            used: o.used,
+            singular_ratio: o.singular_ratio,
+            rms_residual: o.rms_residual,
+        }
+    }
 }
 
 /// Smallest `|tan(psi) sin(phi) - cos(phi)|` [`StepRecord::estimated_pose`] divides by.
@@ -521,6 +547,7 @@ fn run_loop(
             seq,
             pose,
             features_tracked: frame.len(),
+            tensor: estimate.as_ref().map(TensorQuality::from),
             command: out.command,
             telemetry: out.telemetry,
             phase: out.phase,

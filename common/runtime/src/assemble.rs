@@ -11,7 +11,8 @@ use trifocal_msgs as msgs;
 use trifocal_pipeline::control_stage::{StepPhase, Telemetry};
 use trifocal_pipeline::frame::{Feature, FeatureFrame, ReferenceViews, VelocityCommand};
 use trifocal_pipeline::runner::{
-    Failure, Images, RunError, RunLength, StepRecord, StepVerdict, VirtualTargetSummary,
+    Failure, Images, RunError, RunLength, StepRecord, StepVerdict, TensorQuality,
+    VirtualTargetSummary,
 };
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 
@@ -53,6 +54,8 @@ pub struct RunAssembler {
     start_pose: PlanarPose,
     telemetry: BTreeMap<u64, (Telemetry, StepPhase, u64)>,
     commands: BTreeMap<u64, VelocityCommand>,
+    /// The tensor's quality by frame, until the frame's step is recorded.
+    estimates: BTreeMap<u64, TensorQuality>,
     /// Lockstep: ground truth by frame.
     poses_by_seq: BTreeMap<u64, msgs::GroundTruthPose>,
     /// Realtime: the latest ground-truth samples, in order.
@@ -94,6 +97,7 @@ impl RunAssembler {
             start_pose: scenario.start_pose(),
             telemetry: BTreeMap::new(),
             commands: BTreeMap::new(),
+            estimates: BTreeMap::new(),
             poses_by_seq: BTreeMap::new(),
             pose_history: VecDeque::with_capacity(POSE_HISTORY),
             steps: Vec::new(),
@@ -188,6 +192,17 @@ impl RunAssembler {
 
     pub fn estimate(&mut self, m: &msgs::TensorEstimate) {
         self.last_seq.estimate = self.last_seq.estimate.max(Some(m.header.seq));
+        if m.status == msgs::tensor_status::OK && m.header.seq >= self.next_seq {
+            self.estimates.insert(
+                m.header.seq,
+                TensorQuality {
+                    matched: m.matched as usize,
+                    used: m.used as usize,
+                    singular_ratio: m.singular_ratio,
+                    rms_residual: m.rms_residual,
+                },
+            );
+        }
     }
 
     /// Steps recorded so far.
@@ -307,10 +322,14 @@ impl RunAssembler {
                 self.images.last.clone_from(features);
                 features_tracked = features.len();
             }
+            // Older ones belong to frames control skipped (realtime).
+            let tensor = self.estimates.remove(&seq);
+            self.estimates.retain(|&s, _| s > seq);
             self.steps.push(StepRecord {
                 seq,
                 pose,
                 features_tracked,
+                tensor,
                 command,
                 telemetry,
                 phase,
