@@ -134,13 +134,8 @@ fn same_commands(recorded: &str, replayed: &str) -> usize {
             .collect()
     };
     let (a, b) = (rows(recorded), rows(replayed));
-    // The replay stops where the recording surely covers its frames: at most a few early.
-    assert!(
-        b.len() <= a.len() && b.len() + 3 >= a.len(),
-        "{} steps recorded, {} replayed",
-        a.len(),
-        b.len()
-    );
+    // The replay ends with the recording's last frame: the recorded run's steps, all of them.
+    assert_eq!(a.len(), b.len(), "steps recorded vs replayed");
     for (x, y) in a.iter().zip(&b) {
         // v_mps, w_dps (columns 5 and 6 of steps.csv).
         for c in [5, 6] {
@@ -196,9 +191,8 @@ fn a_recorded_image_run_replays_as_processes_against_its_ground_truth() {
     assert_eq!(report["frames"].as_u64(), Some(n as u64), "{report}");
     assert_eq!(report["ground_truth"], true);
     assert_eq!(report["failure"], serde_json::Value::Null);
-    // A pose from the tensor for nearly every frame of the law: 12 s at 0.3 s, the last
-    // few left to the recording's end.
-    assert!(report["estimated"].as_u64().unwrap() >= 35, "{report}");
+    // A pose from the tensor for every frame of the law: 12 s at 0.3 s.
+    assert!(report["estimated"].as_u64().unwrap() >= 39, "{report}");
     // The pose from the tensor against the recording's ground truth: at 0.5 px and 8-9 m
     // from the goal, a few centimetres (the scale is measured once, at the initial move).
     let position = &report["position_error_m"];

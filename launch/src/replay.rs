@@ -19,9 +19,6 @@ use trifocal_runtime::graph::Graph;
 use crate::run::{Mode, execute, load_scenario};
 use crate::teach::load_calibration;
 
-/// Frames of a recording a replay at the recorded pace leaves unplayed at its end, at least.
-const PACED_MARGIN_FRAMES: u64 = 3;
-
 /// What `replay` was asked.
 pub struct ReplayOptions {
     pub folder: PathBuf,
@@ -92,21 +89,13 @@ pub fn replay(o: &ReplayOptions, mode: &Mode) -> anyhow::Result<ReplayReport> {
         );
         scenario.timing.period_s = period;
     }
-    // No longer than the recording: a run that asks for a frame past its end waits for it
-    // (the camera has none to send). The bound is the lockstep initial move's longest, and a
-    // few frames more at the recorded pace, where the move may end a tick or two later.
+    // The run ends with the recording's last frame (`RunLength`), if not before: it must
+    // at least hold the initial move, which gives the scale.
     let frames = recording.frames.len() as u64;
-    let margin = if o.recorded_pace {
-        PACED_MARGIN_FRAMES
-    } else {
-        0
-    };
     let mut lockstep = scenario.clone();
     lockstep.timing.mode = TimingMode::Lockstep;
-    let law_steps = frames
-        .checked_sub(margin)
-        .and_then(|f| RunLength::new(&lockstep).law_steps_within(f));
-    let Some(law_steps) = law_steps else {
+    lockstep.images = Default::default();
+    if RunLength::new(&lockstep).law_steps_within(frames).is_none() {
         bail!(
             "{}: {frames} frames do not cover the initial move ({} m at {} m/s, every {} s): \
              record it from the placement on",
@@ -115,17 +104,6 @@ pub fn replay(o: &ReplayOptions, mode: &Mode) -> anyhow::Result<ReplayReport> {
             scenario.initial_move.speed_mps,
             scenario.timing.period_s
         );
-    };
-    let t_end_s = law_steps as f64 * scenario.timing.period_s;
-    if t_end_s < scenario.t_end_s - 0.5 * scenario.timing.period_s {
-        if !own_scenario {
-            eprintln!(
-                "note: the recording's {frames} frames last t_end_s = {t_end_s:.3} s after the \
-                 initial move (the scenario said {})",
-                scenario.t_end_s
-            );
-        }
-        scenario.t_end_s = t_end_s;
     }
     let uneven = recording.uneven_steps(scenario.timing.period_s);
     if uneven > 0 {

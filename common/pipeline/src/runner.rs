@@ -302,6 +302,9 @@ pub struct RunLength {
     /// frames were dropped (e.g. those exposed while an image run's frame 0 was associated,
     /// the robot standing still), which the initial move's guard must not count.
     steps_before: u64,
+    /// The frames of the recording a replay plays (`images.replay`): the run ends with its
+    /// last one, if not before.
+    frames: Option<u64>,
 }
 
 /// What [`RunLength::after_step`] decided.
@@ -329,6 +332,13 @@ impl RunLength {
             t0_seq: None,
             approaching: false,
             steps_before: 0,
+            // A recording that cannot be opened is the camera's error to report.
+            frames: scenario
+                .images
+                .replay
+                .as_ref()
+                .and_then(|dir| crate::recording::Recording::open(dir).ok())
+                .map(|r| r.frames.len() as u64),
         }
     }
 
@@ -378,6 +388,9 @@ impl RunLength {
                 frame_seq: seq,
                 phi_deg: pose_after.phi.to_degrees(),
             });
+        }
+        if self.frames.is_some_and(|n| seq + 1 >= n) {
+            return StepVerdict::Last;
         }
         match self.t0_seq {
             Some(t0) if seq + 1 - t0 >= self.law_steps => StepVerdict::Last,
