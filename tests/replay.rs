@@ -14,6 +14,14 @@ use trifocal_vision::image::Image;
 use trifocal_vision::png::{read_png, write_png};
 use trifocal_vision::tracker::{ImageTracker, TrackerSettings};
 
+/// One test of this file at a time: the replay at the recorded pace runs against the wall
+/// clock, and two image runs beside it on 2 cores starve it (frames dropped as stale while
+/// frame 0 is associated, the run's end never reached).
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// `trifocal-servo ARGS...` to the end, under the watchdog.
 fn servo(args: &[&dyn AsRef<std::ffi::OsStr>]) -> (Option<i32>, String) {
     let child = Command::new(env!("CARGO_BIN_EXE_trifocal-servo"))
@@ -36,6 +44,7 @@ fn rendered_target(dir: &Path) -> std::path::PathBuf {
 
 #[test]
 fn the_teach_tool_writes_what_the_tracker_teaches_and_refuses_bad_images() {
+    let _one = one_at_a_time();
     let sandbox = Sandbox::new("teach");
     let image = rendered_target(&sandbox.dir);
     let teach_dir = sandbox.out("teach");
@@ -148,6 +157,7 @@ fn same_commands(recorded: &str, replayed: &str) -> usize {
 
 #[test]
 fn a_recorded_image_run_replays_as_processes_against_its_ground_truth() {
+    let _one = one_at_a_time();
     let sandbox = Sandbox::new("replay");
     let recorded = sandbox.out("recorded");
     let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![
@@ -275,6 +285,7 @@ const SHORT_PACED_RUN: [&str; 8] = [
 
 #[test]
 fn a_recording_replays_at_its_recorded_pace_and_bad_recordings_are_refused() {
+    let _one = one_at_a_time();
     let sandbox = Sandbox::new("paced");
     let recorded = sandbox.out("recorded");
     let l2 = scenario("l2-hypercatadioptric");

@@ -107,7 +107,19 @@ pub fn finish(mut child: Child) -> (ExitStatus, String) {
         if start.elapsed() > WATCHDOG {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("the launcher did not finish within {WATCHDOG:?}");
+            // What it said until then: the only clue to where it hung.
+            let mut text = String::new();
+            for pipe in [
+                child.stdout.take().map(|p| Box::new(p) as Box<dyn Read>),
+                child.stderr.take().map(|p| Box::new(p) as Box<dyn Read>),
+            ]
+            .into_iter()
+            .flatten()
+            {
+                let mut pipe = pipe;
+                let _ = pipe.read_to_string(&mut text);
+            }
+            panic!("the launcher did not finish within {WATCHDOG:?}; it printed:\n{text}");
         }
         std::thread::sleep(Duration::from_millis(20));
     };
