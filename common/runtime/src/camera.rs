@@ -28,6 +28,9 @@ use crate::convert::{frame_to_msg, pose_at, pose_from_msg, target_view_to_msg};
 use crate::ipc::{ImagePublisher, Publisher, Subscriber};
 use crate::service::{Service, ServiceContext, ServiceError, Wake, Work};
 
+/// How often a camera waiting for the run to start hands its target view to late subscribers.
+const HISTORY_POLL: Duration = Duration::from_millis(50);
+
 /// One exposure the harness asks a [`FrameSource`] for.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Exposure {
@@ -229,8 +232,17 @@ impl<S: FrameSource> Service for CameraService<S> {
         self.poses.listener()
     }
 
+    /// Realtime: the next tick. Before the plant's first pose: a wake-up every
+    /// [`HISTORY_POLL`], to hand the target view (or image) to subscribers that connect after
+    /// it was published (iceoryx2 delivers history on `update_connections`, which `wake`
+    /// calls): a tracker still starting when a replaying camera, which builds no world, has
+    /// published its teach image would otherwise never get it, and the run would never start.
     fn deadline(&self) -> Option<Instant> {
-        self.next_tick
+        match (self.next_tick, self.latest) {
+            (Some(tick), _) => Some(tick),
+            (None, None) => Some(Instant::now() + HISTORY_POLL),
+            (None, Some(_)) => None,
+        }
     }
 
     fn wake(&mut self, wake: Wake, work: &mut Work) -> Result<(), ServiceError> {
