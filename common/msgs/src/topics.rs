@@ -82,6 +82,26 @@ pub trait Message:
         }
     }
 
+    /// The message whose raw bytes these are (what [`Message::as_bytes`] gave, e.g. from a
+    /// recording); `None` when the length is not the message's size.
+    fn from_bytes(bytes: &[u8]) -> Option<Self> {
+        if bytes.len() != size_of::<Self>() {
+            return None;
+        }
+        let mut m = Self::zeroed();
+        // SAFETY: the sizes are equal, the regions cannot overlap, and every bit pattern is a
+        // valid value of a message: its fields are integers, floats and arrays of them (no
+        // bool, enum, reference or padding: `PlainOldDataWithoutPadding`).
+        unsafe {
+            core::ptr::copy_nonoverlapping(
+                bytes.as_ptr(),
+                (&mut m as *mut Self).cast::<u8>(),
+                size_of::<Self>(),
+            );
+        }
+        Some(m)
+    }
+
     /// The raw bytes of the message (no padding, so every byte is initialised).
     fn as_bytes(&self) -> &[u8] {
         // SAFETY: `PlainOldDataWithoutPadding`: no padding bytes, so all bytes are initialised.
