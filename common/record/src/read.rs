@@ -40,7 +40,7 @@ pub enum Payload {
     FeatureFrame(Box<FeatureFrame>),
     TargetView(Box<TargetView>),
     ReferenceViews(Box<ReferenceViews>),
-    TensorEstimate(TensorEstimate),
+    TensorEstimate(Box<TensorEstimate>),
     VelocityCommand(VelocityCommand),
     Odometry(Odometry),
     GroundTruthPose(GroundTruthPose),
@@ -109,7 +109,7 @@ impl Payload {
             t if is::<FeatureFrame>(t) => d(data).map(|m| Payload::FeatureFrame(Box::new(m))),
             t if is::<TargetView>(t) => d(data).map(|m| Payload::TargetView(Box::new(m))),
             t if is::<ReferenceViews>(t) => d(data).map(|m| Payload::ReferenceViews(Box::new(m))),
-            t if is::<TensorEstimate>(t) => d(data).map(Payload::TensorEstimate),
+            t if is::<TensorEstimate>(t) => d(data).map(|m| Payload::TensorEstimate(Box::new(m))),
             t if is::<VelocityCommand>(t) => d(data).map(Payload::VelocityCommand),
             t if is::<Odometry>(t) => d(data).map(Payload::Odometry),
             t if is::<GroundTruthPose>(t) => d(data).map(Payload::GroundTruthPose),
@@ -267,8 +267,11 @@ impl RunLog {
             }
         }
         // Channels with no message (only in a whole file's summary).
-        if whole && log.damage.is_none() {
-            if let Ok(Some(summary)) = mcap::Summary::read(&buf) {
+        if whole
+            && log.damage.is_none()
+            && let Ok(Some(summary)) = mcap::Summary::read(&buf)
+        {
+            {
                 for channel in summary.channels.values() {
                     log.channels
                         .entry(channel.topic.clone())
