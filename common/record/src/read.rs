@@ -271,21 +271,19 @@ impl RunLog {
             && log.damage.is_none()
             && let Ok(Some(summary)) = mcap::Summary::read(&buf)
         {
-            {
-                for channel in summary.channels.values() {
-                    log.channels
-                        .entry(channel.topic.clone())
-                        .or_insert_with(|| ChannelSummary {
-                            topic: channel.topic.clone(),
-                            schema: channel
-                                .schema
-                                .as_ref()
-                                .map(|s| s.name.clone())
-                                .unwrap_or_default(),
-                            contract: by_topic.contains_key(&channel.topic),
-                            ..Default::default()
-                        });
-                }
+            for channel in summary.channels.values() {
+                log.channels
+                    .entry(channel.topic.clone())
+                    .or_insert_with(|| ChannelSummary {
+                        topic: channel.topic.clone(),
+                        schema: channel
+                            .schema
+                            .as_ref()
+                            .map(|s| s.name.clone())
+                            .unwrap_or_default(),
+                        contract: by_topic.contains_key(&channel.topic),
+                        ..Default::default()
+                    });
             }
         }
         Ok(log)
@@ -400,7 +398,7 @@ mod tests {
         let damage = log.damage.as_deref().expect("a cut file is reported");
         assert!(damage.contains("cut short"), "{damage}");
         assert!(
-            log.messages.len() > 0 && log.messages.len() < whole,
+            !log.messages.is_empty() && log.messages.len() < whole,
             "{}",
             log.messages.len()
         );
