@@ -78,6 +78,10 @@ enum Command {
         /// `replay` plays; `images.record` in the scenario).
         #[arg(long)]
         record_images: bool,
+        /// Record every message of the run into OUT/run.mcap (the recorder service,
+        /// `[services.recorder]` in the scenario): `replay` and `info` read it, Foxglove shows it.
+        #[arg(long)]
+        record: bool,
     },
     /// The teach step of a real camera: detect the features of the image taken at the target
     /// pose and write the teach directory (teach.toml, target.png, keypoints.bin and teach.png,
@@ -240,9 +244,14 @@ fn main() -> ExitCode {
             overrides,
             out,
             record_images,
+            record,
         } => {
             let mode = execution.mode();
-            run::run(&scenario, &mode, &overrides, out, record_images).map(|converged| {
+            let recording = run::Recording {
+                images: record_images,
+                messages: record,
+            };
+            run::run(&scenario, &mode, &overrides, out, recording).map(|converged| {
                 if converged {
                     ExitCode::SUCCESS
                 } else {

@@ -9,7 +9,7 @@ use trifocal_pipeline::output::Summary;
 use trifocal_pipeline::report::write_run_dir;
 use trifocal_pipeline::runner::{RunRecord, run_in_process_with_progress};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
-use trifocal_runtime::graph::Graph;
+use trifocal_runtime::graph::{Graph, RECORDER};
 
 use crate::multi;
 
@@ -45,19 +45,36 @@ pub fn scenario_name(path: &Path) -> String {
         .unwrap_or_else(|| "scenario".into())
 }
 
-/// Runs a scenario and writes its run directory; `Ok(converged)`. `record_images`: the
-/// frames of an image run are recorded into `OUT/recording` (`images.record`).
+/// What `run` records besides the run directory's usual files.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Recording {
+    /// The frames of an image run, into `OUT/recording` (`images.record`).
+    pub images: bool,
+    /// Every message, into `OUT/run.mcap` (the recorder service).
+    pub messages: bool,
+}
+
+/// Runs a scenario and writes its run directory; `Ok(converged)`.
 pub fn run(
     path: &Path,
     mode: &Mode,
     overrides: &[String],
     out: Option<PathBuf>,
-    record_images: bool,
+    recording: Recording,
 ) -> anyhow::Result<bool> {
     let name = scenario_name(path);
     let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&name));
     let mut overrides = overrides.to_vec();
-    if record_images {
+    if recording.messages {
+        if matches!(mode, Mode::InProcess) {
+            anyhow::bail!(
+                "--record records the messages between the services; an in-process run has \
+                 none: drop --in-process"
+            );
+        }
+        overrides.push(format!("services.{RECORDER}={{}}"));
+    }
+    if recording.images {
         let dir = std::path::absolute(out.join(RECORDING_DIR))
             .with_context(|| format!("cannot resolve {}", out.display()))?;
         let value = toml::Value::String(dir.to_string_lossy().into_owned());
@@ -171,6 +188,20 @@ fn print_summary(s: &Summary, out: &Path) {
         println!(
             "  CPU of the services {:.3} s over their {:.3} s of life ({:.2}% of one core)",
             cpu.services_s, cpu.wall_s, cpu.services_percent_of_one_core
+        );
+    }
+    if let Some(r) = &s.recording {
+        let verdict = match (&r.problem, r.complete, r.lost) {
+            (Some(p), _, _) => format!("incomplete: {p}"),
+            (None, true, _) => "every message sent is in it".to_owned(),
+            (None, false, 0) => "counts of a process of your own are unknown".to_owned(),
+            (None, false, lost) => format!("{lost} messages sent are not in it"),
+        };
+        println!(
+            "  recording: {} ({} messages, {:.1} MB): {verdict}",
+            out.join(&r.file).display(),
+            r.messages,
+            r.bytes as f64 / 1e6
         );
     }
     println!("  run directory: {}", out.display());

@@ -238,6 +238,30 @@ pub struct Summary {
     /// Multi-process runs: heap allocations of each service over the second half of the run
     /// (the steady state; 0 expected).
     pub steady_state: Option<std::collections::BTreeMap<String, SteadyOut>>,
+    /// Multi-process runs with a recorder: `run.mcap` against what was sent.
+    pub recording: Option<RecordingOut>,
+}
+
+/// A run's recording in the summary.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecordingOut {
+    pub file: String,
+    pub bytes: u64,
+    /// Messages written, every topic together.
+    pub messages: u64,
+    /// Messages sent that the file lacks (0 expected in lockstep).
+    pub lost: u64,
+    /// Every message sent is in the file.
+    pub complete: bool,
+    /// Per topic: written and sent (`null`: a process of the user's own keeps no count).
+    pub topics: std::collections::BTreeMap<String, TopicRecordingOut>,
+    pub problem: Option<String>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TopicRecordingOut {
+    pub written: u64,
+    pub sent: Option<u64>,
 }
 
 /// A service's steady state.
@@ -358,6 +382,29 @@ impl Summary {
                     services_percent_of_one_core: 100.0 * services_s / c.wall_s.max(1e-9),
                 }
             }),
+            recording: run
+                .processes
+                .as_ref()
+                .and_then(|p| p.recording.as_ref())
+                .map(|r| RecordingOut {
+                    file: r.file.clone(),
+                    bytes: r.bytes,
+                    messages: r.topics.iter().map(|(_, w, _)| w).sum(),
+                    lost: r.lost(),
+                    complete: r.complete(),
+                    topics: r
+                        .topics
+                        .iter()
+                        .map(|(t, written, sent)| {
+                            let out = TopicRecordingOut {
+                                written: *written,
+                                sent: *sent,
+                            };
+                            (t.clone(), out)
+                        })
+                        .collect(),
+                    problem: r.problem.clone(),
+                }),
         }
     }
 }

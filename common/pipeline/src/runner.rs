@@ -249,6 +249,40 @@ pub struct ProcessUse {
     pub steady_state: Vec<(String, u64, u64, u64)>,
     /// Wall time the services lived (first spawn to the last one reaped), s.
     pub wall_s: f64,
+    /// What the recorder wrote, checked against what was sent (a run with a recorder).
+    pub recording: Option<RecordingCheck>,
+}
+
+/// A run's recording (`run.mcap`) against what its processes sent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordingCheck {
+    /// The file, in the run directory.
+    pub file: String,
+    pub bytes: u64,
+    /// Per topic: messages written, and messages its publishers say they sent (`None`: a
+    /// process of the user's own publishes it, which keeps no count).
+    pub topics: Vec<(String, u64, Option<u64>)>,
+    /// Why there is no count from the recorder (it died, or was killed), if so.
+    pub problem: Option<String>,
+}
+
+impl RecordingCheck {
+    /// Messages sent that the file lacks.
+    pub fn lost(&self) -> u64 {
+        self.topics
+            .iter()
+            .map(|(_, written, sent)| sent.map_or(0, |s| s.saturating_sub(*written)))
+            .sum()
+    }
+
+    /// Every message sent is in the file, and every topic's count is known.
+    pub fn complete(&self) -> bool {
+        self.problem.is_none()
+            && self
+                .topics
+                .iter()
+                .all(|(_, written, sent)| *sent == Some(*written))
+    }
 }
 
 /// The tensor stage a scenario asks for: robust when wrong matches are expected (or forced).

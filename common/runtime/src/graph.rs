@@ -60,6 +60,11 @@ impl Side {
 }
 
 impl ServiceNode {
+    /// The built-in recorder ([`RECORDER`]).
+    pub fn is_recorder(&self) -> bool {
+        self.builtin_binary && self.name == RECORDER
+    }
+
     fn topics(&self, side: Side) -> &[Topic] {
         match side {
             Side::Publishes => &self.publishes,
@@ -199,9 +204,14 @@ impl Graph {
             services.push(node(b.name, declared.get(b.name), output)?);
         }
         for (name, spec) in declared.iter() {
-            if output.builtin(name).is_none() {
+            if output.builtin(name).is_none() && !is_builtin_recorder(name, spec) {
                 services.push(node(name, Some(spec), output)?);
             }
+        }
+        if let Some(spec) = declared.get(RECORDER)
+            && is_builtin_recorder(RECORDER, spec)
+        {
+            services.push(recorder(spec, &services)?);
         }
         let graph = Graph { services, output };
         graph.check(scenario.timing.mode)?;
@@ -373,6 +383,7 @@ impl Graph {
     pub fn histograms(&self) -> impl Iterator<Item = &str> {
         self.services
             .iter()
+            .filter(|s| !s.is_recorder())
             .map(|s| s.name.as_str())
             .chain([END_TO_END])
     }
@@ -380,6 +391,61 @@ impl Graph {
 
 /// Name of the end-to-end latency histogram (the plant's, beside its own).
 pub const END_TO_END: &str = "end_to_end";
+
+/// The recorder: an optional built-in service (`[services.recorder]`, or `run --record`) that
+/// subscribes to every topic of the run, publishes none, and writes `run.mcap`. Its ports are
+/// the run's topics, so they are not in the contract's table; it is stopped last, so that it
+/// drains what every other process sent.
+pub const RECORDER: &str = "recorder";
+
+/// `[services.recorder]` without a command of its own: the built-in recorder.
+fn is_builtin_recorder(name: &str, spec: &ServiceSpec) -> bool {
+    name == RECORDER && spec.command.is_none()
+}
+
+/// The built-in recorder's node: a subscriber on every topic the other processes (and the
+/// launcher) use.
+fn recorder(spec: &ServiceSpec, others: &[ServiceNode]) -> Result<ServiceNode, InvalidValue> {
+    for (field, list) in [
+        ("publishes", &spec.publishes),
+        ("subscribes", &spec.subscribes),
+    ] {
+        if list.is_some() {
+            let key = key(RECORDER, field);
+            return Err(InvalidValue::new(
+                &key,
+                format!(
+                    "{key}: trifocal-recorder subscribes to every topic of the run and \
+                     publishes none, whatever the scenario says; a list of its own is for a \
+                     process with a command of its own"
+                ),
+            ));
+        }
+    }
+    let launcher = LAUNCHER.publishes.iter().chain(LAUNCHER.subscribes);
+    let subscribes = every_topic()
+        .filter(|t| {
+            launcher.clone().any(|u| u == t)
+                || others
+                    .iter()
+                    .any(|s| s.publishes.contains(t) || s.subscribes.contains(t))
+        })
+        .collect();
+    Ok(ServiceNode {
+        name: RECORDER.to_owned(),
+        argv: [vec![format!("trifocal-{RECORDER}")], spec.args.clone()].concat(),
+        env: spec
+            .env
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect(),
+        cpu: spec.cpu,
+        publishes: Vec::new(),
+        subscribes,
+        builtin: None,
+        builtin_binary: true,
+    })
+}
 
 /// Names no service may take: the launcher's own, and the end-to-end histogram's.
 const RESERVED: [&str; 2] = ["launcher", END_TO_END];

@@ -194,6 +194,32 @@ pub fn samples_sent() -> u64 {
     SENT.load(std::sync::atomic::Ordering::Relaxed)
 }
 
+/// Samples this process has sent per topic, in the order of `trifocal_msgs::every_topic`: what
+/// a recording is checked against (`sent_<service>.txt`).
+static SENT_PER_TOPIC: [std::sync::atomic::AtomicU64; TOPICS] =
+    [const { std::sync::atomic::AtomicU64::new(0) }; TOPICS];
+const TOPICS: usize = trifocal_msgs::ALL_TOPICS.len() + trifocal_msgs::IMAGE_TOPICS.len();
+
+fn topic_index(topic: &Topic) -> usize {
+    trifocal_msgs::every_topic()
+        .position(|t| t == *topic)
+        .expect("a topic of the contract")
+}
+
+fn count_sent(index: usize) {
+    SENT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    SENT_PER_TOPIC[index].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Samples this process has sent on each topic it sent on.
+pub fn sent_per_topic() -> Vec<(Topic, u64)> {
+    trifocal_msgs::every_topic()
+        .zip(&SENT_PER_TOPIC)
+        .map(|(t, n)| (t, n.load(std::sync::atomic::Ordering::Relaxed)))
+        .filter(|(_, n)| *n > 0)
+        .collect()
+}
+
 /// A publish-subscribe builder with the contract's settings of `topic` (every participant
 /// must open the topic with exactly these).
 fn with_settings<P, U>(
@@ -283,6 +309,8 @@ pub struct Publisher<M: Message> {
     service: PubSub<M>,
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, M, ()>,
     notifier: Notifier<ipc::Service>,
+    /// Its topic's slot in [`SENT_PER_TOPIC`].
+    index: usize,
 }
 
 impl<M: Message> Publisher<M> {
@@ -301,6 +329,7 @@ impl<M: Message> Publisher<M> {
             service,
             publisher,
             notifier,
+            index: topic_index(&topic),
         })
     }
 
@@ -321,7 +350,7 @@ impl<M: Message> Publisher<M> {
         sample
             .send()
             .map_err(IpcError::on("cannot send on", topic))?;
-        SENT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        count_sent(self.index);
         self.notifier
             .notify_with_custom_event_id(EventId::new(event_id::SENT))
             .map_err(IpcError::on("cannot notify", M::TOPIC.event))?;
@@ -548,7 +577,7 @@ impl ImagePublisher {
         sample
             .send()
             .map_err(IpcError::on("cannot send on", service))?;
-        SENT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        count_sent(topic_index(&self.topic));
         self.notifier
             .notify_with_custom_event_id(EventId::new(event_id::SENT))
             .map_err(IpcError::on("cannot notify", self.topic.event))?;

@@ -180,8 +180,21 @@ pub(super) fn check(children: &mut [Child]) -> Result<(), LaunchError> {
 }
 
 /// SIGTERM to every process still running, SIGKILL after the grace period; empty stdout files
-/// are removed.
+/// are removed. The recorder last: it drains what the others sent before they stopped.
 pub(super) fn stop(children: &mut [Child]) {
+    let (recorder, others): (Vec<&mut Child>, Vec<&mut Child>) = children
+        .iter_mut()
+        .partition(|c| c.name == trifocal_runtime::graph::RECORDER);
+    stop_group(others);
+    stop_group(recorder);
+    for c in children.iter() {
+        if std::fs::metadata(&c.stdout).is_ok_and(|m| m.len() == 0) {
+            let _ = std::fs::remove_file(&c.stdout);
+        }
+    }
+}
+
+fn stop_group(mut children: Vec<&mut Child>) {
     for c in children.iter_mut().filter(|c| c.status.is_none()) {
         c.signal(libc::SIGTERM);
     }
@@ -206,11 +219,6 @@ pub(super) fn stop(children: &mut [Child]) {
                 c.reap(true);
                 break;
             }
-        }
-    }
-    for c in children.iter() {
-        if std::fs::metadata(&c.stdout).is_ok_and(|m| m.len() == 0) {
-            let _ = std::fs::remove_file(&c.stdout);
         }
     }
 }

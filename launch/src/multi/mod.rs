@@ -12,12 +12,12 @@ mod supervise;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use trifocal_pipeline::runner::{Latency, ProcessUse, RunError, RunRecord, STAGES};
+use trifocal_pipeline::runner::{Latency, ProcessUse, RecordingCheck, RunError, RunRecord, STAGES};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::domain::{Domain, DomainError, DomainLock, clean_stale_domains};
 use trifocal_runtime::graph::{END_TO_END, Graph};
 use trifocal_runtime::ipc::IpcError;
-use trifocal_runtime::service::{self, histogram_path, load_histogram};
+use trifocal_runtime::service::{self, files, histogram_path, load_histogram};
 
 /// Why a multi-process run did not produce a record.
 #[derive(Debug, thiserror::Error)]
@@ -98,6 +98,7 @@ pub fn run_multi_process(
     run_dir: &Path,
 ) -> Result<RunRecord, LaunchError> {
     let wall = Instant::now();
+    let launcher_sent = trifocal_runtime::ipc::sent_per_topic();
     // Ctrl-C from here on is recorded, not fatal: the run stops its services and cleans up.
     trifocal_runtime::domain::install_signal_handler();
     trifocal_runtime::domain::quiet_iceoryx2_logs();
@@ -139,7 +140,10 @@ pub fn run_multi_process(
     for name in graph.histograms() {
         let _ = std::fs::remove_file(histogram_path(run_dir, name));
         let _ = std::fs::remove_file(service::steady_state_path(run_dir, name));
+        let _ = std::fs::remove_file(files::sent_path(run_dir, name));
     }
+    let _ = std::fs::remove_file(files::recorded_path(run_dir));
+    let _ = std::fs::remove_file(run_dir.join(RECORDING_FILE));
 
     // No `?` in here: whatever happens, the domain is cleaned below.
     let result = (|| {
@@ -172,6 +176,7 @@ pub fn run_multi_process(
             ));
             let steady_state = running
                 .iter()
+                .filter(|c| graph.service(&c.name).is_none_or(|s| !s.is_recorder()))
                 .filter_map(|c| {
                     let (frames, allocations, sent) = service::load_steady_state(run_dir, &c.name)?;
                     Some((c.name.clone(), frames, allocations, sent))
@@ -181,6 +186,7 @@ pub fn run_multi_process(
                 per_process,
                 steady_state,
                 wall_s,
+                recording: check_recording(&graph, run_dir, &launcher_sent),
             };
             (failure, run, processes)
         })
@@ -221,6 +227,70 @@ pub fn run_multi_process(
         wall_s: wall.elapsed().as_secs_f64(),
         processes: Some(processes),
         rendered: None,
+    })
+}
+
+/// The recorder's file in the run directory.
+pub const RECORDING_FILE: &str = "run.mcap";
+
+/// What the recorder wrote (`recorded.txt`) against what the processes sent (each one's
+/// `sent_<name>.txt`, the launcher's own counters): `None` for a run without a recorder.
+fn check_recording(
+    graph: &Graph,
+    run_dir: &Path,
+    launcher_before: &[(trifocal_msgs::Topic, u64)],
+) -> Option<RecordingCheck> {
+    let recorder = graph.services().iter().find(|s| s.is_recorder())?;
+    let path = run_dir.join(RECORDING_FILE);
+    let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+    let written = files::load_topic_counts(&files::recorded_path(run_dir));
+    let problem = written.is_none().then(|| {
+        format!(
+            "the recorder left no counts (it died or was killed: see logs/{}.jsonl); {} may be \
+             cut short",
+            recorder.name, RECORDING_FILE
+        )
+    });
+    let written = written.unwrap_or_default();
+    // Senders per topic: ours keep counts; a process of the user's own does not.
+    let mut sent: std::collections::BTreeMap<&str, Option<u64>> = Default::default();
+    for s in graph.services().iter().filter(|s| !s.is_recorder()) {
+        let counts = files::load_topic_counts(&files::sent_path(run_dir, &s.name));
+        for t in &s.publishes {
+            let n = counts.as_ref().map(|c| {
+                c.iter()
+                    .find(|(name, _)| name == t.name)
+                    .map_or(0, |(_, n)| *n)
+            });
+            let entry = sent.entry(t.name).or_insert(Some(0));
+            *entry = entry.zip(n).map(|(a, b)| a + b);
+        }
+    }
+    // This process may have run other runs before (a bench, a sweep): this run's part only.
+    for (t, n) in trifocal_runtime::ipc::sent_per_topic() {
+        let before = launcher_before
+            .iter()
+            .find(|(u, _)| *u == t)
+            .map_or(0, |(_, n)| *n);
+        let entry = sent.entry(t.name).or_insert(Some(0));
+        *entry = entry.map(|a| a + n - before);
+    }
+    let topics = recorder
+        .subscribes
+        .iter()
+        .map(|t| {
+            let w = written
+                .iter()
+                .find(|(name, _)| name == t.name)
+                .map_or(0, |(_, n)| *n);
+            (t.name.to_owned(), w, sent.get(t.name).copied().flatten())
+        })
+        .collect();
+    Some(RecordingCheck {
+        file: RECORDING_FILE.to_owned(),
+        bytes,
+        topics,
+        problem,
     })
 }
 

@@ -58,3 +58,31 @@ pub fn load_steady_state(run_dir: &Path, service: &str) -> Option<(u64, u64, u64
     let mut it = text.split_whitespace().map(|w| w.parse::<u64>().ok());
     Some((it.next()??, it.next()??, it.next()??))
 }
+
+/// Where a process's samples sent per topic go (`sent_<service>.txt`, one `topic count` line
+/// each): what the recorder's counts are checked against.
+pub fn sent_path(run_dir: &Path, service: &str) -> PathBuf {
+    run_dir.join(format!("sent_{service}.txt"))
+}
+
+/// Writes `topic count` lines (short topic names).
+pub fn write_topic_counts(path: &Path, counts: &[(&str, u64)]) -> Result<(), ServiceError> {
+    let text: String = counts.iter().map(|(t, n)| format!("{t} {n}\n")).collect();
+    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()).into())
+}
+
+/// Reads what [`write_topic_counts`] wrote; `None` when the file is missing or malformed.
+pub fn load_topic_counts(path: &Path) -> Option<Vec<(String, u64)>> {
+    let text = std::fs::read_to_string(path).ok()?;
+    text.lines()
+        .map(|line| {
+            let (topic, n) = line.split_once(' ')?;
+            Some((topic.to_owned(), n.parse().ok()?))
+        })
+        .collect()
+}
+
+/// What the recorder wrote per topic (`recorded.txt`, as [`write_topic_counts`]).
+pub fn recorded_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("recorded.txt")
+}

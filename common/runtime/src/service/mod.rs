@@ -152,6 +152,11 @@ impl Work {
             return Ok(());
         };
         files::write_steady_state(dir, &self.name, counts)?;
+        let sent: Vec<(&str, u64)> = crate::ipc::sent_per_topic()
+            .into_iter()
+            .map(|(t, n)| (t.name, n))
+            .collect();
+        files::write_topic_counts(&files::sent_path(dir, &self.name), &sent)?;
         write_histogram(&histogram_path(dir, &self.name), &self.latency)?;
         for (name, h) in &self.extra {
             write_histogram(&histogram_path(dir, name), h)?;

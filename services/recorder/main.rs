@@ -1,0 +1,197 @@
+//! `trifocal-recorder`: every message of the run into `run.mcap` in the run directory (docs:
+//! README "Record a run"; the format: `trifocal_record`). A subscriber like the others, on every
+//! topic of the run: no publisher waits for it and none is woken for it; it reads its queues on
+//! its own tick (1 ms in lockstep, which runs as fast as the machine allows; half a period, at
+//! most 10 ms, in realtime) and is stopped after every other process, so that it drains what
+//! they sent. At the end it writes what it recorded per topic (`recorded.txt`), which the
+//! launcher checks against what each process says it sent (`sent_<service>.txt`).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
+use trifocal_msgs::{
+    self as msgs, CONTRACT_VERSION, FeatureFrame, GroundTruthPose, Message, Odometry,
+    ReferenceViews, RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, Topic,
+    VelocityCommand,
+};
+use trifocal_pipeline::scenario::TimingMode;
+use trifocal_record::McapWriter;
+use trifocal_runtime::graph::{Graph, RECORDER};
+use trifocal_runtime::ipc::{ImageSubscriber, IpcNode, Subscriber};
+use trifocal_runtime::service::files::{recorded_path, write_topic_counts};
+use trifocal_runtime::service::{self, Service, ServiceContext, ServiceError, Wake, Work};
+
+fn main() -> ExitCode {
+    service::main::<Recorder>()
+}
+
+/// The file in the run directory.
+const FILE: &str = "run.mcap";
+
+/// One topic's queue, drained into the file.
+trait Tap {
+    fn drain_into(&self, file: &mut McapWriter) -> Result<usize, ServiceError>;
+}
+
+impl<M: Message> Tap for Subscriber<M> {
+    fn drain_into(&self, file: &mut McapWriter) -> Result<usize, ServiceError> {
+        let mut error = None;
+        let n = self.drain(|m| {
+            if let Err(e) = file.write(m) {
+                error.get_or_insert(e);
+            }
+        })?;
+        error.map_or(Ok(n), |e| Err(e.to_string().into()))
+    }
+}
+
+/// An image topic's queue.
+struct ImageTap(ImageSubscriber, Topic);
+
+impl Tap for ImageTap {
+    fn drain_into(&self, file: &mut McapWriter) -> Result<usize, ServiceError> {
+        let mut error = None;
+        let n = self.0.drain(|header, pixels| {
+            if let Err(e) = file.write_image(self.1, header, pixels) {
+                error.get_or_insert(e);
+            }
+        })?;
+        error.map_or(Ok(n), |e| Err(e.to_string().into()))
+    }
+}
+
+/// A subscriber on `topic` taking as many samples as the topic lets a subscriber queue.
+fn tap(node: &IpcNode, topic: Topic) -> Result<Box<dyn Tap>, ServiceError> {
+    fn polled<M: Message>(node: &IpcNode) -> Result<Box<dyn Tap>, ServiceError> {
+        Ok(Box::new(Subscriber::<M>::polled(node, M::TOPIC.buffer)?))
+    }
+    fn is<M: Message>(topic: Topic) -> bool {
+        topic == M::TOPIC
+    }
+    match topic {
+        t if is::<FeatureFrame>(t) => polled::<FeatureFrame>(node),
+        t if is::<TargetView>(t) => polled::<TargetView>(node),
+        t if is::<ReferenceViews>(t) => polled::<ReferenceViews>(node),
+        t if is::<TensorEstimate>(t) => polled::<TensorEstimate>(node),
+        t if is::<VelocityCommand>(t) => polled::<VelocityCommand>(node),
+        t if is::<Odometry>(t) => polled::<Odometry>(node),
+        t if is::<GroundTruthPose>(t) => polled::<GroundTruthPose>(node),
+        t if is::<Telemetry>(t) => polled::<Telemetry>(node),
+        t if is::<RunFailure>(t) => polled::<RunFailure>(node),
+        t if msgs::IMAGE_TOPICS.contains(&t) => {
+            Ok(Box::new(ImageTap(ImageSubscriber::new(node, t)?, t)))
+        }
+        t => Err(format!("internal: the recorder has no tap for {}", t.name).into()),
+    }
+}
+
+struct Recorder {
+    /// The start order, evented: the one listener the harness waits on (between ticks).
+    run_control: Subscriber<RunControl>,
+    taps: Vec<Box<dyn Tap>>,
+    file: Option<McapWriter>,
+    path: PathBuf,
+    run_dir: PathBuf,
+    tick: Duration,
+    next: Instant,
+}
+
+impl Service for Recorder {
+    const NAME: &'static str = RECORDER;
+
+    fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        let scenario = &ctx.scenario;
+        let run_dir = ctx
+            .run_dir
+            .clone()
+            .ok_or("the recorder writes into the run directory: pass --run-dir DIR")?;
+        let graph = Graph::new(scenario)?;
+        let topics = graph
+            .service(&ctx.name)
+            .filter(|s| s.is_recorder())
+            .map(|s| s.subscribes.clone())
+            .ok_or("the recorder runs only as [services.recorder] of the run's scenario")?;
+        let node = ctx.node()?;
+        let taps = topics
+            .iter()
+            .filter(|t| **t != RunControl::TOPIC)
+            .map(|&t| tap(&node, t))
+            .collect::<Result<_, _>>()?;
+        let path = run_dir.join(FILE);
+        let mut run = BTreeMap::from([
+            ("contract_version".to_string(), CONTRACT_VERSION.to_string()),
+            ("domain".to_string(), ctx.domain.name().to_string()),
+            (
+                "timing_mode".to_string(),
+                format!("{:?}", scenario.timing.mode).to_lowercase(),
+            ),
+        ]);
+        if let Ok(text) = scenario.to_toml_string() {
+            run.insert("scenario".to_string(), text);
+        }
+        let file = McapWriter::create(&path, &topics, &run).map_err(|e| e.to_string())?;
+        let tick = match scenario.timing.mode {
+            TimingMode::Lockstep => Duration::from_millis(1),
+            TimingMode::Realtime => Duration::from_secs_f64(scenario.timing.period_s / 2.0)
+                .min(Duration::from_millis(10)),
+        };
+        Ok(Self {
+            run_control: Subscriber::new(&node, 1)?,
+            taps,
+            file: Some(file),
+            path,
+            run_dir,
+            tick,
+            next: Instant::now(),
+        })
+    }
+
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.run_control.listener()
+    }
+
+    fn deadline(&self) -> Option<Instant> {
+        Some(self.next)
+    }
+
+    fn wake(&mut self, _: Wake, _: &mut Work) -> Result<(), ServiceError> {
+        self.next = Instant::now() + self.tick;
+        self.drain()
+    }
+
+    fn stop(&mut self, _: &mut Work) -> Result<(), ServiceError> {
+        // Every other process has stopped (the launcher stops the recorder last): what they
+        // sent is queued here.
+        self.drain()?;
+        let file = self.file.take().expect("finished once");
+        let counts = file.finish().map_err(|e| e.to_string())?;
+        let total: u64 = counts.values().map(|c| c.messages).sum();
+        let listed: Vec<(&str, u64)> = counts.iter().map(|(t, c)| (*t, c.messages)).collect();
+        write_topic_counts(&recorded_path(&self.run_dir), &listed)?;
+        tracing::info!(messages = total, file = %self.path.display(), "recording written");
+        Ok(())
+    }
+}
+
+impl Recorder {
+    fn drain(&mut self) -> Result<(), ServiceError> {
+        let file = self.file.as_mut().expect("open until stop");
+        let mut error = None;
+        self.run_control.drain(|m| {
+            if let Err(e) = file.write(m) {
+                error.get_or_insert(e);
+            }
+        })?;
+        if let Some(e) = error {
+            return Err(e.to_string().into());
+        }
+        for tap in &self.taps {
+            tap.drain_into(file)?;
+        }
+        Ok(())
+    }
+}
