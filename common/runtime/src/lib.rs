@@ -8,6 +8,8 @@
 //! - [`service`], the service harness: a service binary's command line, logging, loop, latency
 //!   and steady-state files, written once;
 //! - [`camera`], the camera harness on top: a camera is its capture code;
+//! - [`task`], the tensor and control services' message-level logic without IPC: the services
+//!   and an offline replay of recorded messages run the same code;
 //! - [`process`], child processes, CPU time and CPU pinning for the launcher and the bench.
 
 pub mod assemble;
@@ -18,3 +20,4 @@ pub mod graph;
 pub mod ipc;
 pub mod process;
 pub mod service;
+pub mod task;
