@@ -241,3 +241,327 @@ impl ControlTask {
         self.ended
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::cell::RefCell;
+
+    use trifocal_geometry::tensor::TrifocalTensor;
+    use trifocal_msgs::{Message, failure_kind, reference_kind};
+    use trifocal_pipeline::control_stage::StepPhase;
+    use trifocal_pipeline::frame::TensorOutput;
+
+    use super::*;
+    use crate::convert::{MAX_FEATURES, estimate_to_msg, phase_code};
+    use crate::task::testing::{
+        bits, capture_ns, frame, odometry, scenario, synthetic_camera, target_view,
+    };
+
+    type Log = RefCell<Vec<(&'static str, u64)>>;
+
+    /// A replay's outbox that also writes every send (outbox, seq) into one log shared by the
+    /// four: the order across outboxes is part of what a step promises.
+    struct Logged<'a, M> {
+        name: &'static str,
+        log: &'a Log,
+        sent: Vec<M>,
+    }
+
+    impl<M: Message> Outbox<M> for Logged<'_, M> {
+        fn send_with(&mut self, fill: &mut dyn FnMut(&mut M)) -> Result<(), TaskError> {
+            self.sent.send_with(fill)?;
+            let seq = self.sent.last().unwrap().header().seq;
+            self.log.borrow_mut().push((self.name, seq));
+            Ok(())
+        }
+    }
+
+    struct Outs<'a> {
+        log: &'a Log,
+        references: Logged<'a, msgs::ReferenceViews>,
+        commands: Logged<'a, msgs::VelocityCommand>,
+        telemetry: Logged<'a, msgs::Telemetry>,
+        failures: Logged<'a, msgs::RunFailure>,
+    }
+
+    impl<'a> Outs<'a> {
+        fn new(log: &'a Log) -> Self {
+            fn logged<'a, M>(name: &'static str, log: &'a Log) -> Logged<'a, M> {
+                Logged {
+                    name,
+                    log,
+                    sent: Vec::new(),
+                }
+            }
+            Self {
+                log,
+                references: logged("references", log),
+                commands: logged("commands", log),
+                telemetry: logged("telemetry", log),
+                failures: logged("failures", log),
+            }
+        }
+
+        fn step(&mut self, task: &mut ControlTask) -> Option<u64> {
+            task.step(&mut ControlOutboxes {
+                references: &mut self.references,
+                commands: &mut self.commands,
+                telemetry: &mut self.telemetry,
+                failures: &mut self.failures,
+            })
+            .unwrap()
+        }
+
+        /// What was sent since the last call, in order.
+        fn take_log(&self) -> Vec<(&'static str, u64)> {
+            std::mem::take(&mut *self.log.borrow_mut())
+        }
+    }
+
+    /// The estimate of frame `seq` made before any reference views (the initial move).
+    fn no_references(seq: u64) -> msgs::TensorEstimate {
+        let mut m = msgs::TensorEstimate::zeroed();
+        estimate_to_msg(
+            &Ok(None),
+            None,
+            Header::new(seq, capture_ns(seq), source::TENSOR),
+            &mut m,
+        );
+        m
+    }
+
+    /// A tensor estimate of frame `seq` from the reference views `refs_seq`.
+    fn estimate_from(seq: u64, refs_seq: u64, tensor: TrifocalTensor) -> msgs::TensorEstimate {
+        let output = TensorOutput {
+            frame_seq: seq,
+            frame_time_s: 0.0,
+            refs_seq,
+            kind: trifocal_pipeline::frame::ReferenceKind::Real,
+            tensor,
+            matched: 40,
+            used: 40,
+            rejected: 0,
+            singular_ratio: 0.1,
+            rms_residual: 1e-6,
+        };
+        let mut m = msgs::TensorEstimate::zeroed();
+        let header = Header::new(seq, capture_ns(seq), source::TENSOR);
+        estimate_to_msg(&Ok(Some(output)), None, header, &mut m);
+        m
+    }
+
+    /// A task taught the scenario's target view, and the in-process stage built from the same.
+    struct Setup {
+        scenario: Scenario,
+        camera: trifocal_pipeline::camera::SyntheticCamera,
+        task: ControlTask,
+        in_process: ControlStage,
+    }
+
+    fn setup(sets: &[&str]) -> Setup {
+        let scenario = scenario(sets);
+        let mut camera = synthetic_camera(&scenario);
+        let (teach, m) = target_view(&mut camera);
+        let mut task = ControlTask::new(&scenario);
+        task.target_view(&m).unwrap();
+        let in_process = control_stage(&scenario, ViewSet::from_frame(&teach));
+        Setup {
+            scenario,
+            camera,
+            task,
+            in_process,
+        }
+    }
+
+    #[test]
+    fn a_lockstep_step_joins_frame_estimate_and_odometry_n_and_sends_refs_command_telemetry() {
+        let Setup {
+            scenario,
+            mut camera,
+            mut task,
+            mut in_process,
+        } = setup(&[]);
+        let log = Log::default();
+        let mut outs = Outs::new(&log);
+        let start = scenario.start_pose();
+        let d0 = scenario.initial_move.d0_m;
+
+        // Frame 0 and its estimate, but the plant's reading 0 is not in yet: no step.
+        let (plain0, frame0) = frame(&mut camera, &scenario, start, 0);
+        task.frame(&frame0);
+        task.estimate(&no_references(0));
+        assert_eq!((task.ready(), outs.step(&mut task)), (None, None));
+        task.odometry(&odometry(0, 0.0));
+        assert_eq!(task.ready(), Some(0));
+        assert_eq!(outs.step(&mut task), Some(0));
+        // The initial move: a command and its telemetry, no reference views.
+        assert_eq!(outs.take_log(), [("commands", 0), ("telemetry", 0)]);
+        let expected = in_process.step(&plain0, 0.0, None).unwrap();
+        let sent = outs.commands.sent[0];
+        assert_eq!(
+            bits([sent.v_mps, sent.w_radps]),
+            bits([expected.command.v, expected.command.w])
+        );
+        assert_eq!(
+            (sent.header.capture_ns, sent.header.source),
+            (capture_ns(0), source::CONTROL)
+        );
+        assert_eq!(outs.step(&mut task), None, "frame 0 is done");
+
+        // Frame 1 at the end of the move; the reading 0 is not frame 1's: no step in lockstep.
+        let (plain1, frame1) = frame(&mut camera, &scenario, start.ahead(d0), 1);
+        task.frame(&frame1);
+        task.estimate(&no_references(1));
+        assert_eq!(outs.step(&mut task), None);
+        assert!(outs.take_log().is_empty());
+        task.odometry(&odometry(1, d0));
+        assert_eq!(outs.step(&mut task), Some(1));
+        // The move is over: the real reference views first, then the command (stop), then the
+        // telemetry.
+        assert_eq!(
+            outs.take_log(),
+            [("references", 1), ("commands", 1), ("telemetry", 1)]
+        );
+        let expected = in_process.step(&plain1, d0, None).unwrap();
+        let refs = outs.references.sent[0];
+        let announced = expected.references.unwrap();
+        assert_eq!(
+            (refs.refs_seq, refs.kind),
+            (announced.seq, reference_kind::REAL)
+        );
+        assert_eq!(refs.target_len as usize, announced.target.len());
+        let sent = outs.commands.sent[1];
+        assert_eq!(
+            bits([sent.v_mps, sent.w_radps]),
+            bits([expected.command.v, expected.command.w])
+        );
+        let telemetry = outs.telemetry.sent[1];
+        assert_eq!(telemetry.phase, phase_code(StepPhase::VirtualTarget));
+        assert_eq!(telemetry.phase, phase_code(expected.phase));
+        assert_eq!(task.steps(), 2);
+        assert!(outs.failures.sent.is_empty() && !task.ended());
+    }
+
+    #[test]
+    fn an_estimate_before_its_frame_waits_for_the_frame() {
+        let Setup {
+            scenario,
+            mut camera,
+            mut task,
+            ..
+        } = setup(&[]);
+        let (_, frame0) = frame(&mut camera, &scenario, scenario.start_pose(), 0);
+        task.odometry(&odometry(0, 0.0));
+        task.estimate(&no_references(0));
+        assert!(task.waiting_for_frame());
+        assert_eq!(task.ready(), None);
+        task.frame(&frame0);
+        assert!(!task.waiting_for_frame());
+        assert_eq!(task.ready(), Some(0));
+    }
+
+    /// The task after the initial move's last step (frame 0 at d0: the real reference views 1
+    /// are out), and the outboxes with that step's outputs cleared.
+    fn past_the_move<'a>(s: &mut Setup, log: &'a Log) -> Outs<'a> {
+        let mut outs = Outs::new(log);
+        let d0 = s.scenario.initial_move.d0_m;
+        let (_, frame0) = frame(&mut s.camera, &s.scenario, s.scenario.start_pose(), 0);
+        s.task.frame(&frame0);
+        s.task.estimate(&no_references(0));
+        s.task.odometry(&odometry(0, d0));
+        assert_eq!(outs.step(&mut s.task), Some(0));
+        assert_eq!(outs.take_log()[0], ("references", 0));
+        outs
+    }
+
+    #[test]
+    fn realtime_skips_frames_estimated_against_other_reference_views() {
+        let mut s = setup(&["timing.mode=realtime"]);
+        let log = Log::default();
+        let mut outs = past_the_move(&mut s, &log);
+        let pose = s.scenario.start_pose().ahead(s.scenario.initial_move.d0_m);
+        let truth = TrifocalTensor::from_planar_poses(s.scenario.start_pose(), pose, 0.0);
+        // Frame 1 estimated before the views reached the tensor service, frame 2 against views
+        // that are not the expected ones (1): both skipped, nothing sent, the plant keeps the
+        // last command. Realtime steps with the latest reading, whatever its seq.
+        for (seq, estimate) in [(1, no_references(1)), (2, estimate_from(2, 7, truth))] {
+            let (_, m) = frame(&mut s.camera, &s.scenario, pose, seq);
+            s.task.frame(&m);
+            s.task.estimate(&estimate);
+            assert_eq!(s.task.ready(), Some(seq));
+            assert_eq!(outs.step(&mut s.task), None);
+            assert!(outs.take_log().is_empty());
+            assert_eq!(s.task.ready(), None, "the skipped frame is consumed");
+        }
+        assert_eq!(s.task.steps(), 1);
+        assert!(!s.task.ended());
+    }
+
+    #[test]
+    fn lockstep_ends_the_run_on_a_frame_without_an_estimate_from_the_current_views() {
+        // The frame realtime skips is, in lockstep, a broken pipeline: the run ends.
+        let mut s = setup(&[]);
+        let log = Log::default();
+        let mut outs = past_the_move(&mut s, &log);
+        let pose = s.scenario.start_pose().ahead(s.scenario.initial_move.d0_m);
+        let (_, m) = frame(&mut s.camera, &s.scenario, pose, 1);
+        s.task.frame(&m);
+        s.task.estimate(&no_references(1));
+        s.task.odometry(&odometry(1, s.scenario.initial_move.d0_m));
+        assert_eq!(outs.step(&mut s.task), Some(1));
+        assert_eq!(outs.take_log(), [("failures", 1)]);
+        let failure = outs.failures.sent[0];
+        assert_eq!(
+            (failure.kind, failure.header.source),
+            (failure_kind::CONTROL, source::CONTROL)
+        );
+        assert!(s.task.ended());
+        // Nothing more: no step, no recheck.
+        let (_, m) = frame(&mut s.camera, &s.scenario, pose, 2);
+        s.task.frame(&m);
+        s.task.estimate(&no_references(3));
+        s.task.odometry(&odometry(2, 0.0));
+        assert!(!s.task.waiting_for_frame());
+        assert_eq!((s.task.ready(), outs.step(&mut s.task)), (None, None));
+    }
+
+    #[test]
+    fn a_start_that_sees_nothing_ends_the_run_as_impossible() {
+        let Setup { mut task, .. } = setup(&[]);
+        let log = Log::default();
+        let mut outs = Outs::new(&log);
+        let mut empty = msgs::FeatureFrame::zeroed();
+        empty.header = Header::new(0, capture_ns(0), source::SYNTHETIC_CAMERA);
+        task.frame(&empty);
+        task.estimate(&no_references(0));
+        task.odometry(&odometry(0, 0.0));
+        assert_eq!(outs.step(&mut task), Some(0));
+        let failure = outs.failures.sent[0];
+        assert_eq!(
+            (failure.kind, failure.got),
+            (failure_kind::TOO_FEW_VISIBLE, 0)
+        );
+        assert!(task.ended() && outs.commands.sent.is_empty());
+    }
+
+    #[test]
+    fn one_teach_per_run_and_a_malformed_one_is_an_error() {
+        let scenario = scenario(&[]);
+        let mut camera = synthetic_camera(&scenario);
+        let (_, good) = target_view(&mut camera);
+        let mut bad = good;
+        bad.len = MAX_FEATURES as u32 + 1;
+        let mut task = ControlTask::new(&scenario);
+        let e = task.target_view(&bad).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "target view: len = {} exceeds the capacity of {MAX_FEATURES}",
+                MAX_FEATURES + 1
+            )
+        );
+        task.target_view(&good).unwrap();
+        // Taught: a later view, even a malformed one, is ignored.
+        task.target_view(&bad).unwrap();
+    }
+}

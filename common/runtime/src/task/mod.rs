@@ -74,6 +74,83 @@ pub enum TaskError {
     Convert(#[from] ConvertError),
 }
 
+/// What the tasks' tests share: a shipped scenario, its synthetic scene, and messages made of
+/// them as the camera and the plant send them.
+#[cfg(test)]
+pub(crate) mod testing {
+    use trifocal_geometry::camera::Camera;
+    use trifocal_geometry::tensor::PlanarPose;
+    use trifocal_msgs::{self as msgs, Header, Message, source};
+    use trifocal_pipeline::camera::SyntheticCamera;
+    use trifocal_pipeline::frame::FeatureFrame;
+    use trifocal_pipeline::scenario::Scenario;
+
+    use crate::convert::{OdometryReading, frame_to_msg, odometry_to_msg, target_view_to_msg};
+
+    /// `launch/scenarios/l2-hypercatadioptric.toml` (the default run) with `--set` overrides.
+    pub fn scenario(sets: &[&str]) -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../launch/scenarios/l2-hypercatadioptric.toml");
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Scenario::load_with_overrides(&path, &sets).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// The scenario's scene through its camera.
+    pub fn synthetic_camera(scenario: &Scenario) -> SyntheticCamera {
+        SyntheticCamera::new(scenario, Camera::new(&scenario.camera).unwrap())
+    }
+
+    /// A distinct capture stamp per frame, to see it carried through.
+    pub fn capture_ns(seq: u64) -> u64 {
+        1_000_000 + 7 * seq
+    }
+
+    /// The teach image p'' and its `TargetView`.
+    pub fn target_view(camera: &mut SyntheticCamera) -> (FeatureFrame, msgs::TargetView) {
+        let mut frame = FeatureFrame::new(0, 0.0);
+        camera.render_target(&mut frame);
+        let mut m = msgs::TargetView::zeroed();
+        let header = Header::new(0, capture_ns(0), source::SYNTHETIC_CAMERA);
+        target_view_to_msg(frame.features(), header, &mut m).unwrap();
+        (frame, m)
+    }
+
+    /// Frame `seq` seen from `pose` at `seq * Ts`, and its `FeatureFrame`.
+    pub fn frame(
+        camera: &mut SyntheticCamera,
+        scenario: &Scenario,
+        pose: PlanarPose,
+        seq: u64,
+    ) -> (FeatureFrame, msgs::FeatureFrame) {
+        let mut frame = FeatureFrame::new(0, 0.0);
+        camera.render(pose, seq, seq as f64 * scenario.timing.period_s, &mut frame);
+        let mut m = msgs::FeatureFrame::zeroed();
+        frame_to_msg(
+            &frame,
+            Header::new(seq, capture_ns(seq), source::SYNTHETIC_CAMERA),
+            &mut m,
+        );
+        (frame, m)
+    }
+
+    /// The plant's reading `seq`: `distance_m` driven since the placement.
+    pub fn odometry(seq: u64, distance_m: f64) -> msgs::Odometry {
+        let mut m = msgs::Odometry::zeroed();
+        let reading = OdometryReading {
+            distance_m,
+            v_mps: 0.0,
+            w_radps: 0.0,
+        };
+        odometry_to_msg(&reading, Header::new(seq, 0, source::PLANT), &mut m);
+        m
+    }
+
+    /// The bits of every element, for exact comparisons (NaN included).
+    pub fn bits<const N: usize>(values: [f64; N]) -> [u64; N] {
+        values.map(f64::to_bits)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use trifocal_msgs as msgs;
