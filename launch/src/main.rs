@@ -14,6 +14,7 @@ mod contract;
 mod multi;
 mod render;
 mod replay;
+mod replay_mcap;
 mod run;
 mod sweep;
 mod table;
@@ -56,6 +57,25 @@ impl Execution {
             run::Mode::MultiProcess {
                 domain: self.domain,
             }
+        }
+    }
+}
+
+/// Where `replay run.mcap` starts.
+#[derive(Clone, Copy, Debug, Default, clap::ValueEnum)]
+enum FromStage {
+    /// The recorded frames into the tensor stage.
+    #[default]
+    Tensor,
+    /// The recorded estimates into control.
+    Control,
+}
+
+impl From<FromStage> for trifocal_runtime::replay::FromStage {
+    fn from(f: FromStage) -> Self {
+        match f {
+            FromStage::Tensor => Self::Tensor,
+            FromStage::Control => Self::Control,
         }
     }
 }
@@ -103,12 +123,20 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Play a recorded image folder (frames.csv or *.png, e.g. OUT/recording of `run
-    /// --record-images`) through the tracker, tensor and control: the pose recovered from
-    /// the tensor and the commands, per frame, against the recording's ground truth.
+    /// Play a recording again. A run's messages (RUN_DIR/run.mcap of `run --record`): the
+    /// recorded frames through the tensor and control stages in this process, compared with
+    /// what the services sent, and the run directory regenerated from the recording (exit 0
+    /// when every message is reproduced, 3 when some differ). A recorded image folder
+    /// (frames.csv or *.png, e.g. OUT/recording of `run --record-images`): through the
+    /// tracker, tensor and control, the pose recovered from the tensor and the commands, per
+    /// frame, against the recording's ground truth.
     Replay {
-        /// The recording.
+        /// The recording: a run.mcap, or an image folder.
         folder: PathBuf,
+        /// run.mcap: where the replay starts (`tensor`: from the recorded frames; `control`:
+        /// from the recorded estimates).
+        #[arg(long, value_enum)]
+        from_stage: Option<FromStage>,
         /// The teach directory (default: FOLDER/teach).
         #[arg(long)]
         teach: Option<PathBuf>,
@@ -129,9 +157,16 @@ enum Command {
         execution: Execution,
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
-        /// Run directory (default: runs/replay-<folder name>).
+        /// Run directory (default: runs/replay-<folder name>; for a run.mcap: DIR/replay beside
+        /// it).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// What a recording (run.mcap) holds: its topics, message counts, time span, the recorded
+    /// run's scenario and, from the summary.json beside it, how the run ended.
+    Info {
+        /// The recording.
+        file: PathBuf,
     },
     /// Run many random starts around the target (in-process, on all cores) and measure the
     /// success rate: one steps CSV per start, sweep.csv and sweep.json.
@@ -269,6 +304,53 @@ fn main() -> ExitCode {
             .map(|_| ExitCode::SUCCESS),
         Command::Replay {
             folder,
+            from_stage,
+            teach,
+            calibration,
+            camera,
+            scenario,
+            recorded_pace,
+            execution,
+            overrides,
+            out,
+        } if folder.is_file() => {
+            let image_only = [
+                ("--teach", teach.is_some()),
+                ("--calibration", calibration.is_some()),
+                ("--camera", camera.is_some()),
+                ("--scenario", scenario.is_some()),
+                ("--recorded-pace", recorded_pace),
+                ("--in-process", execution.in_process),
+                ("--set", !overrides.is_empty()),
+            ];
+            match image_only.iter().find(|(_, given)| *given) {
+                Some((flag, _)) => Err(anyhow::anyhow!(
+                    "{flag} is for an image folder; {} is a file, a run.mcap replayed in this \
+                     process with the scenario it recorded (only --from-stage and --out apply)",
+                    folder.display()
+                )),
+                None => replay_mcap::replay(&folder, from_stage.unwrap_or_default().into(), out),
+            }
+            .map(|identical| {
+                if identical {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::from(EXIT_NOT_CONVERGED)
+                }
+            })
+        }
+        Command::Replay {
+            folder,
+            from_stage: Some(_),
+            ..
+        } => Err(anyhow::anyhow!(
+            "--from-stage is for a run.mcap; {} is an image folder, played from the camera",
+            folder.display()
+        )),
+        Command::Info { file } => replay_mcap::info(&file).map(|()| ExitCode::SUCCESS),
+        Command::Replay {
+            folder,
+            from_stage: None,
             teach,
             calibration,
             camera,

@@ -141,7 +141,7 @@ pub fn execute(
     Ok((summary, record))
 }
 
-fn print_summary(s: &Summary, out: &Path) {
+pub(crate) fn print_summary(s: &Summary, out: &Path) {
     println!(
         "{} ({}, {} px, seed {}): {} steps, final pose ({:.4} m, {:.4} m, {:.3} deg)",
         s.scenario,

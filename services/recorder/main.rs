@@ -3,7 +3,7 @@
 //! topic of the run: no publisher waits for it and none is woken for it; it reads its queues on
 //! its own tick (1 ms in lockstep, which runs as fast as the machine allows; half a period, at
 //! most 10 ms, in realtime) and is stopped after every other process, so that it drains what
-//! they sent. At the end it writes what it recorded per topic (`recorded.txt`), which the
+//! they sent (in lockstep, telemetry wakes it too: see `Recorder::woken_by_telemetry`). At the end it writes what it recorded per topic (`recorded.txt`), which the
 //! launcher checks against what each process says it sent (`sent_<service>.txt`).
 
 use std::collections::BTreeMap;
@@ -90,14 +90,23 @@ fn tap(node: &IpcNode, topic: Topic) -> Result<Box<dyn Tap>, ServiceError> {
 }
 
 struct Recorder {
-    /// The start order, evented: the one listener the harness waits on (between ticks).
+    /// The start order, evented: what the harness waits on between ticks when nothing else
+    /// wakes the recorder.
     run_control: Subscriber<RunControl>,
+    /// Lockstep: telemetry wakes the recorder, once per step. Control sends it last, after
+    /// the command, so the recorder drains while the plant and the camera work, off the
+    /// loop's critical path; a lockstep run goes as fast as the machine allows and a recorder
+    /// on a timer alone got the CPU too rarely (16 drains in a 0.25 s run on 2 cores).
+    /// Realtime: `None`, the timer alone (no publisher on the loop wakes it).
+    woken_by_telemetry: Option<Subscriber<Telemetry>>,
     taps: Vec<Box<dyn Tap>>,
     file: Option<McapWriter>,
     path: PathBuf,
     run_dir: PathBuf,
     tick: Duration,
     next: Instant,
+    /// Drains so far (the log says how often the recorder got to run).
+    drains: u64,
 }
 
 impl Service for Recorder {
@@ -116,9 +125,14 @@ impl Service for Recorder {
             .map(|s| s.subscribes.clone())
             .ok_or("the recorder runs only as [services.recorder] of the run's scenario")?;
         let node = ctx.node()?;
+        let lockstep = scenario.timing.mode == TimingMode::Lockstep;
+        let woken_by_telemetry = (lockstep && topics.contains(&Telemetry::TOPIC))
+            .then(|| Subscriber::new(&node, Telemetry::TOPIC.buffer))
+            .transpose()?;
         let taps = topics
             .iter()
             .filter(|t| **t != RunControl::TOPIC)
+            .filter(|t| woken_by_telemetry.is_none() || **t != Telemetry::TOPIC)
             .map(|&t| tap(&node, t))
             .collect::<Result<_, _>>()?;
         let path = run_dir.join(FILE);
@@ -141,17 +155,22 @@ impl Service for Recorder {
         };
         Ok(Self {
             run_control: Subscriber::new(&node, 1)?,
+            woken_by_telemetry,
             taps,
             file: Some(file),
             path,
             run_dir,
             tick,
             next: Instant::now(),
+            drains: 0,
         })
     }
 
     fn listener(&self) -> &Listener<ipc::Service> {
-        self.run_control.listener()
+        match &self.woken_by_telemetry {
+            Some(t) => t.listener(),
+            None => self.run_control.listener(),
+        }
     }
 
     fn deadline(&self) -> Option<Instant> {
@@ -172,13 +191,19 @@ impl Service for Recorder {
         let total: u64 = counts.values().map(|c| c.messages).sum();
         let listed: Vec<(&str, u64)> = counts.iter().map(|(t, c)| (*t, c.messages)).collect();
         write_topic_counts(&recorded_path(&self.run_dir), &listed)?;
-        tracing::info!(messages = total, file = %self.path.display(), "recording written");
+        tracing::info!(
+            messages = total,
+            drains = self.drains,
+            file = %self.path.display(),
+            "recording written"
+        );
         Ok(())
     }
 }
 
 impl Recorder {
     fn drain(&mut self) -> Result<(), ServiceError> {
+        self.drains += 1;
         let file = self.file.as_mut().expect("open until stop");
         let mut error = None;
         self.run_control.drain(|m| {
@@ -188,6 +213,9 @@ impl Recorder {
         })?;
         if let Some(e) = error {
             return Err(e.to_string().into());
+        }
+        if let Some(t) = &self.woken_by_telemetry {
+            t.drain_into(file)?;
         }
         for tap in &self.taps {
             tap.drain_into(file)?;

@@ -111,10 +111,14 @@ pub trait Message:
     }
 }
 
-/// Largest buffer of the topics the launcher records (commands, poses, telemetry: small
-/// messages): a recorder that is descheduled for a while loses nothing, however fast a lockstep
+/// Largest buffer of the small per-frame topics (commands, poses, telemetry, estimates,
+/// odometry): a recorder that is descheduled for a while loses nothing, however fast a lockstep
 /// run goes. Consumers on the control path ask for a few samples only (`buffer_size`).
 pub const RECORDER_BUFFER: usize = 1024;
+
+/// The feature frames' buffer (12 KiB samples: the publisher's shared memory holds this many
+/// per subscriber): 64 frames of slack for a recorder descheduled while a lockstep run goes on.
+pub const FRAME_RECORDER_BUFFER: usize = 64;
 
 /// The table: `Type: CONST = "name", settings, size in bytes`.
 macro_rules! topics {
@@ -170,17 +174,17 @@ macro_rules! topics {
 // Max subscribers leave room for tools (a recorder, `iox2` probes, a second camera test).
 topics! {
     FeatureFrame: FEATURE_FRAME = "feature_frame",
-        history: 0, buffer: 2, publishers: 1, subscribers: 8, size: 12_336;
+        history: 0, buffer: FRAME_RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 12_336;
     TargetView: TARGET_VIEW = "target_view",
         history: 1, buffer: 1, publishers: 1, subscribers: 8, size: 12_328;
     ReferenceViews: REFERENCE_VIEWS = "reference_views",
         history: 1, buffer: 4, publishers: 1, subscribers: 8, size: 16_472;
     TensorEstimate: TENSOR_ESTIMATE = "tensor_estimate",
-        history: 0, buffer: 4, publishers: 1, subscribers: 8, size: 296;
+        history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 296;
     VelocityCommand: VELOCITY_COMMAND = "velocity_command",
         history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 48;
     Odometry: ODOMETRY = "odometry",
-        history: 0, buffer: 4, publishers: 1, subscribers: 8, size: 56;
+        history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 56;
     GroundTruthPose: GROUND_TRUTH_POSE = "ground_truth_pose",
         history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 72;
     Telemetry: TELEMETRY = "telemetry",

@@ -19,5 +19,6 @@ pub mod domain;
 pub mod graph;
 pub mod ipc;
 pub mod process;
+pub mod replay;
 pub mod service;
 pub mod task;
