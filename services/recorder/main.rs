@@ -3,7 +3,10 @@
 //! topic of the run: no publisher waits for it and none is woken for it; it reads its queues on
 //! its own tick (1 ms in lockstep, which runs as fast as the machine allows; half a period, at
 //! most 10 ms, in realtime) and is stopped after every other process, so that it drains what
-//! they sent (in lockstep, telemetry wakes it too: see `Recorder::woken_by_telemetry`). At the end it writes what it recorded per topic (`recorded.txt`), which the
+//! they sent (in lockstep, telemetry wakes it too: see `Recorder::woken_by_telemetry`). A drain
+//! only copies the samples out of shared memory (whose queues are bounded); a writer thread
+//! encodes and compresses them into the file (zstd chunks take milliseconds, during which a
+//! lockstep run publishes dozens of frames). At the end it writes what it recorded per topic (`recorded.txt`), which the
 //! launcher checks against what each process says it sent (`sent_<service>.txt`).
 
 use std::collections::BTreeMap;
@@ -32,20 +35,45 @@ fn main() -> ExitCode {
 /// The file in the run directory.
 const FILE: &str = "run.mcap";
 
-/// One topic's queue, drained into the file.
+/// A message copied out of shared memory, on its way to the file.
+enum Copied {
+    Message {
+        topic: Topic,
+        header: msgs::Header,
+        bytes: Vec<u8>,
+    },
+    Image {
+        topic: Topic,
+        header: msgs::ImageHeader,
+        pixels: Vec<u8>,
+    },
+}
+
+/// Where the drains put their copies: the writer thread's queue (unbounded: the writer may
+/// lag behind while it compresses a chunk; the queues in shared memory must not).
+type Queue = crossbeam::channel::Sender<Copied>;
+
+/// One topic's queue in shared memory, copied out.
 trait Tap {
-    fn drain_into(&self, file: &mut McapWriter) -> Result<usize, ServiceError>;
+    fn drain_into(&self, queue: &Queue) -> Result<usize, ServiceError>;
+}
+
+fn gone() -> ServiceError {
+    "the recorder's writer thread has stopped (see its error)".into()
 }
 
 impl<M: Message> Tap for Subscriber<M> {
-    fn drain_into(&self, file: &mut McapWriter) -> Result<usize, ServiceError> {
-        let mut error = None;
+    fn drain_into(&self, queue: &Queue) -> Result<usize, ServiceError> {
+        let mut closed = false;
         let n = self.drain(|m| {
-            if let Err(e) = file.write(m) {
-                error.get_or_insert(e);
-            }
+            let copy = Copied::Message {
+                topic: M::TOPIC,
+                header: *m.header(),
+                bytes: m.as_bytes().to_vec(),
+            };
+            closed |= queue.send(copy).is_err();
         })?;
-        error.map_or(Ok(n), |e| Err(e.to_string().into()))
+        if closed { Err(gone()) } else { Ok(n) }
     }
 }
 
@@ -53,15 +81,41 @@ impl<M: Message> Tap for Subscriber<M> {
 struct ImageTap(ImageSubscriber, Topic);
 
 impl Tap for ImageTap {
-    fn drain_into(&self, file: &mut McapWriter) -> Result<usize, ServiceError> {
-        let mut error = None;
+    fn drain_into(&self, queue: &Queue) -> Result<usize, ServiceError> {
+        let mut closed = false;
         let n = self.0.drain(|header, pixels| {
-            if let Err(e) = file.write_image(self.1, header, pixels) {
-                error.get_or_insert(e);
-            }
+            let copy = Copied::Image {
+                topic: self.1,
+                header: *header,
+                pixels: pixels.to_vec(),
+            };
+            closed |= queue.send(copy).is_err();
         })?;
-        error.map_or(Ok(n), |e| Err(e.to_string().into()))
+        if closed { Err(gone()) } else { Ok(n) }
     }
+}
+
+/// The writer thread: every copy into the file, then the summary and the footer.
+fn write_all(
+    mut file: McapWriter,
+    copies: crossbeam::channel::Receiver<Copied>,
+) -> Result<BTreeMap<&'static str, trifocal_record::TopicCount>, String> {
+    for copy in copies {
+        let written = match copy {
+            Copied::Message {
+                topic,
+                header,
+                bytes,
+            } => file.write_bytes(topic, &header, &bytes),
+            Copied::Image {
+                topic,
+                header,
+                pixels,
+            } => file.write_image(topic, &header, &pixels),
+        };
+        written.map_err(|e| e.to_string())?;
+    }
+    file.finish().map_err(|e| e.to_string())
 }
 
 /// A subscriber on `topic` taking as many samples as the topic lets a subscriber queue.
@@ -89,6 +143,8 @@ fn tap(node: &IpcNode, topic: Topic) -> Result<Box<dyn Tap>, ServiceError> {
     }
 }
 
+type WriterResult = Result<BTreeMap<&'static str, trifocal_record::TopicCount>, String>;
+
 struct Recorder {
     /// The start order, evented: what the harness waits on between ticks when nothing else
     /// wakes the recorder.
@@ -100,7 +156,9 @@ struct Recorder {
     /// Realtime: `None`, the timer alone (no publisher on the loop wakes it).
     woken_by_telemetry: Option<Subscriber<Telemetry>>,
     taps: Vec<Box<dyn Tap>>,
-    file: Option<McapWriter>,
+    /// The writer thread's queue, and the thread (until stop).
+    queue: Option<Queue>,
+    writer: Option<std::thread::JoinHandle<WriterResult>>,
     path: PathBuf,
     run_dir: PathBuf,
     tick: Duration,
@@ -148,6 +206,10 @@ impl Service for Recorder {
             run.insert("scenario".to_string(), text);
         }
         let file = McapWriter::create(&path, &topics, &run).map_err(|e| e.to_string())?;
+        let (queue, copies) = crossbeam::channel::unbounded();
+        let writer = std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || write_all(file, copies))?;
         let tick = match scenario.timing.mode {
             TimingMode::Lockstep => Duration::from_millis(1),
             TimingMode::Realtime => Duration::from_secs_f64(scenario.timing.period_s / 2.0)
@@ -157,7 +219,8 @@ impl Service for Recorder {
             run_control: Subscriber::new(&node, 1)?,
             woken_by_telemetry,
             taps,
-            file: Some(file),
+            queue: Some(queue),
+            writer: Some(writer),
             path,
             run_dir,
             tick,
@@ -186,8 +249,12 @@ impl Service for Recorder {
         // Every other process has stopped (the launcher stops the recorder last): what they
         // sent is queued here.
         self.drain()?;
-        let file = self.file.take().expect("finished once");
-        let counts = file.finish().map_err(|e| e.to_string())?;
+        // The queue closed, the writer writes what is left and finishes the file.
+        drop(self.queue.take());
+        let writer = self.writer.take().expect("stopped once");
+        let counts = writer
+            .join()
+            .map_err(|_| "the recorder's writer thread panicked")??;
         let total: u64 = counts.values().map(|c| c.messages).sum();
         let listed: Vec<(&str, u64)> = counts.iter().map(|(t, c)| (*t, c.messages)).collect();
         write_topic_counts(&recorded_path(&self.run_dir), &listed)?;
@@ -204,21 +271,21 @@ impl Service for Recorder {
 impl Recorder {
     fn drain(&mut self) -> Result<(), ServiceError> {
         self.drains += 1;
-        let file = self.file.as_mut().expect("open until stop");
-        let mut error = None;
-        self.run_control.drain(|m| {
-            if let Err(e) = file.write(m) {
-                error.get_or_insert(e);
-            }
-        })?;
-        if let Some(e) = error {
-            return Err(e.to_string().into());
+        let queue = self.queue.as_ref().expect("open until stop");
+        if self.writer.as_ref().is_some_and(|w| w.is_finished()) {
+            // The writer ended early: its error (a full disk...) ends the recorder.
+            let writer = self.writer.take().expect("checked above");
+            return Err(match writer.join() {
+                Ok(Err(e)) => e.into(),
+                _ => gone(),
+            });
         }
+        self.run_control.drain_into(queue)?;
         if let Some(t) = &self.woken_by_telemetry {
-            t.drain_into(file)?;
+            t.drain_into(queue)?;
         }
         for tap in &self.taps {
-            tap.drain_into(file)?;
+            tap.drain_into(queue)?;
         }
         Ok(())
     }

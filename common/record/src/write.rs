@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::Metadata;
 use mcap::{Compression, WriteOptions, Writer};
-use trifocal_msgs::{ImageHeader, Message, Topic};
+use trifocal_msgs::{Header, ImageHeader, Message, Topic};
 
 use crate::schema::{self, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use crate::{RUN_METADATA, TopicCount, WRITTEN_METADATA};
@@ -145,14 +145,26 @@ impl McapWriter {
     /// One message, stamped with its publish time (its capture time when a foreign publisher
     /// left `publish_ns` at 0).
     pub fn write<M: Message>(&mut self, m: &M) -> Result<(), WriteError> {
-        schema::encode(m, &mut self.scratch);
-        let h = m.header();
-        let stamp = if h.publish_ns != 0 {
-            h.publish_ns
+        self.write_bytes(M::TOPIC, m.header(), m.as_bytes())
+    }
+
+    /// One message of `topic` given as its bytes (a copy taken from shared memory) and its
+    /// header, as [`McapWriter::write`].
+    pub fn write_bytes(
+        &mut self,
+        topic: Topic,
+        header: &Header,
+        bytes: &[u8],
+    ) -> Result<(), WriteError> {
+        self.scratch.clear();
+        self.scratch.extend_from_slice(&schema::CDR_LE);
+        self.scratch.extend_from_slice(bytes);
+        let stamp = if header.publish_ns != 0 {
+            header.publish_ns
         } else {
-            h.capture_ns
+            header.capture_ns
         };
-        self.put(M::TOPIC, h.seq, stamp)
+        self.put(topic, header.seq, stamp)
     }
 
     /// One image of an image topic, as `sensor_msgs/msg/Image` stamped with its capture.

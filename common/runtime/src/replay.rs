@@ -171,8 +171,19 @@ pub fn replay(log: &RunLog, scenario: &Scenario, from: FromStage) -> Result<Repl
         }
     }
 
+    let (mut assembled, failure, ended_early) = assemble(&order, scenario);
     let mut comparison = Vec::new();
-    let reached = reached.unwrap_or(0);
+    let cut = log.damage.is_some();
+    // The frames the recorded run used: the launcher stops the services once the run has
+    // ended, and a stage may have handled one frame more by then (its answer cut off).
+    let last_used = assembled
+        .steps
+        .last()
+        .map(|s| s.seq + u64::from(failure.is_some()));
+    let reached = match (reached, last_used, ended_early) {
+        (Some(r), Some(u), false) => r.min(u),
+        (r, _, _) => r.unwrap_or(0),
+    };
     let recorded_of = |topic: msgs::Topic| -> Vec<&Payload> {
         order
             .iter()
@@ -185,22 +196,30 @@ pub fn replay(log: &RunLog, scenario: &Scenario, from: FromStage) -> Result<Repl
             recorded_of(msgs::TensorEstimate::TOPIC),
             &out.estimates,
             |m| m.header.seq,
+            reached,
+            cut,
         ));
     }
     comparison.push(compare(
         recorded_of(msgs::ReferenceViews::TOPIC),
         &out.references,
         |m| m.refs_seq,
+        reached,
+        cut,
     ));
     comparison.push(compare(
         recorded_of(msgs::VelocityCommand::TOPIC),
         &out.commands,
         |m| m.header.seq,
+        reached,
+        cut,
     ));
     comparison.push(compare(
         recorded_of(msgs::Telemetry::TOPIC),
         &out.telemetry,
         |m| m.header.seq,
+        reached,
+        cut,
     ));
     // Failures of the stages the replay ran (the camera's and the plant's are inputs).
     let replayed_sources = match from {
@@ -211,9 +230,14 @@ pub fn replay(log: &RunLog, scenario: &Scenario, from: FromStage) -> Result<Repl
         .into_iter()
         .filter(|p| replayed_sources.contains(&p.header().source))
         .collect();
-    comparison.push(compare(recorded_failures, &out.failures, |m| m.header.seq));
+    comparison.push(compare(
+        recorded_failures,
+        &out.failures,
+        |m| m.header.seq,
+        reached,
+        cut,
+    ));
 
-    let (mut assembled, failure, ended_early) = assemble(&order, scenario);
     if ended_early {
         // No end in the recording: the robot was last seen where its last pose says.
         let last_pose = order.iter().rev().find_map(|r| match &r.payload {
@@ -240,6 +264,8 @@ fn compare<M: Message>(
     recorded: Vec<&Payload>,
     replayed: &[M],
     key: impl Fn(&M) -> u64,
+    reached: u64,
+    cut: bool,
 ) -> TopicComparison {
     let mut c = TopicComparison {
         topic: M::TOPIC.name,
@@ -250,6 +276,14 @@ fn compare<M: Message>(
         .filter_map(|p| M::from_bytes(p.as_bytes()))
         .collect();
     let mut by_key: BTreeMap<u64, &M> = decoded.iter().map(|m| (key(m), m)).collect();
+    // A cut file stops each topic at its own place: what the replay produced past the
+    // topic's last recorded message was never in the file.
+    let last = by_key.keys().next_back().copied();
+    let replayed: Vec<&M> = replayed
+        .iter()
+        .filter(|m| m.header().seq <= reached)
+        .filter(|m| !cut || last.is_some_and(|l| key(m) <= l))
+        .collect();
     c.recorded = by_key.len() as u64;
     c.replayed = replayed.len() as u64;
     for m in replayed {
