@@ -3,7 +3,8 @@
 //! 1. the in-process chain of the four stages (the compute floor), back to back and paced at
 //!    the pipeline's period (the floor with the same idle time between frames: cold caches, a
 //!    vCPU woken from sleep),
-//! 2. the multi-process pipeline in realtime at a fast period under each CPU placement,
+//! 2. the multi-process pipeline in realtime at a fast period under each CPU placement, and
+//!    with the recorder (`run --record`) right after the same run without it,
 //! 3. one raw iceoryx2 hop (publisher -> subscriber woken by its event), same core and cross
 //!    core,
 //! 4. the same hop over a Unix domain socket, for reference,
@@ -29,6 +30,9 @@ use crate::multi;
 
 mod hop;
 pub use hop::{Payload, Transport, peer};
+
+/// The pipeline configuration with the recorder (`pipeline-recorded`).
+const RECORDED: &str = "recorded";
 
 /// The loop budget the margins are measured against, s.
 const BUDGET_S: f64 = 0.3;
@@ -163,6 +167,10 @@ pub struct Derived {
     pub hops_implied: f64,
     /// Budget / pipeline p99.9 (how many times the loop fits in its 0.3 s budget).
     pub budget_margin_at_p999: f64,
+    /// What the recorder adds to the end-to-end latency: `pipeline-recorded` minus
+    /// `pipeline-none` (same run of the bench, back to back) at p50 and p99.9, us.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder_cost_us: Option<[f64; 2]>,
     /// The 8 MiB image hop's p50 over the 12 KiB frame hop's, both over iceoryx2 at the image
     /// period, same core (the target: at most 2).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -208,9 +216,14 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
         results.push(in_process(&base, Some(period))?);
     }
 
-    // CPU of (camera, tensor, control, plant).
+    // CPU of (camera, tensor, control, plant); "recorded": no placement, with the recorder
+    // (run --record), right after the same run without it.
     let placements: Vec<(&'static str, Option<[usize; 4]>)> = {
-        let mut v = vec![("none", None), ("one-core", Some([0, 0, 0, 0]))];
+        let mut v = vec![
+            ("none", None),
+            (RECORDED, None),
+            ("one-core", Some([0, 0, 0, 0])),
+        ];
         if cpus > 1 {
             v.push(("spread", Some([0, 1, 0, 1])));
         }
@@ -229,6 +242,11 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
         );
         let mut scenario = base.clone();
         scenario.timing.mode = TimingMode::Realtime;
+        if placement == RECORDED {
+            scenario
+                .services
+                .spec_mut(trifocal_runtime::graph::RECORDER);
+        }
         if let Some(cpus) = affinity {
             for (service, cpu) in ["camera", "tensor", "control", "plant"]
                 .into_iter()
@@ -420,7 +438,7 @@ fn derive(results: &[BenchResult]) -> Option<Derived> {
         .or_else(|| results.iter().find(|r| r.kind == "in-process"))?;
     let best = results
         .iter()
-        .filter(|r| r.kind == "pipeline")
+        .filter(|r| r.kind == "pipeline" && r.placement != RECORDED)
         .min_by(|a, b| a.p50_us.total_cmp(&b.p50_us))?;
     let hop_placement = if best.placement == "one-core" {
         "same-core"
@@ -439,6 +457,16 @@ fn derive(results: &[BenchResult]) -> Option<Derived> {
         ipc_overhead_us: [0, 1, 2, 3, 4].map(|i| b[i] - f[i]),
         hops_implied: (b[0] - f[0]) / hop.p50_us,
         budget_margin_at_p999: BUDGET_S * 1e6 / best.p999_us,
+        recorder_cost_us: {
+            let find = |p: &str| {
+                results
+                    .iter()
+                    .find(|r| r.kind == "pipeline" && r.placement == p)
+            };
+            find(RECORDED).zip(find("none")).map(|(with, without)| {
+                [with.p50_us - without.p50_us, with.p999_us - without.p999_us]
+            })
+        },
         image_8mib_over_frame_p50: {
             let same_core = |r: &&BenchResult| {
                 r.kind == "hop" && r.transport == "iceoryx2" && r.placement == "same-core"
@@ -504,6 +532,11 @@ fn print_table(report: &Report) {
             d.hops_implied,
             d.budget_margin_at_p999
         );
+        if let Some([p50, p999]) = d.recorder_cost_us {
+            println!(
+                "recorder cost (pipeline-{RECORDED} minus pipeline-none): p50 {p50:+.1} us, p99.9 {p999:+.1} us"
+            );
+        }
         if let Some(ratio) = d.image_8mib_over_frame_p50 {
             println!(
                 "image hop: 8 MiB over iceoryx2 at {ratio:.2}x the 12 KiB frame hop's p50 (same core, {IMAGE_HOP_PERIOD_MS} ms)"
