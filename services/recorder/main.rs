@@ -1,8 +1,8 @@
 //! `trifocal-recorder`: every message of the run into `run.mcap` in the run directory (docs:
 //! README "Record a run"; the format: `trifocal_record`). A subscriber like the others, on every
 //! topic of the run: no publisher waits for it and none is woken for it; it reads its queues on
-//! its own tick (1 ms in lockstep, which runs as fast as the machine allows; half a period, at
-//! most 10 ms, in realtime) and is stopped after every other process, so that it drains what
+//! its own tick (1 ms in lockstep, which runs as fast as the machine allows; in realtime every
+//! 5 periods, or half a period in an image run, within 1-100 ms) and is stopped after every other process, so that it drains what
 //! they sent (in lockstep, telemetry wakes it too: see `Recorder::woken_by_telemetry`). A drain
 //! only copies the samples out of shared memory (whose queues are bounded); a writer thread
 //! encodes and compresses them into the file (zstd chunks take milliseconds, during which a
@@ -212,8 +212,15 @@ impl Service for Recorder {
             .spawn(move || write_all(file, copies))?;
         let tick = match scenario.timing.mode {
             TimingMode::Lockstep => Duration::from_millis(1),
-            TimingMode::Realtime => Duration::from_secs_f64(scenario.timing.period_s / 2.0)
-                .min(Duration::from_millis(10)),
+            // Every 5 frames, at most 100 ms: each wake-up of its own costs the loop a
+            // little when it lands beside a step (2 cores), and the queues hold 64 frames;
+            // the image topics hold 2 images, so twice a frame in an image run.
+            TimingMode::Realtime => {
+                let images = topics.iter().any(|t| msgs::IMAGE_TOPICS.contains(t));
+                let frames = if images { 0.5 } else { 5.0 };
+                Duration::from_secs_f64(frames * scenario.timing.period_s)
+                    .clamp(Duration::from_millis(1), Duration::from_millis(100))
+            }
         };
         Ok(Self {
             run_control: Subscriber::new(&node, 1)?,

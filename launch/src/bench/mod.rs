@@ -167,10 +167,6 @@ pub struct Derived {
     pub hops_implied: f64,
     /// Budget / pipeline p99.9 (how many times the loop fits in its 0.3 s budget).
     pub budget_margin_at_p999: f64,
-    /// What the recorder adds to the end-to-end latency: `pipeline-recorded` minus
-    /// `pipeline-none` (same run of the bench, back to back) at p50 and p99.9, us.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub recorder_cost_us: Option<[f64; 2]>,
     /// The 8 MiB image hop's p50 over the 12 KiB frame hop's, both over iceoryx2 at the image
     /// period, same core (the target: at most 2).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -187,6 +183,31 @@ struct Report {
     budget_s: f64,
     results: Vec<BenchResult>,
     derived: Option<Derived>,
+    /// What the recorder adds to the end-to-end latency and to the CPU time: `pipeline-recorded`
+    /// minus `pipeline-none` (the same bench, back to back).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    recorder_cost: Option<RecorderCost>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+struct RecorderCost {
+    p50_us: f64,
+    p999_us: f64,
+    cpu_s: f64,
+}
+
+fn recorder_cost(results: &[BenchResult]) -> Option<RecorderCost> {
+    let find = |p: &str| {
+        results
+            .iter()
+            .find(|r| r.kind == "pipeline" && r.placement == p)
+    };
+    let (with, without) = find(RECORDED).zip(find("none"))?;
+    Some(RecorderCost {
+        p50_us: with.p50_us - without.p50_us,
+        p999_us: with.p999_us - without.p999_us,
+        cpu_s: with.cpu_s - without.cpu_s,
+    })
 }
 
 /// `trifocal-servo bench`.
@@ -332,6 +353,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
         pipeline_period_s: PIPELINE_PERIOD_S,
         hop_period_s: opts.hop_period.as_secs_f64(),
         budget_s: BUDGET_S,
+        recorder_cost: recorder_cost(&results),
         results,
         derived,
     };
@@ -457,16 +479,6 @@ fn derive(results: &[BenchResult]) -> Option<Derived> {
         ipc_overhead_us: [0, 1, 2, 3, 4].map(|i| b[i] - f[i]),
         hops_implied: (b[0] - f[0]) / hop.p50_us,
         budget_margin_at_p999: BUDGET_S * 1e6 / best.p999_us,
-        recorder_cost_us: {
-            let find = |p: &str| {
-                results
-                    .iter()
-                    .find(|r| r.kind == "pipeline" && r.placement == p)
-            };
-            find(RECORDED).zip(find("none")).map(|(with, without)| {
-                [with.p50_us - without.p50_us, with.p999_us - without.p999_us]
-            })
-        },
         image_8mib_over_frame_p50: {
             let same_core = |r: &&BenchResult| {
                 r.kind == "hop" && r.transport == "iceoryx2" && r.placement == "same-core"
@@ -485,6 +497,16 @@ fn derive(results: &[BenchResult]) -> Option<Derived> {
 }
 
 fn print_table(report: &Report) {
+    print_results(report);
+    if let Some(c) = &report.recorder_cost {
+        println!(
+            "recorder cost (pipeline-{RECORDED} minus pipeline-none): p50 {:+.1} us, p99.9 {:+.1} us, CPU {:+.2} s",
+            c.p50_us, c.p999_us, c.cpu_s
+        );
+    }
+}
+
+fn print_results(report: &Report) {
     println!(
         "latency, {} ({}), {} frames; pipeline at {} ms, hops at {} ms",
         report.date,
@@ -532,11 +554,6 @@ fn print_table(report: &Report) {
             d.hops_implied,
             d.budget_margin_at_p999
         );
-        if let Some([p50, p999]) = d.recorder_cost_us {
-            println!(
-                "recorder cost (pipeline-{RECORDED} minus pipeline-none): p50 {p50:+.1} us, p99.9 {p999:+.1} us"
-            );
-        }
         if let Some(ratio) = d.image_8mib_over_frame_p50 {
             println!(
                 "image hop: 8 MiB over iceoryx2 at {ratio:.2}x the 12 KiB frame hop's p50 (same core, {IMAGE_HOP_PERIOD_MS} ms)"
