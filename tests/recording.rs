@@ -167,17 +167,7 @@ fn a_realtime_recording_replays_given_the_same_inputs() {
     let (status, text) = sandbox.run(
         "l2-hypercatadioptric",
         "rt",
-        &[
-            "--record",
-            "--set",
-            "timing.mode=\"realtime\"",
-            "--set",
-            "timing.period_s=0.02",
-            "--set",
-            "t_end_s=2",
-            "--set",
-            "initial_move.speed_mps=0.5",
-        ],
+        &[&["--record"], support::SHORT_REALTIME].concat(),
     );
     // Far too short to converge: exit 3, no failure.
     assert_eq!(status.code(), Some(3), "{text}");

@@ -270,6 +270,15 @@ enum Command {
     },
 }
 
+/// Exit 0 when a run converged (a replay reproduced its recording), else 3.
+fn success_or_3(ok: bool) -> ExitCode {
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(EXIT_NOT_CONVERGED)
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -286,13 +295,7 @@ fn main() -> ExitCode {
                 images: record_images,
                 messages: record,
             };
-            run::run(&scenario, &mode, &overrides, out, recording).map(|converged| {
-                if converged {
-                    ExitCode::SUCCESS
-                } else {
-                    ExitCode::from(EXIT_NOT_CONVERGED)
-                }
-            })
+            run::run(&scenario, &mode, &overrides, out, recording).map(success_or_3)
         }
         Command::Teach {
             image,
@@ -331,13 +334,7 @@ fn main() -> ExitCode {
                 )),
                 None => replay_mcap::replay(&folder, from_stage.unwrap_or_default().into(), out),
             }
-            .map(|identical| {
-                if identical {
-                    ExitCode::SUCCESS
-                } else {
-                    ExitCode::from(EXIT_NOT_CONVERGED)
-                }
-            })
+            .map(success_or_3)
         }
         Command::Replay {
             folder,

@@ -4,9 +4,8 @@
 //! its own tick (1 ms in lockstep, which runs as fast as the machine allows; in realtime every
 //! 5 periods, or half a period in an image run, within 1-100 ms) and is stopped after every other process, so that it drains what
 //! they sent (in lockstep, telemetry wakes it too: see `Recorder::woken_by_telemetry`). A drain
-//! only copies the samples out of shared memory (whose queues are bounded); a writer thread
-//! encodes and compresses them into the file (zstd chunks take milliseconds, during which a
-//! lockstep run publishes dozens of frames). At the end it writes what it recorded per topic (`recorded.txt`), which the
+//! only copies the samples out of shared memory; `trifocal_record::BackgroundWriter` encodes and
+//! compresses them on a thread of its own. At the end it writes what it recorded per topic (`recorded.txt`), which the
 //! launcher checks against what each process says it sent (`sent_<service>.txt`).
 
 use std::collections::BTreeMap;
@@ -22,7 +21,7 @@ use trifocal_msgs::{
     VelocityCommand,
 };
 use trifocal_pipeline::scenario::TimingMode;
-use trifocal_record::McapWriter;
+use trifocal_record::{BackgroundWriter, McapWriter};
 use trifocal_runtime::graph::{Graph, RECORDER};
 use trifocal_runtime::ipc::{ImageSubscriber, IpcNode, Subscriber};
 use trifocal_runtime::service::files::{recorded_path, write_topic_counts};
@@ -35,45 +34,20 @@ fn main() -> ExitCode {
 /// The file in the run directory.
 const FILE: &str = "run.mcap";
 
-/// A message copied out of shared memory, on its way to the file.
-enum Copied {
-    Message {
-        topic: Topic,
-        header: msgs::Header,
-        bytes: Vec<u8>,
-    },
-    Image {
-        topic: Topic,
-        header: msgs::ImageHeader,
-        pixels: Vec<u8>,
-    },
-}
-
-/// Where the drains put their copies: the writer thread's queue (unbounded: the writer may
-/// lag behind while it compresses a chunk; the queues in shared memory must not).
-type Queue = crossbeam::channel::Sender<Copied>;
-
-/// One topic's queue in shared memory, copied out.
+/// One topic's queue in shared memory, copied out to the writer.
 trait Tap {
-    fn drain_into(&self, queue: &Queue) -> Result<usize, ServiceError>;
-}
-
-fn gone() -> ServiceError {
-    "the recorder's writer thread has stopped (see its error)".into()
+    fn drain_into(&self, writer: &mut BackgroundWriter) -> Result<usize, ServiceError>;
 }
 
 impl<M: Message> Tap for Subscriber<M> {
-    fn drain_into(&self, queue: &Queue) -> Result<usize, ServiceError> {
-        let mut closed = false;
+    fn drain_into(&self, writer: &mut BackgroundWriter) -> Result<usize, ServiceError> {
+        let mut stopped = None;
         let n = self.drain(|m| {
-            let copy = Copied::Message {
-                topic: M::TOPIC,
-                header: *m.header(),
-                bytes: m.as_bytes().to_vec(),
-            };
-            closed |= queue.send(copy).is_err();
+            if let Err(e) = writer.message(m) {
+                stopped.get_or_insert(e);
+            }
         })?;
-        if closed { Err(gone()) } else { Ok(n) }
+        stopped.map_or(Ok(n), |e| Err(e.into()))
     }
 }
 
@@ -81,41 +55,15 @@ impl<M: Message> Tap for Subscriber<M> {
 struct ImageTap(ImageSubscriber, Topic);
 
 impl Tap for ImageTap {
-    fn drain_into(&self, queue: &Queue) -> Result<usize, ServiceError> {
-        let mut closed = false;
+    fn drain_into(&self, writer: &mut BackgroundWriter) -> Result<usize, ServiceError> {
+        let mut stopped = None;
         let n = self.0.drain(|header, pixels| {
-            let copy = Copied::Image {
-                topic: self.1,
-                header: *header,
-                pixels: pixels.to_vec(),
-            };
-            closed |= queue.send(copy).is_err();
+            if let Err(e) = writer.image(self.1, header, pixels) {
+                stopped.get_or_insert(e);
+            }
         })?;
-        if closed { Err(gone()) } else { Ok(n) }
+        stopped.map_or(Ok(n), |e| Err(e.into()))
     }
-}
-
-/// The writer thread: every copy into the file, then the summary and the footer.
-fn write_all(
-    mut file: McapWriter,
-    copies: crossbeam::channel::Receiver<Copied>,
-) -> Result<BTreeMap<&'static str, trifocal_record::TopicCount>, String> {
-    for copy in copies {
-        let written = match copy {
-            Copied::Message {
-                topic,
-                header,
-                bytes,
-            } => file.write_bytes(topic, &header, &bytes),
-            Copied::Image {
-                topic,
-                header,
-                pixels,
-            } => file.write_image(topic, &header, &pixels),
-        };
-        written.map_err(|e| e.to_string())?;
-    }
-    file.finish().map_err(|e| e.to_string())
 }
 
 /// A subscriber on `topic` taking as many samples as the topic lets a subscriber queue.
@@ -143,8 +91,6 @@ fn tap(node: &IpcNode, topic: Topic) -> Result<Box<dyn Tap>, ServiceError> {
     }
 }
 
-type WriterResult = Result<BTreeMap<&'static str, trifocal_record::TopicCount>, String>;
-
 struct Recorder {
     /// The start order, evented: what the harness waits on between ticks when nothing else
     /// wakes the recorder.
@@ -156,9 +102,8 @@ struct Recorder {
     /// Realtime: `None`, the timer alone (no publisher on the loop wakes it).
     woken_by_telemetry: Option<Subscriber<Telemetry>>,
     taps: Vec<Box<dyn Tap>>,
-    /// The writer thread's queue, and the thread (until stop).
-    queue: Option<Queue>,
-    writer: Option<std::thread::JoinHandle<WriterResult>>,
+    /// The file, written on a thread of its own (until stop).
+    writer: Option<BackgroundWriter>,
     path: PathBuf,
     run_dir: PathBuf,
     tick: Duration,
@@ -206,10 +151,7 @@ impl Service for Recorder {
             run.insert("scenario".to_string(), text);
         }
         let file = McapWriter::create(&path, &topics, &run).map_err(|e| e.to_string())?;
-        let (queue, copies) = crossbeam::channel::unbounded();
-        let writer = std::thread::Builder::new()
-            .name("mcap-writer".into())
-            .spawn(move || write_all(file, copies))?;
+        let writer = BackgroundWriter::start(file)?;
         let tick = match scenario.timing.mode {
             TimingMode::Lockstep => Duration::from_millis(1),
             // Every 5 frames, at most 100 ms: each wake-up of its own costs the loop a
@@ -226,7 +168,6 @@ impl Service for Recorder {
             run_control: Subscriber::new(&node, 1)?,
             woken_by_telemetry,
             taps,
-            queue: Some(queue),
             writer: Some(writer),
             path,
             run_dir,
@@ -256,12 +197,9 @@ impl Service for Recorder {
         // Every other process has stopped (the launcher stops the recorder last): what they
         // sent is queued here.
         self.drain()?;
-        // The queue closed, the writer writes what is left and finishes the file.
-        drop(self.queue.take());
+        // The writer writes what is left and finishes the file.
         let writer = self.writer.take().expect("stopped once");
-        let counts = writer
-            .join()
-            .map_err(|_| "the recorder's writer thread panicked")??;
+        let counts = writer.finish()?;
         let total: u64 = counts.values().map(|c| c.messages).sum();
         let listed: Vec<(&str, u64)> = counts.iter().map(|(t, c)| (*t, c.messages)).collect();
         write_topic_counts(&recorded_path(&self.run_dir), &listed)?;
@@ -278,21 +216,15 @@ impl Service for Recorder {
 impl Recorder {
     fn drain(&mut self) -> Result<(), ServiceError> {
         self.drains += 1;
-        let queue = self.queue.as_ref().expect("open until stop");
-        if self.writer.as_ref().is_some_and(|w| w.is_finished()) {
-            // The writer ended early: its error (a full disk...) ends the recorder.
-            let writer = self.writer.take().expect("checked above");
-            return Err(match writer.join() {
-                Ok(Err(e)) => e.into(),
-                _ => gone(),
-            });
-        }
-        self.run_control.drain_into(queue)?;
+        let writer = self.writer.as_mut().expect("open until stop");
+        // A writer that stopped on an error (a full disk...) ends the recorder.
+        writer.check()?;
+        self.run_control.drain_into(writer)?;
         if let Some(t) = &self.woken_by_telemetry {
-            t.drain_into(queue)?;
+            t.drain_into(writer)?;
         }
         for tap in &self.taps {
-            tap.drain_into(queue)?;
+            tap.drain_into(writer)?;
         }
         Ok(())
     }

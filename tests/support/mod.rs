@@ -147,21 +147,23 @@ pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&read(&dir.join("summary.json"))).unwrap()
 }
 
+/// The overrides of a short realtime run (below).
+pub const SHORT_REALTIME: &[&str] = &[
+    "--set",
+    "timing.mode=\"realtime\"",
+    "--set",
+    "timing.period_s=0.02",
+    "--set",
+    "t_end_s=2",
+    "--set",
+    "initial_move.speed_mps=0.5",
+];
+
 /// A short realtime run (20 ms period, 2 s of law after an initial move of 1 m at 0.5 m/s,
 /// `extra` arguments added): far too short to converge (tau is 90 s), so exit 3 with no failure,
 /// and every frame recorded. Returns its summary.
 pub fn short_realtime_run(sandbox: &Sandbox, extra: &[&str]) -> serde_json::Value {
-    let mut args = vec![
-        "--set",
-        "timing.mode=\"realtime\"",
-        "--set",
-        "timing.period_s=0.02",
-        "--set",
-        "t_end_s=2",
-        "--set",
-        "initial_move.speed_mps=0.5",
-    ];
-    args.extend_from_slice(extra);
+    let args = [SHORT_REALTIME, extra].concat();
     let (status, text) = sandbox.run("l2-hypercatadioptric", "rt", &args);
     assert_eq!(status.code(), Some(3), "{text}");
     let s = summary(&sandbox.out("rt"));

@@ -1,13 +1,16 @@
 //! A run's messages as one MCAP file (`run.mcap`), the log format of ROS 2's rosbag2 and of
 //! Foxglove: [`schema`] says how each message of the contract is written so that generic tools
 //! decode it (ROS 2 definitions, CDR: the shared-memory bytes unchanged), [`write`] is what
-//! the recorder service writes with, [`read`] what `replay` and `info` read with. No IPC here:
+//! the recorder service writes with ([`background`]: on a thread of its own), [`read`] what
+//! `replay` and `info` read with. No IPC here:
 //! the recorder binary wires this to the topics.
 
+pub mod background;
 pub mod read;
 pub mod schema;
 pub mod write;
 
+pub use background::{BackgroundWriter, WriterStopped};
 pub use read::{ChannelSummary, Payload, ReadError, Recorded, RunLog};
 pub use write::{McapWriter, WriteError};
 
