@@ -37,15 +37,18 @@ class event_id:
     MAX = 2
 
 
-#: Buffer of the topics the launcher records (small messages).
+#: Buffer of the small per-frame topics (commands, poses, telemetry, estimates, odometry): a
+#: recorder that is descheduled for a while loses nothing.
 RECORDER_BUFFER = 1024
+#: Buffer of the feature frames (12 KiB samples): 64 frames of slack for a recorder.
+FRAME_RECORDER_BUFFER = 64
 
-FEATURE_FRAME = Topic("feature_frame", 0, 2, 1, 8)
+FEATURE_FRAME = Topic("feature_frame", 0, FRAME_RECORDER_BUFFER, 1, 8)
 TARGET_VIEW = Topic("target_view", 1, 1, 1, 8)
 REFERENCE_VIEWS = Topic("reference_views", 1, 4, 1, 8)
-TENSOR_ESTIMATE = Topic("tensor_estimate", 0, 4, 1, 8)
+TENSOR_ESTIMATE = Topic("tensor_estimate", 0, RECORDER_BUFFER, 1, 8)
 VELOCITY_COMMAND = Topic("velocity_command", 0, RECORDER_BUFFER, 1, 8)
-ODOMETRY = Topic("odometry", 0, 4, 1, 8)
+ODOMETRY = Topic("odometry", 0, RECORDER_BUFFER, 1, 8)
 GROUND_TRUTH_POSE = Topic("ground_truth_pose", 0, RECORDER_BUFFER, 1, 8)
 TELEMETRY = Topic("telemetry", 0, RECORDER_BUFFER, 1, 8)
 RUN_CONTROL = Topic("run_control", 1, 1, 1, 8)
