@@ -4,9 +4,13 @@
 //! realtime run driven to convergence by the Python camera of examples/python/camera.py.
 //!
 //! The Python tests need `python3` with `venv`: they build a virtual environment under the
-//! target directory once (`pip install iceoryx2==0.10.0` and apis/python, pinned), and reuse it
-//! while apis/python is unchanged. Without python3 they fail and say what to install, unless
-//! `TRIFOCAL_SKIP_PYTHON=1`.
+//! target directory once (`pip install iceoryx2==0.10.0` and apis/python, pinned, and the test-only
+//! MCAP readers), and reuse it while apis/python and the pins are unchanged. Without python3 they
+//! fail and say what to install, unless `TRIFOCAL_SKIP_PYTHON=1`.
+//!
+//! A recording (`run --record`'s run.mcap) is read by generic tools only: the `mcap` package and
+//! `mcap-ros2-support`'s decoder, which knows nothing of this project but the schema text in the
+//! file (tests/python/decode_mcap.py); what they decode is compared with the run's own outputs.
 
 use std::collections::hash_map::DefaultHasher;
 use std::hash::{Hash, Hasher};
@@ -124,6 +128,9 @@ fn the_python_package_pins_the_iceoryx2_of_cargo_lock() {
 // ---------------------------------------------------------------------------------------------
 
 const ICEORYX2_WHEEL: &str = "iceoryx2==0.10.0";
+/// The generic MCAP reader and ROS 2 decoder the recording tests read run.mcap with: test-only
+/// (not dependencies of apis/python), pinned so that a new release cannot change the verdict.
+const MCAP_WHEELS: [&str; 2] = ["mcap==1.6.0", "mcap-ros2-support==0.6.0"];
 
 /// The venv's python, made once per test binary (the tests of this file share it), or `None`
 /// when the Python tests are skipped.
@@ -155,7 +162,7 @@ fn run(cmd: &mut Command) -> Result<Output, String> {
     }
 }
 
-/// A hash of the package's files: the venv is reinstalled when they change.
+/// The pins and a hash of the package's files: the venv is reinstalled when they change.
 fn package_stamp() -> String {
     let mut files = Vec::new();
     let dir = Path::new(ROOT).join("apis/python");
@@ -176,7 +183,11 @@ fn package_stamp() -> String {
         f.hash(&mut h);
         std::fs::read(&f).unwrap().hash(&mut h);
     }
-    format!("{ICEORYX2_WHEEL} {:016x}\n", h.finish())
+    format!(
+        "{ICEORYX2_WHEEL} {} {:016x}\n",
+        MCAP_WHEELS.join(" "),
+        h.finish()
+    )
 }
 
 fn make_venv() -> Result<PathBuf, String> {
@@ -204,15 +215,17 @@ fn make_venv() -> Result<PathBuf, String> {
         })?;
     }
     // `wheel` lets pip build the package without fetching a build environment.
-    run(Command::new(&py).args([
-        "-m",
-        "pip",
-        "install",
-        "--quiet",
-        "--disable-pip-version-check",
-        ICEORYX2_WHEEL,
-        "wheel",
-    ]))?;
+    run(Command::new(&py)
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            ICEORYX2_WHEEL,
+            "wheel",
+        ])
+        .args(MCAP_WHEELS))?;
     run(Command::new(&py)
         .args([
             "-m",
@@ -703,4 +716,382 @@ fn camera_sent(dir: &Path) -> (serde_json::Value, u64) {
         "{sent}"
     );
     (sent, frames_sent)
+}
+
+// ---------------------------------------------------------------------------------------------
+// A recording, read by a generic decoder
+// ---------------------------------------------------------------------------------------------
+
+/// run.mcap as tests/python/decode_mcap.py reads it: the `mcap` reader (chunk CRCs checked) and
+/// `mcap-ros2-support`'s decoder, from the schema text in the file and nothing of ours; each
+/// message also encoded again from that text, to the recorded bytes or not.
+fn decode_recording(py: &Path, file: &Path) -> serde_json::Value {
+    let script = Path::new(ROOT).join("tests/python/decode_mcap.py");
+    let text = python_ok(py, &[script.to_str().unwrap(), file.to_str().unwrap()]);
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}"))
+}
+
+/// The size of a topic's message in the contract (`None`: an image topic).
+fn contract_size(topic: &str) -> Option<usize> {
+    fn is<M: Message>(topic: &str) -> Option<usize> {
+        (M::TOPIC.name == topic).then(size_of::<M>)
+    }
+    is::<msgs::FeatureFrame>(topic)
+        .or_else(|| is::<msgs::TargetView>(topic))
+        .or_else(|| is::<msgs::ReferenceViews>(topic))
+        .or_else(|| is::<msgs::TensorEstimate>(topic))
+        .or_else(|| is::<msgs::VelocityCommand>(topic))
+        .or_else(|| is::<msgs::Odometry>(topic))
+        .or_else(|| is::<msgs::GroundTruthPose>(topic))
+        .or_else(|| is::<msgs::Telemetry>(topic))
+        .or_else(|| is::<msgs::RunControl>(topic))
+        .or_else(|| is::<msgs::RunFailure>(topic))
+}
+
+/// Every topic the recorder says it wrote (`recording.topics` of summary.json, which the
+/// launcher checked against what each process says it sent) is in the file with as many
+/// messages, under the ROS 2 name of its type; a message of the contract is the CDR header and
+/// the `#[repr(C)]` struct, and each re-encodes from the schema to the bytes recorded (the
+/// definition accounts for every byte). Returns the messages decoded, every topic together.
+fn check_topics(decoded: &serde_json::Value, recording: &serde_json::Value) -> u64 {
+    assert_eq!(recording["complete"], true, "{recording}");
+    assert_eq!(recording["lost"], 0, "{recording}");
+    assert_eq!(decoded["profile"], "ros2");
+    let written = recording["topics"].as_object().unwrap();
+    let in_file = decoded["topics"].as_object().unwrap();
+    for name in in_file.keys() {
+        let short = name
+            .strip_prefix('/')
+            .unwrap_or_else(|| panic!("topic {name}"));
+        assert!(
+            written.contains_key(short),
+            "{name} is not a topic of the run"
+        );
+    }
+    let mut total = 0;
+    for (name, t) in written {
+        let n = t["written"].as_u64().unwrap();
+        assert_eq!(t["sent"].as_u64(), Some(n), "{name}: {t}");
+        let topic = format!("/{name}");
+        let counted = decoded["summary_counts"][&topic].as_u64().unwrap_or(0);
+        assert_eq!(counted, n, "{topic}: the file's statistics");
+        if n == 0 {
+            assert!(in_file.get(&topic).is_none(), "{topic}");
+            continue;
+        }
+        let got = &in_file[&topic];
+        assert_eq!(got["count"].as_u64(), Some(n), "{topic} decoded: {got}");
+        assert_eq!(got["reencoded_equal"].as_u64(), Some(n), "{topic}: {got}");
+        assert_eq!(
+            (&got["schema_encoding"], &got["message_encoding"]),
+            (&"ros2msg".into(), &"cdr".into()),
+            "{topic}"
+        );
+        match contract_size(name) {
+            Some(size) => {
+                let camel: String = name
+                    .split('_')
+                    .map(|w| w[..1].to_uppercase() + &w[1..])
+                    .collect();
+                assert_eq!(got["schema"], format!("trifocal_servo/msg/{camel}"));
+                assert_eq!(got["sizes"], serde_json::json!([4 + size]), "{topic}");
+            }
+            None => assert_eq!(got["schema"], "sensor_msgs/msg/Image", "{topic}"),
+        }
+        total += n;
+    }
+    assert_eq!(recording["messages"].as_u64(), Some(total));
+    total
+}
+
+/// A decoded float: NaN is null in the JSON.
+fn float(v: &serde_json::Value) -> f64 {
+    if v.is_null() {
+        f64::NAN
+    } else {
+        v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+    }
+}
+
+/// A steps.csv cell: empty is NaN (`cell` of common/pipeline/src/output.rs).
+fn cell(s: &str) -> f64 {
+    if s.is_empty() {
+        f64::NAN
+    } else {
+        s.parse().unwrap_or_else(|e| panic!("{s:?}: {e}"))
+    }
+}
+
+/// The same f64 (NaN as NaN).
+fn same(a: f64, b: f64) -> bool {
+    a == b || (a.is_nan() && b.is_nan())
+}
+
+/// A topic's decoded messages by `header.seq`, one each.
+fn by_seq<'a>(
+    decoded: &'a serde_json::Value,
+    topic: &str,
+) -> std::collections::BTreeMap<u64, &'a serde_json::Value> {
+    let mut out = std::collections::BTreeMap::new();
+    for m in decoded["decoded"][topic].as_array().map_or(&[][..], |a| a) {
+        let seq = m["header"]["seq"].as_u64().unwrap();
+        assert!(out.insert(seq, m).is_none(), "{topic}: seq {seq} twice");
+    }
+    out
+}
+
+/// Decoded bearings (`[{track_id, bearing}]`): unit vectors, track ids unique.
+fn check_bearings(what: &str, features: &serde_json::Value) -> usize {
+    let features = features.as_array().unwrap();
+    let mut ids = std::collections::BTreeSet::new();
+    for f in features {
+        let b: Vec<f64> = f["bearing"].as_array().unwrap().iter().map(float).collect();
+        let norm = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(b.len() == 3 && (norm - 1.0).abs() < 1e-9, "{what}: {f}");
+        assert!(ids.insert(f["track_id"].as_u64().unwrap()), "{what}: {f}");
+    }
+    features.len()
+}
+
+/// A lockstep run with the recorder as a process of its own, its run.mcap decoded by a generic
+/// ROS 2 decoder from the schemas the file holds: every message the run's processes sent, and
+/// per frame the very command, pose and telemetry the launcher saw on its own subscriptions
+/// (steps.csv, bit for bit).
+#[test]
+fn a_generic_ros2_decoder_reads_a_recording_as_the_run_saw_it() {
+    let Some(py) = python() else { return };
+    let _one = one_run();
+    let sandbox = Sandbox::new("pymcap");
+    // A 2 s initial move, then 2 s of law at Ts = 0.3 s: ~14 steps.
+    let started = Instant::now();
+    let (status, text) = sandbox.run(
+        "l2-hypercatadioptric",
+        "run",
+        &[
+            "--record",
+            "--set",
+            "initial_move.speed_mps=0.5",
+            "--set",
+            "t_end_s=2",
+        ],
+    );
+    let ran = started.elapsed();
+    let dir = sandbox.out("run");
+    // Far too short to converge: exit 3, no failure.
+    assert_eq!(status.code(), Some(3), "{text}");
+    let s = summary(&dir);
+    assert_eq!(s["mode"], "multi-process", "{s}");
+    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
+    let started = Instant::now();
+    let d = decode_recording(&py, &dir.join("run.mcap"));
+    let decoding = started.elapsed();
+    let messages = check_topics(&d, &s["recording"]);
+    assert!(
+        d["metadata"]
+            .as_object()
+            .unwrap()
+            .contains_key(trifocal_record::RUN_METADATA),
+        "{}",
+        d["metadata"]
+    );
+
+    // steps.csv, as the launcher wrote it from its own subscriptions.
+    let csv = read(&dir.join("steps.csv"));
+    let mut lines = csv.lines();
+    let columns: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<std::collections::HashMap<&str, &str>> = lines
+        .map(|l| columns.iter().copied().zip(l.split(',')).collect())
+        .collect();
+    let steps = s["steps"].as_u64().unwrap();
+    assert_eq!(rows.len() as u64, steps);
+    assert!(steps >= 10, "{steps} steps");
+
+    let commands = by_seq(&d, "/velocity_command");
+    let poses = by_seq(&d, "/ground_truth_pose");
+    let telemetry = by_seq(&d, "/telemetry");
+    let frames = by_seq(&d, "/feature_frame");
+    let estimates = by_seq(&d, "/tensor_estimate");
+    // Lockstep: every frame from 0, none skipped, each answered.
+    for (topic, seqs) in [
+        ("/velocity_command", commands.keys()),
+        ("/ground_truth_pose", poses.keys()),
+        ("/telemetry", telemetry.keys()),
+        ("/feature_frame", frames.keys()),
+        ("/tensor_estimate", estimates.keys()),
+    ] {
+        let seqs: Vec<u64> = seqs.copied().collect();
+        assert_eq!(seqs, (0..seqs.len() as u64).collect::<Vec<_>>(), "{topic}");
+        assert!(
+            seqs.len() as u64 >= steps,
+            "{topic}: {} for {steps} steps",
+            seqs.len()
+        );
+    }
+    for row in &rows {
+        let seq: u64 = row["seq"].parse().unwrap();
+        let (c, p, t, f) = (commands[&seq], poses[&seq], telemetry[&seq], frames[&seq]);
+        let pairs = [
+            ("v_mps", float(&c["v_mps"]), row["v_mps"]),
+            ("w_dps", float(&c["w_radps"]).to_degrees(), row["w_dps"]),
+            ("x_m", float(&p["x_m"]), row["x_m"]),
+            ("y_m", float(&p["y_m"]), row["y_m"]),
+            ("phi_deg", float(&p["phi_rad"]).to_degrees(), row["phi_deg"]),
+            ("t_s", float(&t["t_s"]), row["t_s"]),
+            ("xi1", float(&t["xi1"]), row["xi1"]),
+            ("xi2", float(&t["xi2"]), row["xi2"]),
+            ("xi1d", float(&t["xi1d"]), row["xi1d"]),
+            ("xi2d", float(&t["xi2d"]), row["xi2d"]),
+            ("psi_deg", float(&t["psi_rad"]).to_degrees(), row["psi_deg"]),
+        ];
+        for (name, got, want) in pairs {
+            assert!(
+                same(got, cell(want)),
+                "frame {seq} {name}: decoded {got}, steps.csv {want:?}"
+            );
+        }
+        let phase = t["phase"].as_u64().unwrap() as u32;
+        assert_eq!(msgs::phase::label(phase), Some(row["phase"]), "frame {seq}");
+        let used = t["features_used"].as_u64().unwrap();
+        assert_eq!(used.to_string(), row["features_used"], "frame {seq}");
+        assert!(
+            used <= f["len"].as_u64().unwrap(),
+            "frame {seq}: {used} of {f}"
+        );
+    }
+    // Every phase a valid code, every frame's bearings unit vectors of distinct tracks in a
+    // fixed array of MAX_FEATURES slots.
+    for (seq, t) in &telemetry {
+        let phase = t["phase"].as_u64().unwrap() as u32;
+        assert!(msgs::phase::label(phase).is_some(), "frame {seq}: {t}");
+    }
+    for (seq, f) in &frames {
+        assert_eq!(f["slots"], msgs::MAX_FEATURES, "frame {seq}");
+        let n = check_bearings(&format!("frame {seq}"), &f["features"]);
+        assert_eq!(f["len"].as_u64(), Some(n as u64));
+        assert!(n >= 12, "frame {seq}: {n} features");
+    }
+    for (seq, e) in &estimates {
+        assert_eq!(e["tensor_len"], 27, "estimate {seq}");
+    }
+    let views = &d["decoded"]["/reference_views"].as_array().unwrap();
+    assert!(!views.is_empty());
+    for v in views.iter() {
+        let target = check_bearings("reference target", &v["target"]);
+        let initial = check_bearings("reference initial", &v["initial"]);
+        assert!(target >= 12 && initial >= 12, "{v}");
+    }
+    let orders = d["decoded"]["/run_control"].as_array().unwrap();
+    assert!(!orders.is_empty());
+    assert!(
+        orders
+            .iter()
+            .all(|o| o["command"] == msgs::run_command::START),
+        "{orders:?}"
+    );
+    println!(
+        "recording decoded by mcap-ros2-support: {messages} messages of {steps} steps, run in \
+         {:.1} s, decoded in {:.1} s",
+        ran.as_secs_f64(),
+        decoding.as_secs_f64()
+    );
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
+}
+
+/// An image run's recording: `/image` and `/target_image` decode as the standard
+/// `sensor_msgs/msg/Image`, mono8 at the scenario camera's size, one row of `step` bytes per
+/// line, and hold the pixels the camera saved on its own path (`--record-images`: the frames
+/// as PNG, the teach image as `teach/target.png`).
+#[test]
+fn a_generic_ros2_decoder_reads_the_images_of_a_recording() {
+    let Some(py) = python() else { return };
+    let _one = one_run();
+    let sandbox = Sandbox::new("pymcapimg");
+    // A 2 s initial move, 1 s of law: 11 steps, a dozen frames.
+    let started = Instant::now();
+    let (status, text) = sandbox.run(
+        "l2-hypercatadioptric",
+        "run",
+        &[
+            "--record",
+            "--record-images",
+            "--set",
+            "camera.output=\"images\"",
+            "--set",
+            "initial_move.speed_mps=0.5",
+            "--set",
+            "t_end_s=1",
+        ],
+    );
+    let ran = started.elapsed();
+    let dir = sandbox.out("run");
+    assert_eq!(status.code(), Some(3), "{text}");
+    let s = summary(&dir);
+    assert_eq!(s["failure"], serde_json::Value::Null, "{text}");
+    let pixels = sandbox.out("pixels");
+    std::fs::create_dir_all(&pixels).unwrap();
+    let script = Path::new(ROOT).join("tests/python/decode_mcap.py");
+    let text = python_ok(
+        &py,
+        &[
+            script.to_str().unwrap(),
+            dir.join("run.mcap").to_str().unwrap(),
+            "--images",
+            pixels.to_str().unwrap(),
+        ],
+    );
+    let d: serde_json::Value = serde_json::from_str(&text).unwrap();
+    check_topics(&d, &s["recording"]);
+
+    let scenario: toml::Value = toml::from_str(&read(&scenario("l2-hypercatadioptric"))).unwrap();
+    let camera = &scenario["camera"];
+    let (w, h) = (
+        camera["width"].as_integer().unwrap() as u64,
+        camera["height"].as_integer().unwrap() as u64,
+    );
+    let recording = dir.join("recording");
+    let mut compared = 0;
+    for (topic, expect) in [("/image", 2), ("/target_image", 1)] {
+        let images = d["decoded"][topic].as_array().unwrap();
+        assert!(images.len() >= expect, "{topic}: {} images", images.len());
+        for (i, m) in images.iter().enumerate() {
+            assert_eq!(
+                (&m["encoding"], &m["is_bigendian"], &m["frame_id"]),
+                (&"mono8".into(), &0.into(), &"camera".into()),
+                "{topic}: {m}"
+            );
+            assert_eq!(
+                (m["width"].as_u64(), m["height"].as_u64()),
+                (Some(w), Some(h))
+            );
+            let step = m["step"].as_u64().unwrap();
+            assert!(step >= w, "{m}");
+            assert_eq!(m["data_len"].as_u64(), Some(step * h), "{topic}: {m}");
+            // The pixels, against the PNG the camera wrote: frame n is recording/n.png.
+            let seq = m["sequence"].as_u64().unwrap();
+            let png = match topic {
+                "/image" => {
+                    assert_eq!(seq, i as u64, "{topic}: frames in order from 0");
+                    recording.join(format!("{seq:06}.png"))
+                }
+                _ => recording.join("teach/target.png"),
+            };
+            let want = trifocal_vision::png::read_png(&png).unwrap();
+            let got = std::fs::read(pixels.join(format!("{}-{seq:06}.gray", &topic[1..]))).unwrap();
+            assert_eq!((want.width() as u64, want.height() as u64), (w, h));
+            for (j, row) in want.data().chunks_exact(w as usize).enumerate() {
+                let at = j * step as usize;
+                assert!(
+                    &got[at..at + w as usize] == row,
+                    "{topic} {seq}: row {j} is not {}'s",
+                    png.display()
+                );
+            }
+            compared += 1;
+        }
+    }
+    println!(
+        "images decoded by mcap-ros2-support: {compared} compared with their PNG, run in {:.1} s",
+        ran.as_secs_f64()
+    );
+    assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
