@@ -46,7 +46,10 @@ impl BackgroundWriter {
         let (queue, copies) = crossbeam::channel::unbounded();
         let thread = std::thread::Builder::new()
             .name("mcap-writer".into())
-            .spawn(move || write_all(file, copies))?;
+            .spawn(move || {
+                lower_priority();
+                write_all(file, copies)
+            })?;
         Ok(Self {
             queue: Some(queue),
             thread: Some(thread),
@@ -109,6 +112,14 @@ impl BackgroundWriter {
             None => Err(WriterStopped("it has already finished".into())),
         }
     }
+}
+
+/// The writer thread yields to the pipeline: its lag costs memory for a while, the loop's
+/// does not wait for it. Nice 10 (a Linux thread has a nice value of its own:
+/// `setpriority(PRIO_PROCESS, 0)` sets the calling thread's); a failure leaves it as it was.
+fn lower_priority() {
+    // SAFETY: setpriority(2) with the calling thread as target reads and writes no memory.
+    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
 }
 
 /// The thread: every copy into the file, then the summary and the footer.

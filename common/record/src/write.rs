@@ -68,7 +68,10 @@ impl McapWriter {
             .library(concat!("trifocal-record ", env!("CARGO_PKG_VERSION")))
             // Compress in the recorder's own thread: worker threads would compete with the
             // pipeline for the machine's cores.
-            .compression_threads(0);
+            .compression_threads(0)
+            // zstd level 1: a third of the default's time per chunk for a few per cent more
+            // bytes (the fixed-capacity arrays' zeros compress at any level).
+            .compression_level(1);
         let mut writer = options.create(BufWriter::new(file)).map_err(mcap_err)?;
         let mut channels = BTreeMap::new();
         for &topic in topics {
