@@ -141,6 +141,9 @@ fn a_lockstep_recording_holds_every_message_and_replays_bit_for_bit() {
             let again = summary(&out);
             assert_eq!(again["final_pose"], summary(&run)["final_pose"]);
             assert_eq!(again["converged"], true);
+            // Latency from the recorded stamps: every command's.
+            let e2e = again["latency_us"]["end_to_end"]["count"].as_u64().unwrap();
+            assert!(e2e >= steps, "{e2e} latencies for {steps} steps");
             assert!(out.join("path.png").is_file() && out.join("estimate.png").is_file());
         }
 

@@ -8,7 +8,7 @@ use anyhow::Context;
 use serde_json::json;
 use trifocal_pipeline::output::Summary;
 use trifocal_pipeline::report::write_run_dir;
-use trifocal_pipeline::runner::{Latency, RunRecord};
+use trifocal_pipeline::runner::RunRecord;
 use trifocal_pipeline::scenario::Scenario;
 use trifocal_record::{RUN_METADATA, RunLog, WRITTEN_METADATA};
 use trifocal_runtime::replay::{FromStage, replay as play};
@@ -75,7 +75,7 @@ pub fn replay(path: &Path, from: FromStage, out: Option<PathBuf>) -> anyhow::Res
         final_pose: a.final_pose,
         failure: replayed.failure,
         images: a.images,
-        latency: Latency::new(),
+        latency: replayed.latency,
         virtual_target: a.virtual_target,
         wall_s: started.elapsed().as_secs_f64(),
         processes: None,

@@ -10,8 +10,9 @@
 
 use std::collections::BTreeMap;
 
+use hdrhistogram::Histogram;
 use trifocal_msgs::{self as msgs, Message};
-use trifocal_pipeline::runner::Failure;
+use trifocal_pipeline::runner::{Failure, Latency, latency_histogram, record_ns};
 use trifocal_pipeline::scenario::Scenario;
 use trifocal_record::{Payload, Recorded, RunLog};
 
@@ -58,6 +59,8 @@ impl TopicComparison {
 
 /// What a replay found.
 pub struct Replayed {
+    /// The recorded run's latency, rebuilt from the publish stamps (see [`stamped_latency`]).
+    pub latency: Latency,
     /// The run as the recorded messages tell it (steps.csv, plots, summary).
     pub assembled: Assembled,
     /// How the recorded run ended (`None`: it ran to its end, or the recording stops first).
@@ -249,6 +252,7 @@ pub fn replay(log: &RunLog, scenario: &Scenario, from: FromStage) -> Result<Repl
         }
     }
     Ok(Replayed {
+        latency: stamped_latency(&order),
         assembled,
         failure,
         ended_early,
@@ -323,6 +327,52 @@ fn differing_bytes<M: Message>(a: &M, b: &M) -> String {
     format!("bytes {first}..={last} of {} differ", a.len())
 }
 
+/// The recorded run's latency from its stamps alone: per frame, the camera from the exposure
+/// to the frame sent, the tensor from the frame sent to its estimate sent, control from the
+/// estimate sent to the command sent (each stage's span includes the hop to it), and end to end
+/// from the exposure to the command sent (the plant's receive, which the live figure ends at, is
+/// not recorded: one hop less).
+pub fn stamped_latency(order: &[&Recorded]) -> Latency {
+    let mut frames: BTreeMap<u64, u64> = BTreeMap::new();
+    let mut estimates: BTreeMap<u64, u64> = BTreeMap::new();
+    let mut latency = Latency::new();
+    let mut stages: [(&str, Histogram<u64>); 3] =
+        ["camera", "tensor", "control"].map(|n| (n, latency_histogram()));
+    let span = |h: &mut Histogram<u64>, from: u64, to: u64| {
+        if from != 0 && to >= from {
+            record_ns(h, to - from);
+        }
+    };
+    for r in order {
+        let h = r.payload.header();
+        match &r.payload {
+            Payload::FeatureFrame(_) => {
+                span(&mut stages[0].1, h.capture_ns, h.publish_ns);
+                frames.insert(h.seq, h.publish_ns);
+            }
+            Payload::TensorEstimate(_) => {
+                if let Some(&sent) = frames.get(&h.seq) {
+                    span(&mut stages[1].1, sent, h.publish_ns);
+                }
+                estimates.insert(h.seq, h.publish_ns);
+            }
+            Payload::VelocityCommand(_) => {
+                if let Some(&sent) = estimates.get(&h.seq) {
+                    span(&mut stages[2].1, sent, h.publish_ns);
+                }
+                span(&mut latency.end_to_end, h.capture_ns, h.publish_ns);
+            }
+            _ => {}
+        }
+    }
+    latency.stages = stages
+        .into_iter()
+        .filter(|(_, h)| !h.is_empty())
+        .map(|(n, h)| (n.to_owned(), h))
+        .collect();
+    latency
+}
+
 /// The run as the recorded messages tell it, as the launcher assembled it live.
 fn assemble(order: &[&Recorded], scenario: &Scenario) -> (Assembled, Option<Failure>, bool) {
     let mut run = RunAssembler::new(scenario);
@@ -355,4 +405,53 @@ fn assemble(order: &[&Recorded], scenario: &Scenario) -> (Assembled, Option<Fail
         ),
     };
     (run.finish(), failure, ended_early)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(seq: u64, capture_ns: u64, publish_ns: u64) -> msgs::Header {
+        let mut h = msgs::Header::new(seq, capture_ns, 0);
+        h.publish_ns = publish_ns;
+        h
+    }
+
+    #[test]
+    fn the_latency_is_rebuilt_from_the_recorded_stamps() {
+        // Frame n exposed at 1 ms n, sent 40 us later; its estimate 100 us after that, its
+        // command 60 us after the estimate: end to end 200 us.
+        let mut recorded = Vec::new();
+        for n in 0..10u64 {
+            let capture = 1_000_000 * (n + 1);
+            let mut f = msgs::FeatureFrame::zeroed();
+            f.header = header(n, capture, capture + 40_000);
+            let mut e = msgs::TensorEstimate::zeroed();
+            e.header = header(n, capture, capture + 140_000);
+            let mut c = msgs::VelocityCommand::zeroed();
+            c.header = header(n, capture, capture + 200_000);
+            for payload in [
+                Payload::FeatureFrame(Box::new(f)),
+                Payload::TensorEstimate(Box::new(e)),
+                Payload::VelocityCommand(c),
+            ] {
+                recorded.push(Recorded {
+                    log_time_ns: payload.header().publish_ns,
+                    payload,
+                });
+            }
+        }
+        let order: Vec<&Recorded> = recorded.iter().collect();
+        let l = stamped_latency(&order);
+        let near = |h: &Histogram<u64>, us: u64| {
+            assert_eq!(h.len(), 10);
+            let p50 = h.value_at_quantile(0.5);
+            assert!(p50.abs_diff(us * 1000) <= us, "{p50} ns for {us} us");
+        };
+        near(&l.end_to_end, 200);
+        let stage = |name: &str| &l.stages.iter().find(|(n, _)| n == name).unwrap().1;
+        near(stage("camera"), 40);
+        near(stage("tensor"), 100);
+        near(stage("control"), 60);
+    }
 }
