@@ -147,9 +147,11 @@ impl Service for Recorder {
                 format!("{:?}", scenario.timing.mode).to_lowercase(),
             ),
         ]);
-        if let Ok(text) = scenario.to_toml_string() {
-            run.insert("scenario".to_string(), text);
-        }
+        // What `replay` runs the recording with: a recording without it cannot be replayed.
+        let text = scenario
+            .to_toml_string()
+            .map_err(|e| format!("cannot serialise the scenario for the recording: {e}"))?;
+        run.insert("scenario".to_string(), text);
         let file = McapWriter::create(&path, &topics, &run).map_err(|e| e.to_string())?;
         let writer = BackgroundWriter::start(file)?;
         let tick = match scenario.timing.mode {
@@ -165,6 +167,8 @@ impl Service for Recorder {
             }
         };
         Ok(Self {
+            // Last: the launcher's start condition counts this port, so once it is connected
+            // every tap and the file exist.
             run_control: Subscriber::new(&node, 1)?,
             woken_by_telemetry,
             taps,
