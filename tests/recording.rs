@@ -246,9 +246,10 @@ fn a_cut_or_damaged_recording_replays_up_to_where_it_breaks() {
         "{text}"
     );
 
-    // A damaged chunk: reading stops there, with the reason.
+    // A damaged chunk: reading stops there, with the reason. The byte flipped is in the middle
+    // of the first chunk (a byte of an index between chunks is not checked by any CRC).
     let mut damaged = whole.clone();
-    let at = damaged.len() / 3;
+    let at = middle_of_first_chunk(&damaged);
     damaged[at] ^= 0x5a;
     let bad = sandbox.out("damaged.mcap");
     std::fs::write(&bad, &damaged).unwrap();
@@ -290,4 +291,21 @@ fn a_cut_or_damaged_recording_replays_up_to_where_it_breaks() {
     ]);
     assert_eq!(code, Some(2), "{text}");
     assert!(text.contains("drop --in-process"), "{text}");
+}
+
+/// The middle of the first chunk record of an MCAP file: opcode 0x06, a little-endian u64 body
+/// length, the body; the record after it starts with a known opcode (message index 0x07, or
+/// another chunk).
+fn middle_of_first_chunk(file: &[u8]) -> usize {
+    (8..file.len().saturating_sub(9))
+        .find_map(|at| {
+            let len = u64::from_le_bytes(file[at + 1..at + 9].try_into().unwrap()) as usize;
+            let next = at.checked_add(9)?.checked_add(len)?;
+            (file[at] == 0x06
+                && len > 1000
+                && next < file.len()
+                && matches!(file[next], 0x06 | 0x07))
+            .then_some(at + 9 + len / 2)
+        })
+        .expect("a chunk in the recording")
 }

@@ -17,7 +17,8 @@ enum Copied {
     Message {
         topic: Topic,
         header: Header,
-        bytes: Vec<u8>,
+        /// The message as CDR, ready for the file.
+        cdr: Vec<u8>,
     },
     Image {
         topic: Topic,
@@ -80,12 +81,14 @@ impl BackgroundWriter {
         }
     }
 
-    /// A copy of `m` for the file.
+    /// A copy of `m` for the file, encoded as it is copied (the one copy out of shared memory).
     pub fn message<M: Message>(&mut self, m: &M) -> Result<(), WriterStopped> {
+        let mut cdr = Vec::with_capacity(4 + size_of::<M>());
+        crate::schema::encode(m, &mut cdr);
         self.send(Copied::Message {
             topic: M::TOPIC,
             header: *m.header(),
-            bytes: m.as_bytes().to_vec(),
+            cdr,
         })
     }
 
@@ -126,11 +129,7 @@ fn lower_priority() {
 fn write_all(mut file: McapWriter, copies: Receiver<Copied>) -> Written {
     for copy in copies {
         let written = match copy {
-            Copied::Message {
-                topic,
-                header,
-                bytes,
-            } => file.write_bytes(topic, &header, &bytes),
+            Copied::Message { topic, header, cdr } => file.write_encoded(topic, &header, &cdr),
             Copied::Image {
                 topic,
                 header,

@@ -124,50 +124,55 @@ impl McapWriter {
         (monotonic_ns as i128 + self.wall_offset_ns).clamp(0, u64::MAX as i128) as u64
     }
 
-    fn put(&mut self, topic: Topic, seq: u64, stamp_ns: u64) -> Result<(), WriteError> {
+    /// Writes `data` (CDR) on `topic`'s channel, stamped with the header's publish time (its
+    /// capture time when a foreign publisher left `publish_ns` at 0).
+    fn put(&mut self, topic: Topic, header: &Header, data: &[u8]) -> Result<(), WriteError> {
         let (id, count) = self
             .channels
             .get_mut(topic.name)
             .ok_or(WriteError::UnknownTopic(topic.name))?;
         let id = *id;
-        count.add(seq, self.scratch.len() as u64);
-        let time = (stamp_ns as i128 + self.wall_offset_ns).clamp(0, u64::MAX as i128) as u64;
-        let header = mcap::records::MessageHeader {
-            channel_id: id,
-            // MCAP's sequence is 32 bits: the frame number, wrapped (the header has it whole).
-            sequence: seq as u32,
-            log_time: time,
-            publish_time: time,
-        };
-        let scratch = std::mem::take(&mut self.scratch);
-        let written = self.writer.write_to_known_channel(&header, &scratch);
-        self.scratch = scratch;
-        written.map_err(self.mcap_err())
-    }
-
-    /// One message, stamped with its publish time (its capture time when a foreign publisher
-    /// left `publish_ns` at 0).
-    pub fn write<M: Message>(&mut self, m: &M) -> Result<(), WriteError> {
-        self.write_bytes(M::TOPIC, m.header(), m.as_bytes())
-    }
-
-    /// One message of `topic` given as its bytes (a copy taken from shared memory) and its
-    /// header, as [`McapWriter::write`].
-    pub fn write_bytes(
-        &mut self,
-        topic: Topic,
-        header: &Header,
-        bytes: &[u8],
-    ) -> Result<(), WriteError> {
-        self.scratch.clear();
-        self.scratch.extend_from_slice(&schema::CDR_LE);
-        self.scratch.extend_from_slice(bytes);
+        count.add(header.seq, data.len() as u64);
         let stamp = if header.publish_ns != 0 {
             header.publish_ns
         } else {
             header.capture_ns
         };
-        self.put(topic, header.seq, stamp)
+        let time = self.wall_ns(stamp);
+        let record = mcap::records::MessageHeader {
+            channel_id: id,
+            // MCAP's sequence is 32 bits: the frame number, wrapped (the header has it whole).
+            sequence: header.seq as u32,
+            log_time: time,
+            publish_time: time,
+        };
+        let written = self.writer.write_to_known_channel(&record, data);
+        written.map_err(self.mcap_err())
+    }
+
+    /// Writes the scratch buffer (what the caller just encoded into it) on `topic`.
+    fn put_scratch(&mut self, topic: Topic, header: &Header) -> Result<(), WriteError> {
+        let scratch = std::mem::take(&mut self.scratch);
+        let written = self.put(topic, header, &scratch);
+        self.scratch = scratch;
+        written
+    }
+
+    /// One message.
+    pub fn write<M: Message>(&mut self, m: &M) -> Result<(), WriteError> {
+        schema::encode(m, &mut self.scratch);
+        self.put_scratch(M::TOPIC, m.header())
+    }
+
+    /// One message of `topic` already encoded ([`schema::encode`], e.g. by the thread that
+    /// copied it out of shared memory), with its header.
+    pub fn write_encoded(
+        &mut self,
+        topic: Topic,
+        header: &Header,
+        cdr: &[u8],
+    ) -> Result<(), WriteError> {
+        self.put(topic, header, cdr)
     }
 
     /// One image of an image topic, as `sensor_msgs/msg/Image` stamped with its capture.
@@ -186,12 +191,7 @@ impl McapWriter {
             pixels,
             &mut self.scratch,
         );
-        let publish = if header.header.publish_ns != 0 {
-            header.header.publish_ns
-        } else {
-            header.header.capture_ns
-        };
-        self.put(topic, header.header.seq, publish)
+        self.put_scratch(topic, &header.header)
     }
 
     /// What was written so far, per topic.

@@ -512,6 +512,8 @@ pub struct ImagePublisher {
     notifier: Notifier<ipc::Service>,
     /// The header every frame starts from (size, stride, format).
     shape: ImageHeader,
+    /// Its topic's slot in [`SENT_PER_TOPIC`].
+    index: usize,
 }
 
 impl ImagePublisher {
@@ -536,6 +538,7 @@ impl ImagePublisher {
             ))?;
         let notifier = create_notifier(node, &topic)?;
         Ok(Self {
+            index: topic_index(&topic),
             topic,
             service,
             publisher,
@@ -577,7 +580,7 @@ impl ImagePublisher {
         sample
             .send()
             .map_err(IpcError::on("cannot send on", service))?;
-        count_sent(topic_index(&self.topic));
+        count_sent(self.index);
         self.notifier
             .notify_with_custom_event_id(EventId::new(event_id::SENT))
             .map_err(IpcError::on("cannot notify", self.topic.event))?;
