@@ -12,9 +12,9 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 use trifocal_msgs::{
-    self as msgs, CONTRACT_VERSION, Feature, FeatureFrame, GroundTruthPose, Header, IdBearing,
-    ImageHeader, MAX_FEATURES, Message, Odometry, ReferenceViews, RunControl, RunFailure,
-    TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
+    self as msgs, CONTRACT_VERSION, ControlCheckpoint, Feature, FeatureFrame, GroundTruthPose,
+    Header, IdBearing, ImageHeader, MAX_FEATURES, Message, Odometry, ReferenceViews, RunControl,
+    RunFailure, TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
 };
 use trifocal_pipeline::camera::SyntheticCamera;
 use trifocal_pipeline::frame::FeatureFrame as Frame;
@@ -213,6 +213,25 @@ fn messages() -> Vec<(Layout, &'static str, Topic)> {
             RunFailure,
             RunFailure::zeroed(),
             [header, kind, got, need, text_len, value, text]
+        )),
+        m::<ControlCheckpoint>(layout!(
+            ControlCheckpoint,
+            ControlCheckpoint::zeroed(),
+            [
+                header,
+                steps,
+                refs_seq,
+                next_refs_seq,
+                stage,
+                controller_len,
+                t0_s,
+                last_v_mps,
+                last_w_radps,
+                controller,
+                initial_len,
+                _pad,
+                initial
+            ]
         )),
     ]
 }

@@ -204,5 +204,19 @@ pub(crate) fn print_summary(s: &Summary, out: &Path) {
             r.bytes as f64 / 1e6
         );
     }
+    if let Some(r) = s.restarts.as_ref().filter(|r| r.total > 0) {
+        let each: Vec<String> = r
+            .per_service
+            .iter()
+            .filter(|(_, n)| **n > 0)
+            .map(|(name, n)| format!("{name} {n}"))
+            .collect();
+        println!(
+            "  restarts: {} ({}), {} frames lost",
+            r.total,
+            each.join(", "),
+            r.frames_lost
+        );
+    }
     println!("  run directory: {}", out.display());
 }

@@ -34,10 +34,14 @@ struct Control {
     frames: Subscriber<msgs::FeatureFrame>,
     estimates: Subscriber<msgs::TensorEstimate>,
     odometry: Subscriber<msgs::Odometry>,
+    /// The launcher's copy of the dead process's last checkpoint, for a restarted control
+    /// (and our own, which the task ignores).
+    restore: Subscriber<msgs::ControlCheckpoint>,
     references: Publisher<msgs::ReferenceViews>,
     telemetry: Publisher<msgs::Telemetry>,
     commands: Publisher<msgs::VelocityCommand>,
     failures: Publisher<msgs::RunFailure>,
+    checkpoints: Publisher<msgs::ControlCheckpoint>,
     task: ControlTask,
     recheck: Option<Instant>,
     rechecks: u32,
@@ -48,16 +52,25 @@ impl Service for Control {
 
     fn new(ctx: &ServiceContext) -> Result<Self, ServiceError> {
         let node = ctx.node()?;
+        // Started again by the launcher during the run: go on from the checkpoint it hands over.
+        let task = if std::env::var_os(service::RESTORE_ENV).is_some() {
+            tracing::info!("restarted: waiting for the checkpoint");
+            ControlTask::restarted(&ctx.scenario)
+        } else {
+            ControlTask::new(&ctx.scenario)
+        };
         Ok(Self {
             target_views: Subscriber::polled(&node, 1)?,
             frames: Subscriber::polled(&node, 2)?,
             estimates: Subscriber::new(&node, 4)?,
             odometry: Subscriber::polled(&node, 4)?,
+            restore: Subscriber::polled(&node, 1)?,
             references: Publisher::new(&node)?,
             telemetry: Publisher::new(&node)?,
             commands: Publisher::new(&node)?,
             failures: Publisher::new(&node)?,
-            task: ControlTask::new(&ctx.scenario),
+            checkpoints: Publisher::new(&node)?,
+            task,
             recheck: None,
             rechecks: 0,
         })
@@ -101,6 +114,7 @@ impl Service for Control {
             commands: &mut self.commands,
             telemetry: &mut self.telemetry,
             failures: &mut self.failures,
+            checkpoints: &mut self.checkpoints,
         };
         if self.task.step(&mut out)?.is_some() {
             work.end(begun);
@@ -121,6 +135,18 @@ impl Control {
     fn read_inputs(&mut self) -> Result<(), ServiceError> {
         let task = &mut self.task;
         let mut bad_input = None;
+        // The checkpoint before the target view: either may come first, the task restores
+        // once it has both.
+        if task.restoring() {
+            self.restore.drain(|m| {
+                if let Err(e) = task.checkpoint(m) {
+                    bad_input = Some(e);
+                }
+            })?;
+        } else {
+            // Our own checkpoints: nothing to do with them, only the queue to keep short.
+            self.restore.drain(|_| {})?;
+        }
         self.target_views.drain(|m| {
             if let Err(e) = task.target_view(m) {
                 bad_input = Some(e);

@@ -110,6 +110,40 @@ impl PlantService {
         Ok(())
     }
 
+    /// The launcher's resume order after it restarted a stage: the current state once more.
+    /// Lockstep: the state of the frame whose command is awaited, so the camera exposes that
+    /// frame again (the restarted stage never saw it); realtime: a reading for a restarted
+    /// control. Read on every wake-up: the launcher wakes the plant through the commands'
+    /// event service.
+    fn resume_if_asked(&mut self) -> Result<(), ServiceError> {
+        let mut resume = None;
+        self.orders.drain(|m| {
+            if m.command == run_command::RESUME {
+                resume = Some(m.header.seq);
+            }
+        })?;
+        let Some(n) = resume else {
+            return Ok(());
+        };
+        tracing::warn!(
+            resume = n,
+            frame = self.expected,
+            "a stage was restarted: the current state is published again"
+        );
+        let now = monotonic_ns();
+        if self.lockstep {
+            // The wait for the command starts again.
+            self.last_command = Instant::now();
+        } else {
+            // A restarted control has no reading yet (odometry has no history), and the plant
+            // publishes one only per command: the state now.
+            self.plant
+                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
+            self.last_ns = now;
+        }
+        self.publish(self.expected, 0, now)
+    }
+
     /// No command within the watchdog's silence.
     fn silent(&mut self) -> Result<(), ServiceError> {
         self.last_command = Instant::now(); // the next warning after another silence
@@ -236,7 +270,10 @@ impl Service for PlantService {
         match (self.started, wake) {
             (false, _) => self.await_start(),
             (true, Wake::Deadline) => self.silent(),
-            (true, _) => self.apply_commands(work),
+            (true, _) => {
+                self.resume_if_asked()?;
+                self.apply_commands(work)
+            }
         }
     }
 

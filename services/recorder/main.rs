@@ -16,8 +16,8 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use trifocal_msgs::{
-    self as msgs, CONTRACT_VERSION, FeatureFrame, GroundTruthPose, Message, Odometry,
-    ReferenceViews, RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, Topic,
+    self as msgs, CONTRACT_VERSION, ControlCheckpoint, FeatureFrame, GroundTruthPose, Message,
+    Odometry, ReferenceViews, RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, Topic,
     VelocityCommand,
 };
 use trifocal_pipeline::scenario::TimingMode;
@@ -84,6 +84,7 @@ fn tap(node: &IpcNode, topic: Topic) -> Result<Box<dyn Tap>, ServiceError> {
         t if is::<GroundTruthPose>(t) => polled::<GroundTruthPose>(node),
         t if is::<Telemetry>(t) => polled::<Telemetry>(node),
         t if is::<RunFailure>(t) => polled::<RunFailure>(node),
+        t if is::<ControlCheckpoint>(t) => polled::<ControlCheckpoint>(node),
         t if msgs::IMAGE_TOPICS.contains(&t) => {
             Ok(Box::new(ImageTap(ImageSubscriber::new(node, t)?, t)))
         }

@@ -309,6 +309,35 @@ class RunFailure(_Named):
         return bytes(self.text[:n]).decode("utf-8", errors="replace")
 
 
+#: Capacity of ``ControlCheckpoint.controller``, words.
+CONTROLLER_WORDS = 40
+
+
+class ControlCheckpoint(_Named):
+    """Control's state after a step, for a restarted control (the words of ``controller``
+    are the control library's own)."""
+
+    _fields_ = [
+        ("header", Header),
+        ("steps", c_uint64),
+        ("refs_seq", c_uint64),
+        ("next_refs_seq", c_uint64),
+        ("stage", c_uint32),
+        ("controller_len", c_uint32),
+        ("t0_s", c_double),
+        ("last_v_mps", c_double),
+        ("last_w_radps", c_double),
+        ("controller", c_double * CONTROLLER_WORDS),
+        ("initial_len", c_uint32),
+        ("_pad", c_uint32),
+        ("initial", IdBearing * MAX_FEATURES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name(ControlCheckpoint)
+
+
 class ImageHeader(_Named):
     """The user header of an image sample (the payload is a slice of ``c_uint8``)."""
 
@@ -345,4 +374,5 @@ MESSAGES: tuple[type[ctypes.Structure], ...] = (
     Telemetry,
     RunControl,
     RunFailure,
+    ControlCheckpoint,
 )

@@ -44,7 +44,7 @@ FRAME_RECORDER_BUFFER = 64
 
 FEATURE_FRAME = Topic("feature_frame", 0, FRAME_RECORDER_BUFFER, 1, 8)
 TARGET_VIEW = Topic("target_view", 1, 1, 1, 8)
-REFERENCE_VIEWS = Topic("reference_views", 1, 4, 1, 8)
+REFERENCE_VIEWS = Topic("reference_views", 1, 4, 2, 8)
 TENSOR_ESTIMATE = Topic("tensor_estimate", 0, RECORDER_BUFFER, 1, 8)
 VELOCITY_COMMAND = Topic("velocity_command", 0, RECORDER_BUFFER, 1, 8)
 ODOMETRY = Topic("odometry", 0, RECORDER_BUFFER, 1, 8)
@@ -52,6 +52,7 @@ GROUND_TRUTH_POSE = Topic("ground_truth_pose", 0, RECORDER_BUFFER, 1, 8)
 TELEMETRY = Topic("telemetry", 0, RECORDER_BUFFER, 1, 8)
 RUN_CONTROL = Topic("run_control", 1, 1, 1, 8)
 RUN_FAILURE = Topic("run_failure", 0, 8, 8, 8)
+CONTROL_CHECKPOINT = Topic("control_checkpoint", 1, FRAME_RECORDER_BUFFER, 2, 8)
 
 # Images: a [u8] slice with an ImageHeader user header.
 IMAGE = Topic("image", 0, 2, 1, 4)
@@ -70,5 +71,6 @@ TOPIC_OF: dict[type[ctypes.Structure], Topic] = {
     msgs.Telemetry: TELEMETRY,
     msgs.RunControl: RUN_CONTROL,
     msgs.RunFailure: RUN_FAILURE,
+    msgs.ControlCheckpoint: CONTROL_CHECKPOINT,
 }
 ALL_TOPICS = tuple(TOPIC_OF.values())

@@ -352,6 +352,80 @@ impl Approach {
         self.stalls
     }
 
+    /// Words of [`Approach::save`].
+    pub(crate) const WORDS: usize = 11;
+
+    /// The state that changes as the approach runs (the leg, the stalls, the stage), as words
+    /// for a checkpoint; the parameters are the configuration's.
+    pub(crate) fn save(&self, out: &mut [f64; Self::WORDS]) {
+        let leg = self.leg;
+        let (stage, a, b, c, d) = match self.stage {
+            Stage::Go { frozen, progress } => (
+                1.0,
+                if frozen.is_some() { 1.0 } else { 0.0 },
+                frozen.unwrap_or(0.0),
+                progress.0,
+                progress.1,
+            ),
+            Stage::Turn {
+                since,
+                psi_sum,
+                psi_n,
+            } => (2.0, since, psi_sum, f64::from(psi_n), 0.0),
+        };
+        *out = [
+            leg.side,
+            leg.waypoint[0],
+            leg.waypoint[1],
+            leg.sig,
+            leg.cost_s,
+            f64::from(self.stalls),
+            stage,
+            a,
+            b,
+            c,
+            d,
+        ];
+    }
+
+    /// The approach [`Approach::save`] wrote, with the configuration's parameters; `None` for
+    /// words no approach wrote.
+    pub(crate) fn restore(
+        params: ApproachParams,
+        k_star: f64,
+        w: &[f64; Self::WORDS],
+    ) -> Option<Self> {
+        let count = |x: f64| {
+            ((0.0..=f64::from(u32::MAX)).contains(&x) && x.fract() == 0.0).then_some(x as u32)
+        };
+        let stage = if w[6] == 1.0 {
+            Stage::Go {
+                frozen: (w[7] == 1.0).then_some(w[8]),
+                progress: (w[9], w[10]),
+            }
+        } else if w[6] == 2.0 {
+            Stage::Turn {
+                since: w[7],
+                psi_sum: w[8],
+                psi_n: count(w[9])?,
+            }
+        } else {
+            return None;
+        };
+        Some(Self {
+            params,
+            k_star,
+            leg: Leg {
+                side: w[0],
+                waypoint: [w[1], w[2]],
+                sig: w[3],
+                cost_s: w[4],
+            },
+            stage,
+            stalls: count(w[5])?,
+        })
+    }
+
     /// One period at time `t` with the pose estimate `p`, the measured lateral angle `psi` and
     /// the previously applied forward speed `v_prev`.
     pub fn step(&mut self, t: f64, p: PoseEstimate, psi: f64, v_prev: f64) -> ApproachStep {

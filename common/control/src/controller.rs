@@ -72,6 +72,9 @@ pub enum ControlError {
         /// tau1.
         tau1: f64,
     },
+    /// [`Controller::restore`] was given words no controller of this version wrote.
+    #[error("not a saved controller state: {0}")]
+    BadState(String),
 }
 
 /// Configuration of a [`Controller`].
@@ -118,6 +121,9 @@ impl Default for ControllerConfig {
         }
     }
 }
+
+/// Word 0 of [`Controller::save`]: its layout's version.
+const STATE_VERSION: f64 = 1.0;
 
 /// Values latched at the first step (t = 0).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -203,6 +209,116 @@ impl Controller {
             track_start: None,
             prev: (0.0, 0.0),
         })
+    }
+
+    /// Words of [`Controller::save`].
+    pub const STATE_WORDS: usize = 33;
+
+    /// The whole state that changes as the controller runs (integrators, psi filter, time
+    /// origin, approach, latched initial values, plan, previous command), exactly, as words for
+    /// a checkpoint: [`Controller::restore`] with the same configuration gives a controller
+    /// whose next commands are this one's, bit for bit. The layout is this crate's own (word 0
+    /// is its version); other processes only keep the words.
+    pub fn save(&self) -> [f64; Self::STATE_WORDS] {
+        let mut w = [0.0; Self::STATE_WORDS];
+        let flag = |present: bool, bit: u32| if present { 1 << bit } else { 0 };
+        let flags = flag(self.origin.is_some(), 0)
+            | flag(self.approach.is_some(), 1)
+            | flag(self.handover.is_some(), 2)
+            | flag(self.init.is_some(), 3)
+            | flag(self.plan.is_some(), 4)
+            | flag(self.track_start.is_some(), 5);
+        w[0] = STATE_VERSION;
+        w[1] = f64::from(flags);
+        w[2] = self.alpha;
+        w[3] = self.st[0].z();
+        w[4] = self.st[1].z();
+        w[5] = f64::from(u8::from(self.st[0].is_frozen()));
+        w[6] = f64::from(u8::from(self.st[1].is_frozen()));
+        w[7] = self.psi.value();
+        w[8] = self.origin.unwrap_or(0.0);
+        w[9] = self.handover.unwrap_or(0.0);
+        w[10] = self.horizon;
+        if let Some(i) = self.init {
+            w[11..15].copy_from_slice(&[i.t0, i.xi2, i.psi, i.t2_norm]);
+        }
+        let plan = match self.plan {
+            None => [0.0; 3],
+            Some(Plan::Eq10 { k0 }) => [1.0, k0, 0.0],
+            Some(Plan::RotateThenTrack { k_star, tau1 }) => [2.0, k_star, tau1],
+            Some(Plan::Straight { k_star }) => [3.0, k_star, 0.0],
+        };
+        w[15..18].copy_from_slice(&plan);
+        let (ts0, xi1s) = self.track_start.unwrap_or_default();
+        w[18..20].copy_from_slice(&[ts0, xi1s]);
+        w[20..22].copy_from_slice(&[self.prev.0, self.prev.1]);
+        if let Some(a) = &self.approach {
+            let mut words = [0.0; Approach::WORDS];
+            a.save(&mut words);
+            w[22..].copy_from_slice(&words);
+        }
+        w
+    }
+
+    /// The controller [`Controller::save`] wrote, under the configuration it ran with (the
+    /// gains, limits and approach parameters are not in the words). An error for words of
+    /// another version or length, or that no controller wrote.
+    pub fn restore(cfg: ControllerConfig, words: &[f64]) -> Result<Self, ControlError> {
+        let bad = |why: &str| ControlError::BadState(why.to_owned());
+        let w: &[f64; Self::STATE_WORDS] = words.try_into().map_err(|_| {
+            bad(&format!(
+                "{} words, {} expected",
+                words.len(),
+                Self::STATE_WORDS
+            ))
+        })?;
+        if w[0] != STATE_VERSION {
+            return Err(bad(&format!("version {}, {STATE_VERSION} expected", w[0])));
+        }
+        if !(0.0..64.0).contains(&w[1]) || w[1].fract() != 0.0 {
+            return Err(bad(&format!("flags {}", w[1])));
+        }
+        let flags = w[1] as u32;
+        let has = |bit: u32| flags & (1 << bit) != 0;
+        let mut c = Self::new(cfg, w[2])?;
+        for (i, st) in c.st.iter_mut().enumerate() {
+            st.set_z(w[3 + i]);
+            st.set_frozen(w[5 + i] == 1.0);
+        }
+        c.psi = PsiFilter::new(c.cfg.psi_tc, c.cfg.ts, w[7]);
+        c.origin = has(0).then_some(w[8]);
+        c.handover = has(2).then_some(w[9]);
+        c.horizon = w[10];
+        c.init = has(3).then_some(Initial {
+            t0: w[11],
+            xi2: w[12],
+            psi: w[13],
+            t2_norm: w[14],
+        });
+        c.plan = match (has(4), w[15]) {
+            (false, _) => None,
+            (true, kind) if kind == 1.0 => Some(Plan::Eq10 { k0: w[16] }),
+            (true, kind) if kind == 2.0 => Some(Plan::RotateThenTrack {
+                k_star: w[16],
+                tau1: w[17],
+            }),
+            (true, kind) if kind == 3.0 => Some(Plan::Straight { k_star: w[16] }),
+            (true, kind) => return Err(bad(&format!("plan kind {kind}"))),
+        };
+        c.track_start = has(5).then_some((w[18], w[19]));
+        c.prev = (w[20], w[21]);
+        c.approach = if has(1) {
+            let words: &[f64; Approach::WORDS] = w[22..]
+                .try_into()
+                .expect("the approach's words end the state");
+            Some(
+                Approach::restore(c.cfg.approach, c.cfg.plan.k_star, words)
+                    .ok_or_else(|| bad("an approach stage no approach wrote"))?,
+            )
+        } else {
+            None
+        };
+        Ok(c)
     }
 
     /// The plan, once the first measurement has been seen.

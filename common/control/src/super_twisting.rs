@@ -93,6 +93,11 @@ impl SuperTwisting {
         self.frozen
     }
 
+    /// Sets the integrator state (a restored checkpoint).
+    pub fn set_z(&mut self, z: f64) {
+        self.z = z;
+    }
+
     /// Integrator state z.
     pub fn z(&self) -> f64 {
         self.z

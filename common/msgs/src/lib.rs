@@ -6,7 +6,7 @@
 //! One module per message group: [`header`](mod@header) (the header and its clock),
 //! [`features`] (frames and the target view), [`tensor`] (reference views and estimates),
 //! [`motion`] (commands, odometry, ground truth), [`telemetry`], [`run`] (start order and
-//! failures), [`image`](mod@image) (pixels: a byte slice with an [`ImageHeader`]); [`topics`] holds the table of topics and their settings, [`ports`] the table of
+//! failures), [`checkpoint`] (control's state, for a restart), [`image`](mod@image) (pixels: a byte slice with an [`ImageHeader`]); [`topics`] holds the table of topics and their settings, [`ports`] the table of
 //! who publishes and subscribes what. Everything is re-exported at the crate root.
 //!
 //! Every message is a fixed-capacity `#[repr(C)]` struct of scalars and plain arrays with
@@ -35,6 +35,7 @@ pub const CONTRACT_VERSION: u32 = 1;
 /// Most features a frame or a view carries.
 pub const MAX_FEATURES: usize = 256;
 
+pub mod checkpoint;
 pub mod features;
 pub mod header;
 pub mod image;
@@ -45,6 +46,7 @@ pub mod telemetry;
 pub mod tensor;
 pub mod topics;
 
+pub use checkpoint::*;
 pub use features::*;
 pub use header::*;
 pub use image::{IMAGE_TOPICS, ImageHeader, ImageHeaderError};

@@ -5,8 +5,8 @@
 
 use crate::image::{IMAGE, TARGET_IMAGE};
 use crate::{
-    FeatureFrame, GroundTruthPose, Message, Odometry, ReferenceViews, RunControl, RunFailure,
-    TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
+    ControlCheckpoint, FeatureFrame, GroundTruthPose, Message, Odometry, ReferenceViews,
+    RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
 };
 
 /// The topics one process publishes and subscribes to.
@@ -76,12 +76,14 @@ pub const CONTROL: BuiltinService = BuiltinService {
             t::<VelocityCommand>(),
             t::<Telemetry>(),
             t::<RunFailure>(),
+            t::<ControlCheckpoint>(),
         ],
         subscribes: &[
             t::<TargetView>(),
             t::<FeatureFrame>(),
             t::<TensorEstimate>(),
             t::<Odometry>(),
+            t::<ControlCheckpoint>(),
         ],
     },
 };
@@ -132,9 +134,15 @@ impl CameraOutput {
 }
 
 /// The launcher: it records the run from every topic but the one it publishes, the start
-/// order (it subscribes to odometry only to count its ports before the start).
+/// order (it subscribes to odometry only to count its ports before the start). It also
+/// publishes the latest reference views and control checkpoint it has seen, to a tensor or
+/// control service it restarted.
 pub const LAUNCHER: Ports = Ports {
-    publishes: &[t::<RunControl>()],
+    publishes: &[
+        t::<RunControl>(),
+        t::<ReferenceViews>(),
+        t::<ControlCheckpoint>(),
+    ],
     subscribes: &[
         t::<FeatureFrame>(),
         t::<TargetView>(),
@@ -145,5 +153,6 @@ pub const LAUNCHER: Ports = Ports {
         t::<GroundTruthPose>(),
         t::<Telemetry>(),
         t::<RunFailure>(),
+        t::<ControlCheckpoint>(),
     ],
 };

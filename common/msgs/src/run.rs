@@ -8,6 +8,11 @@ use crate::{PlainOldDataWithoutPadding, ZeroCopySend, Zeroable};
 pub mod run_command {
     /// Every participant is connected: the plant publishes the state of frame 0.
     pub const START: u32 = 1;
+    /// After a stage was restarted: the plant publishes its current state once more
+    /// (`header.seq` = the number of this resume, from 1). Lockstep: the state of the frame
+    /// whose command it awaits, so the frame that was in flight when the stage died is exposed
+    /// again; realtime: a reading for a restarted control (odometry has no history).
+    pub const RESUME: u32 = 2;
 }
 
 /// The launcher's orders to the plant. Topic [`crate::topic::RUN_CONTROL`].

@@ -25,6 +25,7 @@ fn sizes_and_alignment() {
     assert_eq!(size_of::<Telemetry>(), 88);
     assert_eq!(size_of::<RunControl>(), 40);
     assert_eq!(size_of::<RunFailure>(), 312);
+    assert_eq!(size_of::<ControlCheckpoint>(), 8_608);
     assert_eq!(align_of::<FeatureFrame>(), 8);
     assert_eq!(align_of::<ReferenceViews>(), 8);
 }
@@ -57,6 +58,7 @@ fn zeroed_values_are_valid_and_named() {
     check_message::<Telemetry>();
     check_message::<RunControl>();
     check_message::<RunFailure>();
+    check_message::<ControlCheckpoint>();
 
     // The zero value means "nothing": empty views, no estimate.
     assert!(FeatureFrame::zeroed().features().is_empty());
@@ -126,7 +128,13 @@ fn the_ports_table_matches_the_topics() {
         }
         for s in services {
             assert_eq!(output.builtin(s.name), Some(*s));
-            for t in s.ports.publishes {
+            // Control reads its checkpoint topic only for the launcher's copy after a restart.
+            for t in s
+                .ports
+                .publishes
+                .iter()
+                .filter(|t| **t != ControlCheckpoint::TOPIC)
+            {
                 assert!(
                     !s.ports.subscribes.contains(t),
                     "{} loops {}",
@@ -141,7 +149,15 @@ fn the_ports_table_matches_the_topics() {
     }
     assert_eq!(CameraOutput::Features.builtin("tracker"), None);
     // The launcher reads every message topic but the start order, which it sends; no image.
-    assert_eq!(LAUNCHER.publishes, &[RunControl::TOPIC]);
+    // It sends the latest reference views and checkpoint to a restarted stage.
+    assert_eq!(
+        LAUNCHER.publishes,
+        &[
+            RunControl::TOPIC,
+            ReferenceViews::TOPIC,
+            ControlCheckpoint::TOPIC
+        ]
+    );
     assert_eq!(LAUNCHER.subscribes.len(), ALL_TOPICS.len() - 1);
 }
 
@@ -441,6 +457,17 @@ fn offsets_match_the_contract() {
     assert_eq!(offset_of!(RunFailure, text_len), 44);
     assert_eq!(offset_of!(RunFailure, value), 48);
     assert_eq!(offset_of!(RunFailure, text), 56);
+    assert_eq!(offset_of!(ControlCheckpoint, steps), 32);
+    assert_eq!(offset_of!(ControlCheckpoint, refs_seq), 40);
+    assert_eq!(offset_of!(ControlCheckpoint, next_refs_seq), 48);
+    assert_eq!(offset_of!(ControlCheckpoint, stage), 56);
+    assert_eq!(offset_of!(ControlCheckpoint, controller_len), 60);
+    assert_eq!(offset_of!(ControlCheckpoint, t0_s), 64);
+    assert_eq!(offset_of!(ControlCheckpoint, last_v_mps), 72);
+    assert_eq!(offset_of!(ControlCheckpoint, last_w_radps), 80);
+    assert_eq!(offset_of!(ControlCheckpoint, controller), 88);
+    assert_eq!(offset_of!(ControlCheckpoint, initial_len), 408);
+    assert_eq!(offset_of!(ControlCheckpoint, initial), 416);
     assert_eq!(offset_of!(Telemetry, t_s), 32);
     assert_eq!(offset_of!(Telemetry, psi_rad), 72);
     assert_eq!(offset_of!(Telemetry, features_used), 80);

@@ -7,9 +7,9 @@ use core::fmt::Debug;
 use core::mem::{MaybeUninit, align_of, size_of};
 
 use crate::{
-    FeatureFrame, GroundTruthPose, Header, Odometry, PlainOldDataWithoutPadding, ReferenceViews,
-    RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, VelocityCommand, ZeroCopySend,
-    Zeroable,
+    ControlCheckpoint, FeatureFrame, GroundTruthPose, Header, Odometry, PlainOldDataWithoutPadding,
+    ReferenceViews, RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, VelocityCommand,
+    ZeroCopySend, Zeroable,
 };
 
 /// An iceoryx2 service of the contract: its names and the settings every participant must use
@@ -177,8 +177,10 @@ topics! {
         history: 0, buffer: FRAME_RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 12_336;
     TargetView: TARGET_VIEW = "target_view",
         history: 1, buffer: 1, publishers: 1, subscribers: 8, size: 12_328;
+    // Two publishers: control, and the launcher handing the latest set to a restarted tensor
+    // service.
     ReferenceViews: REFERENCE_VIEWS = "reference_views",
-        history: 1, buffer: 4, publishers: 1, subscribers: 8, size: 16_472;
+        history: 1, buffer: 4, publishers: 2, subscribers: 8, size: 16_472;
     TensorEstimate: TENSOR_ESTIMATE = "tensor_estimate",
         history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 296;
     VelocityCommand: VELOCITY_COMMAND = "velocity_command",
@@ -193,4 +195,7 @@ topics! {
         history: 1, buffer: 1, publishers: 1, subscribers: 8, size: 40;
     RunFailure: RUN_FAILURE = "run_failure",
         history: 0, buffer: 8, publishers: 8, subscribers: 8, size: 312;
+    // Two publishers: control, and the launcher handing the latest one to a restarted control.
+    ControlCheckpoint: CONTROL_CHECKPOINT = "control_checkpoint",
+        history: 1, buffer: FRAME_RECORDER_BUFFER, publishers: 2, subscribers: 8, size: 8_608;
 }

@@ -133,6 +133,33 @@ pub enum ControlStageError {
         /// The heading the tensor measured, NaN when the measurement was not finite.
         measured_phi_deg: f64,
     },
+    #[error("the control checkpoint cannot be restored: {0}")]
+    BadCheckpoint(String),
+}
+
+/// Words of the law's state in a [`StageCheckpoint`] ([`Controller::save`]).
+pub const CONTROLLER_STATE_WORDS: usize = Controller::STATE_WORDS;
+
+/// Which part of the run a [`StageCheckpoint`] was taken in.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CheckpointStage {
+    InitialMove,
+    AwaitT0 { refs_seq: u64 },
+    Tracking { refs_seq: u64, t0_s: f64 },
+}
+
+/// Everything a [`ControlStage`] needs to go on after a restart, borrowed from it (taken every
+/// step: no copy of the initial view).
+#[derive(Clone, Copy, Debug)]
+pub struct StageCheckpoint<'a> {
+    pub stage: CheckpointStage,
+    pub next_refs_seq: u64,
+    /// The last command (held over a skipped frame), (v, w).
+    pub last: (f64, f64),
+    /// The view at the placement, until the law runs (it is no longer needed then).
+    pub initial: Option<&'a ViewSet>,
+    /// The law's state ([`Controller::save`]), once it runs.
+    pub controller: Option<[f64; Controller::STATE_WORDS]>,
 }
 
 /// Settings of the stage, from the scenario.
@@ -187,6 +214,73 @@ impl ControlStage {
             State::InitialMove => None,
             State::AwaitT0 { refs_seq } | State::Tracking { refs_seq, .. } => Some(refs_seq),
         }
+    }
+
+    /// The state to restart from ([`ControlStage::restore`]), after any step. The virtual
+    /// target itself is not in it: the law needs only the reference views' numbers and its
+    /// own state from then on.
+    pub fn checkpoint(&self) -> StageCheckpoint<'_> {
+        let stage = match self.state {
+            State::InitialMove => CheckpointStage::InitialMove,
+            State::AwaitT0 { refs_seq } => CheckpointStage::AwaitT0 { refs_seq },
+            State::Tracking { refs_seq, t0_s } => CheckpointStage::Tracking { refs_seq, t0_s },
+        };
+        StageCheckpoint {
+            stage,
+            next_refs_seq: self.next_refs_seq,
+            last: self.last,
+            initial: match self.state {
+                State::Tracking { .. } => None,
+                _ => self.initial.as_ref(),
+            },
+            controller: self.controller.as_ref().map(Controller::save),
+        }
+    }
+
+    /// The stage a [`ControlStage::checkpoint`] was taken of, with the same settings and
+    /// target view: its next steps are the checkpointed stage's, bit for bit.
+    /// [`ControlStage::virtual_target`] is `None` after a restore.
+    pub fn restore(
+        settings: ControlSettings,
+        target: ViewSet,
+        checkpoint: &StageCheckpoint<'_>,
+    ) -> Result<Self, ControlStageError> {
+        let mut stage = Self::new(settings, target);
+        stage.state = match checkpoint.stage {
+            CheckpointStage::InitialMove => State::InitialMove,
+            CheckpointStage::AwaitT0 { refs_seq } => State::AwaitT0 { refs_seq },
+            CheckpointStage::Tracking { refs_seq, t0_s } => State::Tracking { refs_seq, t0_s },
+        };
+        stage.next_refs_seq = checkpoint.next_refs_seq;
+        stage.last = checkpoint.last;
+        stage.initial = checkpoint.initial.cloned();
+        stage.controller = checkpoint
+            .controller
+            .map(|words| Controller::restore(settings.controller, &words))
+            .transpose()?;
+        let consistent = match stage.state {
+            State::InitialMove => stage.controller.is_none(),
+            State::AwaitT0 { .. } => stage.initial.is_some() && stage.controller.is_none(),
+            State::Tracking { .. } => stage.controller.is_some(),
+        };
+        if !consistent {
+            return Err(ControlStageError::BadCheckpoint(format!(
+                "{:?} with {} initial view and {} controller state",
+                checkpoint.stage,
+                if stage.initial.is_some() { "an" } else { "no" },
+                if stage.controller.is_some() {
+                    "a"
+                } else {
+                    "no"
+                },
+            )));
+        }
+        Ok(stage)
+    }
+
+    /// The target view p'' the stage was built with.
+    pub fn target(&self) -> &ViewSet {
+        &self.target
     }
 
     /// The virtual target, once built (t >= 0).

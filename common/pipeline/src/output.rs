@@ -240,6 +240,21 @@ pub struct Summary {
     pub steady_state: Option<std::collections::BTreeMap<String, SteadyOut>>,
     /// Multi-process runs with a recorder: `run.mcap` against what was sent.
     pub recording: Option<RecordingOut>,
+    /// Multi-process runs: the services restarted during the run and the frames lost.
+    pub restarts: Option<RestartsOut>,
+}
+
+/// Restarts in the summary (`[services.<name>] restart = "on-failure"`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RestartsOut {
+    /// Per service that may restart: how many times it was started again.
+    pub per_service: std::collections::BTreeMap<String, u32>,
+    /// Every restart together.
+    pub total: u32,
+    /// Frames whose step was lost with a dead process: lockstep, the frame in flight (exposed
+    /// again once the stage was back); realtime, the frames exposed until the restarted
+    /// stage's first step.
+    pub frames_lost: u64,
 }
 
 /// A run's recording in the summary.
@@ -405,6 +420,11 @@ impl Summary {
                         .collect(),
                     problem: r.problem.clone(),
                 }),
+            restarts: run.processes.as_ref().map(|p| RestartsOut {
+                per_service: p.restarts.iter().cloned().collect(),
+                total: p.restarts.iter().map(|(_, n)| n).sum(),
+                frames_lost: p.frames_lost,
+            }),
         }
     }
 }

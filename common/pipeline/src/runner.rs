@@ -251,6 +251,10 @@ pub struct ProcessUse {
     pub wall_s: f64,
     /// What the recorder wrote, checked against what was sent (a run with a recorder).
     pub recording: Option<RecordingCheck>,
+    /// Restarts of the services that may restart (`restart = "on-failure"`), by name (0 for
+    /// one that never died), and the frames lost with the dead processes.
+    pub restarts: Vec<(String, u32)>,
+    pub frames_lost: u64,
 }
 
 /// A run's recording (`run.mcap`) against what its processes sent.
@@ -309,15 +313,17 @@ pub fn tensor_stage(scenario: &Scenario, camera: &Camera) -> TensorStage {
 
 /// The control stage of a scenario, given the target view p''.
 pub fn control_stage(scenario: &Scenario, target_view: ViewSet) -> ControlStage {
-    ControlStage::new(
-        ControlSettings {
-            controller: scenario.controller_config(),
-            virtual_target: scenario.virtual_target_config(),
-            d0_m: scenario.initial_move.d0_m,
-            move_speed_mps: scenario.initial_move.speed_mps,
-        },
-        target_view,
-    )
+    ControlStage::new(control_settings(scenario), target_view)
+}
+
+/// The control stage's settings from the scenario.
+pub fn control_settings(scenario: &Scenario) -> ControlSettings {
+    ControlSettings {
+        controller: scenario.controller_config(),
+        virtual_target: scenario.virtual_target_config(),
+        d0_m: scenario.initial_move.d0_m,
+        move_speed_mps: scenario.initial_move.speed_mps,
+    }
 }
 
 /// When a run ends: `t_end_s / Ts` law steps after t = 0; an initial move that does not end

@@ -8,8 +8,9 @@ use std::path::{Path, PathBuf};
 use mcap::read::{LinearReader, MessageStream, Options};
 use mcap::records::Record;
 use trifocal_msgs::{
-    self as msgs, FeatureFrame, GroundTruthPose, Message, Odometry, ReferenceViews, RunControl,
-    RunFailure, TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
+    self as msgs, ControlCheckpoint, FeatureFrame, GroundTruthPose, Message, Odometry,
+    ReferenceViews, RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, Topic,
+    VelocityCommand,
 };
 
 use crate::schema::{self, DecodeError, MESSAGE_ENCODING};
@@ -47,6 +48,7 @@ pub enum Payload {
     Telemetry(Telemetry),
     RunControl(RunControl),
     RunFailure(Box<RunFailure>),
+    ControlCheckpoint(Box<ControlCheckpoint>),
 }
 
 impl Payload {
@@ -63,6 +65,7 @@ impl Payload {
             Payload::Telemetry(_) => Telemetry::TOPIC,
             Payload::RunControl(_) => RunControl::TOPIC,
             Payload::RunFailure(_) => RunFailure::TOPIC,
+            Payload::ControlCheckpoint(_) => ControlCheckpoint::TOPIC,
         }
     }
 
@@ -79,6 +82,7 @@ impl Payload {
             Payload::Telemetry(m) => m.header(),
             Payload::RunControl(m) => m.header(),
             Payload::RunFailure(m) => m.header(),
+            Payload::ControlCheckpoint(m) => m.header(),
         }
     }
 
@@ -95,6 +99,7 @@ impl Payload {
             Payload::Telemetry(m) => m.as_bytes(),
             Payload::RunControl(m) => m.as_bytes(),
             Payload::RunFailure(m) => m.as_bytes(),
+            Payload::ControlCheckpoint(m) => m.as_bytes(),
         }
     }
 
@@ -116,6 +121,9 @@ impl Payload {
             t if is::<Telemetry>(t) => d(data).map(Payload::Telemetry),
             t if is::<RunControl>(t) => d(data).map(Payload::RunControl),
             t if is::<RunFailure>(t) => d(data).map(|m| Payload::RunFailure(Box::new(m))),
+            t if is::<ControlCheckpoint>(t) => {
+                d(data).map(|m| Payload::ControlCheckpoint(Box::new(m)))
+            }
             _ => return None,
         })
     }

@@ -14,8 +14,8 @@
 //! Images are written as the standard `sensor_msgs/msg/Image`, which viewers show as images.
 
 use trifocal_msgs::{
-    FeatureFrame, GroundTruthPose, Message, Odometry, ReferenceViews, RunControl, RunFailure,
-    TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
+    ControlCheckpoint, FeatureFrame, GroundTruthPose, Message, Odometry, ReferenceViews,
+    RunControl, RunFailure, TargetView, Telemetry, TensorEstimate, Topic, VelocityCommand,
 };
 
 /// MCAP schema encoding of every channel.
@@ -219,6 +219,27 @@ const RUN_FAILURE: Schema = Schema {
     ),
 };
 
+const CONTROL_CHECKPOINT: Schema = Schema {
+    name: "trifocal_servo/msg/ControlCheckpoint",
+    text: concat!(
+        "trifocal_servo/Header header\n",
+        "uint64 steps\n",
+        "uint64 refs_seq\n",
+        "uint64 next_refs_seq\n",
+        "uint32 stage\n",
+        "uint32 controller_len\n",
+        "float64 t0_s\n",
+        "float64 last_v_mps\n",
+        "float64 last_w_radps\n",
+        "float64[40] controller\n",
+        "uint32 initial_len\n",
+        "uint32 pad\n",
+        "trifocal_servo/IdBearing[256] initial\n",
+        header_def!(),
+        id_bearing_def!(),
+    ),
+};
+
 /// The standard image message (ROS 2 `sensor_msgs/msg/Image` with its dependencies).
 pub const IMAGE: Schema = Schema {
     name: "sensor_msgs/msg/Image",
@@ -257,6 +278,7 @@ pub fn schema(topic: Topic) -> Schema {
         t if is::<Telemetry>(t) => TELEMETRY,
         t if is::<RunControl>(t) => RUN_CONTROL,
         t if is::<RunFailure>(t) => RUN_FAILURE,
+        t if is::<ControlCheckpoint>(t) => CONTROL_CHECKPOINT,
         _ => IMAGE,
     }
 }
@@ -402,6 +424,7 @@ mod tests {
             size_of::<Telemetry>(),
             size_of::<RunControl>(),
             size_of::<RunFailure>(),
+            size_of::<ControlCheckpoint>(),
         ];
         for (topic, size) in ALL_TOPICS.into_iter().zip(sizes) {
             let s = schema(topic);

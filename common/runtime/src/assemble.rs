@@ -215,6 +215,22 @@ impl RunAssembler {
         self.next_seq
     }
 
+    /// The highest frame a command was seen for, if any.
+    pub fn last_command(&self) -> Option<u64> {
+        self.last_seq.command
+    }
+
+    /// The highest frame seen, if any.
+    pub fn last_frame(&self) -> Option<u64> {
+        self.last_seq.frame
+    }
+
+    /// Frames with no step so far (realtime: skipped by control, or lost with a stage that
+    /// died).
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
     /// Applies the failures reported, records every step whose samples are all in, in order,
     /// and returns how the run ended once it has (once only).
     pub fn advance(&mut self) -> Option<Outcome> {

@@ -271,6 +271,13 @@ impl<S: FrameSource> Service for CameraService<S> {
                 // Lockstep: frame n from the pose of frame n, at simulated time n Ts.
                 for i in 0..self.pending.len() {
                     let p = self.pending[i];
+                    // The pose of the frame just exposed, again: the plant resumes a run whose
+                    // stage was restarted with that frame in flight (lost with the dead
+                    // process). Expose it once more, under the same seq.
+                    if p.header.seq + 1 == self.next_seq {
+                        tracing::warn!(seq = p.header.seq, "frame exposed again (resume)");
+                        self.next_seq = p.header.seq;
+                    }
                     if p.header.seq == self.next_seq {
                         let seq = self.next_seq;
                         let exposure = Exposure {

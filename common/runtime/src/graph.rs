@@ -11,7 +11,7 @@ use trifocal_msgs::image::IMAGE;
 use trifocal_msgs::ports::{BuiltinService, CameraOutput, LAUNCHER};
 use trifocal_msgs::{FeatureFrame, GroundTruthPose, Message, Topic, every_topic};
 use trifocal_pipeline::scenario::{
-    self as scenario, InvalidValue, Scenario, ServiceSpec, TimingMode, closest,
+    self as scenario, InvalidValue, Restart, Scenario, ServiceSpec, TimingMode, closest,
 };
 
 /// One process of the run.
@@ -33,6 +33,8 @@ pub struct ServiceNode {
     /// It runs the built-in binary (`trifocal-<name>`, no command of the scenario's): it opens
     /// the table's topics and writes our log, latency and steady-state files.
     pub builtin_binary: bool,
+    /// Started again when it dies during the run (`restart = "on-failure"`), or not.
+    pub restart: Option<Restart>,
 }
 
 /// The processes of a run, in start order: the built-in ones (plant first), then the user's in
@@ -188,6 +190,7 @@ fn node(
         subscribes: declared(Side::Subscribes)?,
         builtin,
         builtin_binary,
+        restart: spec.and_then(ServiceSpec::restart),
     })
 }
 
@@ -444,6 +447,7 @@ fn recorder(spec: &ServiceSpec, others: &[ServiceNode]) -> Result<ServiceNode, I
         subscribes,
         builtin: None,
         builtin_binary: true,
+        restart: None,
     })
 }
 

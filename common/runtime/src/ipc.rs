@@ -377,6 +377,30 @@ impl<M: Message> Port for Publisher<M> {
     }
 }
 
+/// Wakes the subscribers of a topic without a sample (they drain and find none): for an
+/// order on another topic that a process reads on every wake-up (the launcher's resume order,
+/// which the plant reads when a command's event wakes it).
+pub struct Waker {
+    notifier: Notifier<ipc::Service>,
+    topic: Topic,
+}
+
+impl Waker {
+    pub fn new(node: &IpcNode, topic: Topic) -> Result<Self, IpcError> {
+        Ok(Self {
+            notifier: create_notifier(node, &topic)?,
+            topic,
+        })
+    }
+
+    pub fn wake(&self) -> Result<(), IpcError> {
+        self.notifier
+            .notify_with_custom_event_id(EventId::new(event_id::SENT))
+            .map(|_| ())
+            .map_err(IpcError::on("cannot notify", self.topic.event))
+    }
+}
+
 /// Subscribes to one topic, with the listener of its event service for a WaitSet.
 pub struct Subscriber<M: Message> {
     service: PubSub<M>,

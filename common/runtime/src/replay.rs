@@ -92,6 +92,7 @@ struct Outputs {
     commands: Vec<msgs::VelocityCommand>,
     telemetry: Vec<msgs::Telemetry>,
     failures: Vec<msgs::RunFailure>,
+    checkpoints: Vec<msgs::ControlCheckpoint>,
 }
 
 /// Plays `log` (recorded with `scenario`) from `from`.
@@ -164,6 +165,7 @@ pub fn replay(log: &RunLog, scenario: &Scenario, from: FromStage) -> Result<Repl
                         commands: &mut out.commands,
                         telemetry: &mut out.telemetry,
                         failures: &mut out.failures,
+                        checkpoints: &mut out.checkpoints,
                     };
                     if control.step(&mut outboxes)?.is_none() {
                         break;
@@ -387,7 +389,9 @@ fn assemble(order: &[&Recorded], scenario: &Scenario) -> (Assembled, Option<Fail
             Payload::TargetView(m) => run.target_view(m),
             Payload::FeatureFrame(m) => run.frame(m),
             Payload::TensorEstimate(m) => run.estimate(m),
-            Payload::Odometry(_) | Payload::RunControl(_) => continue,
+            Payload::Odometry(_) | Payload::RunControl(_) | Payload::ControlCheckpoint(_) => {
+                continue;
+            }
         }
         if let Some(o) = run.advance() {
             outcome = Some(o);

@@ -80,6 +80,7 @@ fn the_tasks_in_a_lockstep_loop_are_the_in_process_run_bit_for_bit_and_allocate_
     let (mut estimates, mut tensor_failures) = (Slot::new(), Slot::<msgs::RunFailure>::new());
     let (mut references, mut commands) = (Slot::<msgs::ReferenceViews>::new(), Slot::new());
     let (mut telemetry, mut failures) = (Slot::new(), Slot::<msgs::RunFailure>::new());
+    let mut checkpoints = Slot::<msgs::ControlCheckpoint>::new();
     let mut references_seen = 0;
     // The law after its first step (which builds the virtual target and its views): the
     // steady state a service measures (`steady_<service>.txt`, the second half of a full run).
@@ -118,6 +119,7 @@ fn the_tasks_in_a_lockstep_loop_are_the_in_process_run_bit_for_bit_and_allocate_
                 commands: &mut commands,
                 telemetry: &mut telemetry,
                 failures: &mut failures,
+                checkpoints: &mut checkpoints,
             };
             assert_eq!(control.step(&mut out).unwrap(), Some(seq));
         });
@@ -161,6 +163,11 @@ fn the_tasks_in_a_lockstep_loop_are_the_in_process_run_bit_for_bit_and_allocate_
     assert_eq!(references.sent, 2);
     assert_eq!((tensor_failures.sent, failures.sent), (0, 0));
     assert_eq!(control.steps(), record.steps.len() as u64);
+    assert_eq!(
+        checkpoints.sent,
+        record.steps.len(),
+        "one checkpoint per step"
+    );
     assert_eq!(tensor.counts().answered, record.steps.len() as u64);
     assert_eq!(steady_allocations, 0, "the steady state allocates");
 }

@@ -7,6 +7,7 @@
 
 mod children;
 mod ports;
+mod restart;
 mod supervise;
 
 use std::path::Path;
@@ -72,6 +73,16 @@ pub enum LaunchError {
     ServiceDied {
         name: String,
         pid: u32,
+        status: String,
+    },
+    #[error(
+        "service `{name}` died during the run again ({status}) after {restarts} restarts: \
+         services.{name}.max_restarts = {restarts} allows no more; the other services were \
+         stopped (the robot with them)"
+    )]
+    RestartsExhausted {
+        name: String,
+        restarts: u32,
         status: String,
     },
     #[error("the run stalled at frame {frame_seq}: {detail}")]
@@ -161,11 +172,16 @@ pub fn run_multi_process(
                 }
             }
         }
-        let result =
-            spawned.and_then(|()| supervise::supervise(scenario, &graph, &ports, &mut running));
+        let respawn = restart::Respawn {
+            domain: &domain,
+            run_dir,
+            lockstep: scenario.timing.mode == TimingMode::Lockstep,
+        };
+        let result = spawned
+            .and_then(|()| supervise::supervise(scenario, &graph, &ports, &mut running, &respawn));
         children::stop(&mut running);
         let wall_s = spawned_at.elapsed().as_secs_f64();
-        result.map(|(failure, run)| {
+        result.map(|(failure, run, (restarts, frames_lost))| {
             let mut per_process: Vec<(String, f64)> = running
                 .iter()
                 .filter_map(|c| Some((c.name.clone(), c.status?.1)))
@@ -187,6 +203,8 @@ pub fn run_multi_process(
                 steady_state,
                 wall_s,
                 recording: check_recording(&graph, run_dir, &launcher_sent),
+                restarts,
+                frames_lost,
             };
             (failure, run, processes)
         })

@@ -1,11 +1,15 @@
 //! The launcher's own ports (`trifocal_msgs::ports::LAUNCHER`): a subscriber on every topic it
 //! records, the start order it publishes, and the start condition they let it count.
 
+use std::cell::RefCell;
 use trifocal_msgs::ports::LAUNCHER;
 use trifocal_msgs::{self as msgs, Message, Topic};
 use trifocal_runtime::assemble::RunAssembler;
 use trifocal_runtime::graph::{Graph, Side};
-use trifocal_runtime::ipc::{ImageTopicWatch, IpcError, IpcNode, Port, Publisher, Subscriber};
+
+use trifocal_runtime::ipc::{
+    ImageTopicWatch, IpcError, IpcNode, Port, Publisher, Subscriber, Waker,
+};
 
 use super::LaunchError;
 
@@ -21,6 +25,16 @@ pub(super) struct Ports {
     /// Read by nobody: only there to count the odometry topic's ports before the start.
     odometry: Subscriber<msgs::Odometry>,
     pub(super) run_control: Publisher<msgs::RunControl>,
+    /// Control's checkpoints: the latest is what a restarted control goes on from.
+    pub(super) checkpoints: Subscriber<msgs::ControlCheckpoint>,
+    /// The latest reference views seen (drained into the assembler), for a restarted tensor
+    /// service.
+    pub(super) latest_references: RefCell<Option<Box<msgs::ReferenceViews>>>,
+    /// What a restarted stage gets from the launcher (docs/CONTRACT.md, "Restarts").
+    pub(super) references_out: Publisher<msgs::ReferenceViews>,
+    pub(super) checkpoint_out: Publisher<msgs::ControlCheckpoint>,
+    /// Wakes the plant (woken by commands only, once started) for a resume order.
+    pub(super) plant_waker: Waker,
     /// The image topics the run uses (camera to tracker), counted for the start: the launcher
     /// has no port on them.
     images: Vec<ImageTopicWatch>,
@@ -56,6 +70,12 @@ impl Ports {
             estimates: per_frame(node, msgs::TensorEstimate::TOPIC.buffer, evented)?,
             odometry: Subscriber::polled(node, 1)?,
             run_control: Publisher::new(node)?,
+            // Two: a second death between two drains must still find the newest.
+            checkpoints: Subscriber::polled(node, 2)?,
+            latest_references: RefCell::new(None),
+            references_out: Publisher::new(node)?,
+            checkpoint_out: Publisher::new(node)?,
+            plant_waker: Waker::new(node, msgs::VelocityCommand::TOPIC)?,
             images: graph
                 .topics()
                 .filter(|t| msgs::IMAGE_TOPICS.contains(t))
@@ -83,7 +103,7 @@ impl Ports {
     }
 
     /// One port on every topic of the contract.
-    fn all(&self) -> [&dyn Port; 10] {
+    fn all(&self) -> [&dyn Port; 11] {
         [
             &self.frames,
             &self.target_view,
@@ -95,6 +115,7 @@ impl Ports {
             &self.telemetry,
             &self.run_control,
             &self.failures,
+            &self.checkpoints,
         ]
     }
 
@@ -140,7 +161,14 @@ impl Ports {
         self.telemetry.drain(|m| run.telemetry(m))?;
         self.commands.drain(|m| run.command(m))?;
         self.poses.drain(|m| run.pose(m))?;
-        self.references.drain(|m| run.reference_views(m))?;
+        let mut latest = self.latest_references.borrow_mut();
+        self.references.drain(|m| {
+            // Ours, handed to a restarted tensor service, is a copy of one seen already.
+            if m.header.source != msgs::source::LAUNCHER {
+                **latest.get_or_insert_with(|| Box::new(msgs::ReferenceViews::zeroed())) = *m;
+            }
+            run.reference_views(m)
+        })?;
         self.target_view.drain(|m| run.target_view(m))?;
         self.frames.drain(|m| run.frame(m))?;
         self.estimates.drain(|m| run.estimate(m))?;

@@ -14,6 +14,7 @@ use trifocal_runtime::graph::Graph;
 use super::LaunchError;
 use super::children::{self, Child};
 use super::ports::Ports;
+use super::restart::{Respawn, Restarts};
 
 /// How long the services get to connect every port.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
@@ -30,13 +31,19 @@ fn ended(outcome: Outcome) -> Result<Option<Failure>, LaunchError> {
     }
 }
 
-/// Connects, starts and records the run until it ends: how it ended, and its record.
+/// Restarts per service that may restart, and the frames lost with the dead processes.
+type RestartCounts = (Vec<(String, u32)>, u64);
+
+/// Connects, starts and records the run until it ends: how it ended, its record and its
+/// restarts.
 pub(super) fn supervise(
     scenario: &Scenario,
     graph: &Graph,
     ports: &Ports,
     children: &mut [Child],
-) -> Result<(Option<Failure>, RunAssembler), LaunchError> {
+    respawn: &Respawn<'_>,
+) -> Result<(Option<Failure>, RunAssembler, RestartCounts), LaunchError> {
+    let mut restarts = Restarts::new(graph);
     // An image camera teaches and associates before it opens its topics (SIFT on two images:
     // seconds, more in a debug build or at high resolution).
     let connect_timeout = match scenario.camera.output {
@@ -53,7 +60,8 @@ pub(super) fn supervise(
         // A service that cannot start publishes why before it exits (e.g. too few points).
         ports.drain_into(&mut run)?;
         if let Some(outcome) = run.advance() {
-            return ended(outcome).map(|f| (f, run));
+            let counts = restarts.finish(&run);
+            return ended(outcome).map(|f| (f, run, counts));
         }
         let missing = ports.missing(graph);
         if missing.is_empty() {
@@ -104,7 +112,10 @@ pub(super) fn supervise(
             if let Some(outcome) = run.advance() {
                 return ended(outcome).map(Some);
             }
-            children::check(children)?;
+            if restarts.check(children, graph, ports, &mut run, respawn)? {
+                // The restart took its backoff: the silence starts again.
+                last_progress.1 = Instant::now();
+            }
             if run.steps_recorded() != last_progress.0 {
                 last_progress = (run.steps_recorded(), Instant::now());
             } else if last_progress.1.elapsed() > silence {
@@ -128,8 +139,9 @@ pub(super) fn supervise(
         }
     });
     drop(guards);
+    let counts = restarts.finish(&run);
     match (result, waited) {
-        (Some(r), _) => r.map(|f| (f, run)),
+        (Some(r), _) => r.map(|f| (f, run, counts)),
         (None, Ok(_)) => Err(LaunchError::Interrupted),
         (None, Err(e)) => Err(LaunchError::Wait(format!("{e:?}"))),
     }

@@ -53,7 +53,10 @@ pub use error::{InvalidValue, ScenarioError, ScenarioErrorKind};
 pub use load::ExtraCheck;
 pub use schema::closest;
 pub use sections::*;
-pub use services::{ServiceSpec, Services};
+pub use services::{
+    DEFAULT_MAX_RESTARTS, DEFAULT_RESTART_BACKOFF_S, MAX_RESTART_BACKOFF_S, MAX_RESTARTS,
+    RESTARTABLE, Restart, RestartPolicy, ServiceSpec, Services,
+};
 
 /// The default scenario, relative to the workspace root: the paper's L2 start with the
 /// hypercatadioptric camera.

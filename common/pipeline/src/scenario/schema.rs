@@ -23,6 +23,9 @@ pub(super) fn schema() -> Table {
         cpu: Some(0),
         publishes: Some(vec![String::new()]),
         subscribes: Some(vec![String::new()]),
+        restart: Some(super::RestartPolicy::OnFailure),
+        max_restarts: Some(1),
+        restart_backoff_s: Some(0.0),
     };
     let reference = Scenario {
         description: String::new(),

@@ -52,6 +52,58 @@ pub struct ServiceSpec {
     /// Topics it subscribes to. Absent: the built-in service's, or none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub subscribes: Option<Vec<String>>,
+    /// What the launcher does when the process dies during the run. Absent: `never`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restart: Option<RestartPolicy>,
+    /// With `restart = "on-failure"`: restarts allowed in one run (the next death ends it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_restarts: Option<u32>,
+    /// With `restart = "on-failure"`: how long the launcher waits before starting the process
+    /// again, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restart_backoff_s: Option<f64>,
+}
+
+/// `[services.<name>] restart`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// A dead process ends the run.
+    #[default]
+    Never,
+    /// A process that dies is started again, up to `max_restarts` times.
+    OnFailure,
+}
+
+/// The services whose state survives a restart: the tensor service gets the reference views
+/// again, control its checkpoint (docs/CONTRACT.md, "Restarts").
+pub const RESTARTABLE: [&str; 2] = ["tensor", "control"];
+
+/// Default of `max_restarts`.
+pub const DEFAULT_MAX_RESTARTS: u32 = 3;
+/// Largest `max_restarts`.
+pub const MAX_RESTARTS: u32 = 100;
+/// Default of `restart_backoff_s`, s.
+pub const DEFAULT_RESTART_BACKOFF_S: f64 = 0.5;
+/// Largest `restart_backoff_s`, s: beyond it the plant's and the launcher's watchdogs would
+/// end a lockstep run first.
+pub const MAX_RESTART_BACKOFF_S: f64 = 10.0;
+
+/// A service's restart policy once resolved: restarts allowed, and the wait before each.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Restart {
+    pub max_restarts: u32,
+    pub backoff_s: f64,
+}
+
+impl ServiceSpec {
+    /// `Some` when the process is restarted on failure ([`RestartPolicy::OnFailure`]).
+    pub fn restart(&self) -> Option<Restart> {
+        (self.restart == Some(RestartPolicy::OnFailure)).then(|| Restart {
+            max_restarts: self.max_restarts.unwrap_or(DEFAULT_MAX_RESTARTS),
+            backoff_s: self.restart_backoff_s.unwrap_or(DEFAULT_RESTART_BACKOFF_S),
+        })
+    }
 }
 
 /// A command given as one string (the program) or as a list (the program and its arguments).
@@ -194,6 +246,7 @@ impl Services {
                     ));
                 }
             }
+            validate_restart(name, spec)?;
             if let Some(cpu) = spec.cpu.filter(|&c| c >= 1024) {
                 return Err(InvalidValue::new(
                     key("cpu"),
@@ -203,4 +256,60 @@ impl Services {
         }
         Ok(())
     }
+}
+
+/// `restart`, `max_restarts`, `restart_backoff_s` of `[services.<name>]`.
+fn validate_restart(name: &str, spec: &ServiceSpec) -> Result<(), InvalidValue> {
+    let key = |field: &str| format!("services.{name}.{field}");
+    let on = spec.restart == Some(RestartPolicy::OnFailure);
+    if on && !RESTARTABLE.contains(&name) {
+        return Err(InvalidValue::new(
+            key("restart"),
+            format!(
+                "{} = \"on-failure\": only the {} services recover their state when started \
+                 again during a run; a restarted {name} would not go on where it stopped",
+                key("restart"),
+                RESTARTABLE.join(" and ")
+            ),
+        ));
+    }
+    let needs_policy = |field: &str| {
+        InvalidValue::new(
+            key(field),
+            format!(
+                "{} is set but {} is not \"on-failure\"",
+                key(field),
+                key("restart")
+            ),
+        )
+    };
+    if let Some(n) = spec.max_restarts {
+        if !on {
+            return Err(needs_policy("max_restarts"));
+        }
+        if !(1..=MAX_RESTARTS).contains(&n) {
+            return Err(InvalidValue::new(
+                key("max_restarts"),
+                format!(
+                    "{} = {n} is out of range: 1 to {MAX_RESTARTS} restarts per run",
+                    key("max_restarts")
+                ),
+            ));
+        }
+    }
+    if let Some(s) = spec.restart_backoff_s {
+        if !on {
+            return Err(needs_policy("restart_backoff_s"));
+        }
+        if !(s.is_finite() && (0.0..=MAX_RESTART_BACKOFF_S).contains(&s)) {
+            return Err(InvalidValue::new(
+                key("restart_backoff_s"),
+                format!(
+                    "{} = {s} is out of range: 0 to {MAX_RESTART_BACKOFF_S} s",
+                    key("restart_backoff_s")
+                ),
+            ));
+        }
+    }
+    Ok(())
 }

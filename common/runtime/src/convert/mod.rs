@@ -22,6 +22,7 @@ use trifocal_geometry::tensor::Element;
 use trifocal_msgs as msgs;
 use trifocal_pipeline::frame as pipeline;
 
+mod checkpoint;
 mod features;
 mod image;
 mod motion;
@@ -29,6 +30,7 @@ mod run;
 mod telemetry;
 mod tensor;
 
+pub use checkpoint::*;
 pub use features::*;
 pub use image::*;
 pub use motion::*;
@@ -61,6 +63,12 @@ pub enum ConvertError {
     /// A [`msgs::phase`] code this version does not know.
     #[error("unknown phase code {0}")]
     UnknownPhase(u32),
+    /// A [`msgs::checkpoint_stage`] code this version does not know.
+    #[error("unknown checkpoint stage code {0}")]
+    UnknownCheckpointStage(u32),
+    /// A controller state of another length than this version's.
+    #[error("a controller state of {len} words, {expected} expected (another version?)")]
+    ControllerState { len: usize, expected: usize },
 }
 
 /// Both directions of the table between a plain enum of unit variants and its wire codes:

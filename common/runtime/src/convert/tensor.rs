@@ -54,7 +54,7 @@ pub const fn normaliser_from_code(code: u32) -> Result<Option<Element>, ConvertE
     }
 }
 
-fn write_view(view: &ViewSet, out: &mut [msgs::IdBearing; MAX_FEATURES]) -> u32 {
+pub(super) fn write_view(view: &ViewSet, out: &mut [msgs::IdBearing; MAX_FEATURES]) -> u32 {
     let mut n = 0;
     for (slot, (id, b)) in out.iter_mut().zip(view.iter()) {
         *slot = msgs::IdBearing::new(id, b.to_array());

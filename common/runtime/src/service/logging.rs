@@ -27,7 +27,16 @@ pub(super) fn init(name: &str, run_dir: Option<&Path>) -> Result<(), ServiceErro
         Some(dir) => {
             let logs = dir.join("logs");
             std::fs::create_dir_all(&logs)?;
-            let file = File::create(logs.join(format!("{name}.jsonl")))?;
+            let path = logs.join(format!("{name}.jsonl"));
+            // A process the launcher started again goes on with the dead one's log.
+            let file = if std::env::var_os(super::RESTART_ENV).is_some() {
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)?
+            } else {
+                File::create(path)?
+            };
             Some(
                 tracing_subscriber::fmt::layer()
                     .json()

@@ -52,6 +52,16 @@ pub struct ServiceArgs {
 /// gives it (`[services.<name>]`).
 pub const SERVICE_NAME_ENV: &str = "TRIFOCAL_SERVICE";
 
+/// Set (to the number of the restart, from 1) in the environment of a process the launcher
+/// starts again during a run (`[services.<name>] restart = "on-failure"`): its log goes on
+/// after the dead one's.
+pub const RESTART_ENV: &str = "TRIFOCAL_RESTART";
+
+/// Set (to the number of the restart, from 1) in the environment of a control process the
+/// launcher starts again during a run, when it holds a checkpoint to hand over: the process
+/// takes no step before it has restored it (docs/CONTRACT.md, "Restarts").
+pub const RESTORE_ENV: &str = "TRIFOCAL_RESTORE";
+
 /// A service's start-up state.
 pub struct ServiceContext {
     /// The name the graph gives it (`TRIFOCAL_SERVICE`), else [`Service::NAME`]: its node, log,

@@ -11,13 +11,14 @@
 use trifocal_msgs::{self as msgs, Header, source, tensor_status};
 use trifocal_pipeline::control_stage::ControlStage;
 use trifocal_pipeline::frame::{FeatureFrame, ViewSet};
-use trifocal_pipeline::runner::{Failure, RunError, control_stage};
+use trifocal_pipeline::runner::{Failure, RunError, control_settings, control_stage};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 
 use super::{Outbox, TaskError};
 use crate::convert::{
-    command_to_msg, estimate_from_msg, failure_to_msg, frame_from_msg, odometry_from_msg,
-    references_to_msg, target_view_from_msg, telemetry_to_msg, too_few_visible_to_msg,
+    RestoredCheckpoint, checkpoint_from_msg, checkpoint_to_msg, command_to_msg, estimate_from_msg,
+    failure_to_msg, frame_from_msg, odometry_from_msg, references_to_msg, target_view_from_msg,
+    telemetry_to_msg, too_few_visible_to_msg,
 };
 
 /// The target the control service logged under before its logic moved here: `TRIFOCAL_LOG`
@@ -30,6 +31,15 @@ pub struct ControlOutboxes<'a> {
     pub commands: &'a mut dyn Outbox<msgs::VelocityCommand>,
     pub telemetry: &'a mut dyn Outbox<msgs::Telemetry>,
     pub failures: &'a mut dyn Outbox<msgs::RunFailure>,
+    pub checkpoints: &'a mut dyn Outbox<msgs::ControlCheckpoint>,
+}
+
+/// A restarted task's way back to where the dead process was.
+enum Restore {
+    /// No checkpoint yet: no step may be taken (it would start the run over).
+    Awaiting,
+    /// The checkpoint is in; the stage is rebuilt from it once the target view is.
+    Pending(Box<RestoredCheckpoint>),
 }
 
 /// The virtual target and the control law between messages.
@@ -49,6 +59,8 @@ pub struct ControlTask {
     steps: u64,
     /// The last frame handled.
     done: Option<u64>,
+    /// A restarted task until it has restored its checkpoint.
+    restore: Option<Restore>,
 }
 
 impl ControlTask {
@@ -65,7 +77,62 @@ impl ControlTask {
             ended: false,
             steps: 0,
             done: None,
+            restore: None,
         }
+    }
+
+    /// A task for a control process started again during the run: it takes no step until it
+    /// has the checkpoint of the dead one ([`ControlTask::checkpoint`]) and the target view,
+    /// then goes on from the checkpoint's step (frames up to it are ignored).
+    pub fn restarted(scenario: &Scenario) -> Self {
+        Self {
+            restore: Some(Restore::Awaiting),
+            ..Self::new(scenario)
+        }
+    }
+
+    /// A `ControlCheckpoint`: restored by a [`ControlTask::restarted`] task that awaits one
+    /// (the first that comes: the launcher's copy of the dead process's last), ignored
+    /// otherwise (a task reads its own back). A malformed one is an error.
+    pub fn checkpoint(&mut self, m: &msgs::ControlCheckpoint) -> Result<(), TaskError> {
+        if !matches!(self.restore, Some(Restore::Awaiting)) {
+            return Ok(());
+        }
+        let restored = checkpoint_from_msg(m)
+            .map_err(|e| TaskError::BadInput(format!("control checkpoint: {e}")))?;
+        self.restore = Some(Restore::Pending(Box::new(restored)));
+        self.restore_stage()
+    }
+
+    /// Awaiting a checkpoint, or holding one until the target view comes.
+    pub fn restoring(&self) -> bool {
+        self.restore.is_some()
+    }
+
+    /// Rebuilds the stage from a pending checkpoint once the target view has built it.
+    fn restore_stage(&mut self) -> Result<(), TaskError> {
+        let (Some(Restore::Pending(cp)), Some(stage)) = (&self.restore, &self.stage) else {
+            return Ok(());
+        };
+        let restored = ControlStage::restore(
+            control_settings(&self.scenario),
+            stage.target().clone(),
+            &cp.as_stage(),
+        )
+        .map_err(|e| TaskError::BadInput(e.to_string()))?;
+        tracing::info!(
+            target: LOG_TARGET,
+            seq = cp.seq,
+            steps = cp.steps,
+            stage = ?cp.stage,
+            "restored from the checkpoint of the step of frame {}",
+            cp.seq
+        );
+        self.stage = Some(restored);
+        self.done = Some(cp.seq);
+        self.steps = cp.steps;
+        self.restore = None;
+        Ok(())
     }
 
     /// The target view p'', which builds the control stage: one teach per run (contract v1),
@@ -84,11 +151,16 @@ impl ControlTask {
             "target view"
         );
         self.stage = Some(control_stage(&self.scenario, view));
-        Ok(())
+        self.restore_stage()
     }
 
-    /// A frame: the latest one replaces any earlier frame whose step was not taken.
+    /// A frame: the latest one replaces any earlier frame whose step was not taken. A frame
+    /// not newer than the last one handled is ignored (a lockstep resume exposes the frame in
+    /// flight again, which this task may have stepped already).
     pub fn frame(&mut self, m: &msgs::FeatureFrame) {
+        if self.done.is_some_and(|d| m.header.seq <= d) {
+            return;
+        }
         if let Err(e) = frame_from_msg(m, &mut self.frame) {
             // A broken publisher (len beyond the capacity): an empty frame, skipped as an
             // invalid one, as the tensor service answers it.
@@ -112,6 +184,7 @@ impl ControlTask {
     /// control's queue. `false` once the run has ended: no step is awaited any more.
     pub fn waiting_for_frame(&self) -> bool {
         !self.ended
+            && self.restore.is_none()
             && self.estimate.as_ref().is_some_and(|e| {
                 self.done.is_none_or(|d| e.header.seq > d)
                     && self.frame_header.is_none_or(|h| h.seq < e.header.seq)
@@ -133,8 +206,10 @@ impl ControlTask {
             return None;
         };
         let seq = header.seq;
-        let ready =
-            !self.ended && est.header.seq == seq && (!self.lockstep || reading.header.seq == seq);
+        let ready = !self.ended
+            && self.restore.is_none()
+            && est.header.seq == seq
+            && (!self.lockstep || reading.header.seq == seq);
         ready.then_some(seq)
     }
 
@@ -205,6 +280,11 @@ impl ControlTask {
                     telemetry_to_msg(&step.telemetry, step.phase, out_header, m)
                 })?;
                 self.steps += 1;
+                // After the command: a control restarted from it never sends a command twice
+                // (one lost between the two sends is the plant's to wait for again).
+                let (checkpoint, steps) = (control.checkpoint(), self.steps);
+                out.checkpoints
+                    .send_with(&mut |m| checkpoint_to_msg(&checkpoint, steps, out_header, m))?;
             }
             Err(e) => {
                 self.ended = true;
@@ -282,6 +362,7 @@ mod tests {
         commands: Logged<'a, msgs::VelocityCommand>,
         telemetry: Logged<'a, msgs::Telemetry>,
         failures: Logged<'a, msgs::RunFailure>,
+        checkpoints: Logged<'a, msgs::ControlCheckpoint>,
     }
 
     impl<'a> Outs<'a> {
@@ -299,6 +380,7 @@ mod tests {
                 commands: logged("commands", log),
                 telemetry: logged("telemetry", log),
                 failures: logged("failures", log),
+                checkpoints: logged("checkpoints", log),
             }
         }
 
@@ -308,6 +390,7 @@ mod tests {
                 commands: &mut self.commands,
                 telemetry: &mut self.telemetry,
                 failures: &mut self.failures,
+                checkpoints: &mut self.checkpoints,
             })
             .unwrap()
         }
@@ -395,7 +478,10 @@ mod tests {
         assert_eq!(task.ready(), Some(0));
         assert_eq!(outs.step(&mut task), Some(0));
         // The initial move: a command and its telemetry, no reference views.
-        assert_eq!(outs.take_log(), [("commands", 0), ("telemetry", 0)]);
+        assert_eq!(
+            outs.take_log(),
+            [("commands", 0), ("telemetry", 0), ("checkpoints", 0)]
+        );
         let expected = in_process.step(&plain0, 0.0, None).unwrap();
         let sent = outs.commands.sent[0];
         assert_eq!(
@@ -417,10 +503,15 @@ mod tests {
         task.odometry(&odometry(1, d0));
         assert_eq!(outs.step(&mut task), Some(1));
         // The move is over: the real reference views first, then the command (stop), then the
-        // telemetry.
+        // telemetry, then the checkpoint.
         assert_eq!(
             outs.take_log(),
-            [("references", 1), ("commands", 1), ("telemetry", 1)]
+            [
+                ("references", 1),
+                ("commands", 1),
+                ("telemetry", 1),
+                ("checkpoints", 1)
+            ]
         );
         let expected = in_process.step(&plain1, d0, None).unwrap();
         let refs = outs.references.sent[0];
