@@ -297,12 +297,12 @@ impl Controller {
         });
         c.plan = match (has(4), w[15]) {
             (false, _) => None,
-            (true, kind) if kind == 1.0 => Some(Plan::Eq10 { k0: w[16] }),
-            (true, kind) if kind == 2.0 => Some(Plan::RotateThenTrack {
+            (true, 1.0) => Some(Plan::Eq10 { k0: w[16] }),
+            (true, 2.0) => Some(Plan::RotateThenTrack {
                 k_star: w[16],
                 tau1: w[17],
             }),
-            (true, kind) if kind == 3.0 => Some(Plan::Straight { k_star: w[16] }),
+            (true, 3.0) => Some(Plan::Straight { k_star: w[16] }),
             (true, kind) => return Err(bad(&format!("plan kind {kind}"))),
         };
         c.track_start = has(5).then_some((w[18], w[19]));
