@@ -137,6 +137,12 @@ fn check_restarted(s: &serde_json::Value, service: &str, text: &str) {
             && text.contains(&format!("service `{service}` started again")),
         "{text}"
     );
+    // The printed summary says it too.
+    let lost = r["frames_lost"].as_u64().unwrap();
+    assert!(
+        text.contains(&format!("restarts: 1 ({service} 1), {lost} frames lost")),
+        "{text}"
+    );
 }
 
 fn lockstep_restart(service: &str) {

@@ -52,7 +52,7 @@ GROUND_TRUTH_POSE = Topic("ground_truth_pose", 0, RECORDER_BUFFER, 1, 8)
 TELEMETRY = Topic("telemetry", 0, RECORDER_BUFFER, 1, 8)
 RUN_CONTROL = Topic("run_control", 1, 1, 1, 8)
 RUN_FAILURE = Topic("run_failure", 0, 8, 8, 8)
-CONTROL_CHECKPOINT = Topic("control_checkpoint", 1, FRAME_RECORDER_BUFFER, 2, 8)
+CONTROL_CHECKPOINT = Topic("control_checkpoint", 0, FRAME_RECORDER_BUFFER, 2, 8)
 
 # Images: a [u8] slice with an ImageHeader user header.
 IMAGE = Topic("image", 0, 2, 1, 4)

@@ -196,6 +196,7 @@ topics! {
     RunFailure: RUN_FAILURE = "run_failure",
         history: 0, buffer: 8, publishers: 8, subscribers: 8, size: 312;
     // Two publishers: control, and the launcher handing the latest one to a restarted control.
+    // No history: a publisher's history dies with its process, so the launcher keeps the copy.
     ControlCheckpoint: CONTROL_CHECKPOINT = "control_checkpoint",
-        history: 1, buffer: FRAME_RECORDER_BUFFER, publishers: 2, subscribers: 8, size: 8_608;
+        history: 0, buffer: FRAME_RECORDER_BUFFER, publishers: 2, subscribers: 8, size: 8_608;
 }

@@ -490,7 +490,8 @@ mod tests {
         let expected = |name: &str| g.expected(Topic::by_name(name).unwrap());
         assert_eq!(expected("feature_frame"), (1, 3));
         assert_eq!(expected("target_view"), (1, 2));
-        assert_eq!(expected("reference_views"), (1, 2));
+        // Control, and the launcher for a restarted tensor service.
+        assert_eq!(expected("reference_views"), (2, 2));
         assert_eq!(expected("tensor_estimate"), (1, 2));
         assert_eq!(expected("velocity_command"), (1, 2));
         assert_eq!(expected("odometry"), (1, 2));
@@ -498,6 +499,8 @@ mod tests {
         assert_eq!(expected("telemetry"), (1, 1));
         assert_eq!(expected("run_control"), (1, 1));
         assert_eq!(expected("run_failure"), (3, 1));
+        // Control and the launcher publish, both read (control only after a restart).
+        assert_eq!(expected("control_checkpoint"), (2, 2));
         let files: Vec<&str> = g.histograms().collect();
         assert_eq!(
             files,
@@ -566,9 +569,9 @@ mod tests {
         assert_eq!(g.expected(image), (1, 1));
         assert_eq!(g.expected(target_image), (1, 1));
         assert_eq!(g.expected(FeatureFrame::TOPIC), (1, 3));
-        assert_eq!(g.topics().count(), 12);
+        assert_eq!(g.topics().count(), 13);
         // A feature run uses no image topic.
-        assert_eq!(graph(&[]).topics().count(), 10);
+        assert_eq!(graph(&[]).topics().count(), 11);
         assert!(g.histograms().any(|h| h == "tracker"));
         // A camera of one's own that only publishes images (a real one) runs in realtime.
         let g = graph(&[

@@ -202,7 +202,22 @@ pub fn run_multi_process(
                 per_process,
                 steady_state,
                 wall_s,
-                recording: check_recording(&graph, run_dir, &launcher_sent),
+                recording: check_recording(&graph, run_dir, &launcher_sent).map(|mut r| {
+                    // A process killed and started again wrote no counts of its own.
+                    let restarted: Vec<&str> = restarts
+                        .iter()
+                        .filter(|(_, n)| *n > 0)
+                        .map(|(name, _)| name.as_str())
+                        .collect();
+                    if !restarted.is_empty() && r.problem.is_none() {
+                        r.problem = Some(format!(
+                            "{} restarted: what the dead process sent is in the file but \
+                             not in any count, so the file cannot be checked complete",
+                            restarted.join(", ")
+                        ));
+                    }
+                    r
+                }),
                 restarts,
                 frames_lost,
             };
