@@ -3,11 +3,15 @@
 //! short realtime run; the launcher starts it again, the restarted stage goes on where the dead
 //! one was, and the summary counts the restarts and the frames lost. Past `max_restarts` the
 //! run fails naming the service; without a policy a death ends the run as before. Every kill
-//! waits for a real sign that the law runs (control's log line for the virtual reference
-//! views), not for a sleep.
+//! waits for a real sign that the law runs (the test's own subscriber sees control's telemetry
+//! of a tracking step), not for a sleep.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
+
+use trifocal_msgs::{self as msgs, phase};
+use trifocal_runtime::domain::Domain;
+use trifocal_runtime::ipc::Subscriber;
 
 mod support;
 use support::{SHORT_REALTIME, Sandbox, WATCHDOG, finish, read, summary};
@@ -92,6 +96,26 @@ fn policy(name: &str, max_restarts: u32) -> Vec<String> {
 /// law runs.
 const REFERENCES_PUBLISHED: &str = "reference views published";
 
+/// Waits, with a subscriber of the test's own in the run's domain, until control has sent the
+/// telemetry of a few tracking steps (the law runs, away from the steps that announce
+/// reference views). The subscriber is gone when this returns: the run's domain is left as
+/// the launcher leaves it.
+fn wait_for_tracking(sandbox: &Sandbox, steps: usize) {
+    trifocal_runtime::domain::quiet_iceoryx2_logs();
+    let domain = Domain::new(&sandbox.domain).unwrap();
+    let node = domain.node("restart_test").unwrap();
+    let telemetry = Subscriber::<msgs::Telemetry>::polled(&node, msgs::RECORDER_BUFFER).unwrap();
+    let start = Instant::now();
+    let mut tracking = 0;
+    while tracking < steps {
+        telemetry
+            .drain(|m| tracking += usize::from(m.phase == phase::TRACK))
+            .unwrap();
+        assert!(start.elapsed() < WATCHDOG, "no tracking step was seen");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
 /// Starts a run with `args`, kills `service` once the law runs, and returns the run's exit
 /// status and output.
 fn kill_mid_run(
@@ -109,6 +133,7 @@ fn kill_mid_run(
         REFERENCES_PUBLISHED,
         2,
     );
+    wait_for_tracking(sandbox, 5);
     kill9(pid);
     let (status, text) = finish(child);
     (status.code(), text)
@@ -234,6 +259,7 @@ fn a_death_past_max_restarts_ends_the_run_naming_the_service() {
     let log = sandbox.out("run").join("logs/control.jsonl");
     let first = service_pid(child.id(), "trifocal-control", None);
     wait_for_log(&log, REFERENCES_PUBLISHED, 2);
+    wait_for_tracking(&sandbox, 5);
     kill9(first);
     // The restarted control has taken a step from the checkpoint: kill it too.
     wait_for_log(&log, "restored from the checkpoint", 1);

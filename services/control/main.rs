@@ -103,6 +103,14 @@ impl Service for Control {
         } else {
             self.rechecks = 0;
         }
+        // Restored from a checkpoint: its step's command and telemetry again, first.
+        self.task.resend(&mut ControlOutboxes {
+            references: &mut self.references,
+            commands: &mut self.commands,
+            telemetry: &mut self.telemetry,
+            failures: &mut self.failures,
+            checkpoints: &mut self.checkpoints,
+        })?;
         // The step's span, as the task documents: from the moment its inputs are all in to
         // its last send; a frame consumed without output is counted, not timed.
         let Some(seq) = self.task.ready() else {

@@ -19,8 +19,8 @@ pub mod checkpoint_stage {
 pub const CONTROLLER_WORDS: usize = 40;
 
 /// Control's state after the step of frame `header.seq`. Topic
-/// [`crate::topic::CONTROL_CHECKPOINT`]. Published by control after each step's command and
-/// telemetry; read back only by a restarted control (the launcher keeps the latest and hands it
+/// [`crate::topic::CONTROL_CHECKPOINT`]. Published by control in each step after its reference
+/// views and before its command and telemetry; read back only by a restarted control (the launcher keeps the latest and hands it
 /// to the new process), recorded like every other topic.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
@@ -41,9 +41,20 @@ pub struct ControlCheckpoint {
     pub controller_len: u32,
     /// TRACKING: the frame time of t = 0, s.
     pub t0_s: f64,
-    /// The last command sent (held over a skipped frame), m/s and rad/s.
+    /// The command of this step (the last one sent, held over a skipped frame), m/s and
+    /// rad/s.
     pub last_v_mps: f64,
     pub last_w_radps: f64,
+    /// The telemetry of this step (`Telemetry`'s fields): a restarted control sends this
+    /// step's command and telemetry again, in case the dead one could not.
+    pub t_s: f64,
+    pub xi1: f64,
+    pub xi2: f64,
+    pub xi1d: f64,
+    pub xi2d: f64,
+    pub psi_rad: f64,
+    pub features_used: u32,
+    pub phase: u32,
     /// The control law's state (`trifocal_control::Controller::save`: its integrators, psi
     /// filter, plan, approach, previous command...), `[..controller_len]`; opaque to other
     /// processes.

@@ -25,7 +25,7 @@ fn sizes_and_alignment() {
     assert_eq!(size_of::<Telemetry>(), 88);
     assert_eq!(size_of::<RunControl>(), 40);
     assert_eq!(size_of::<RunFailure>(), 312);
-    assert_eq!(size_of::<ControlCheckpoint>(), 8_608);
+    assert_eq!(size_of::<ControlCheckpoint>(), 8_664);
     assert_eq!(align_of::<FeatureFrame>(), 8);
     assert_eq!(align_of::<ReferenceViews>(), 8);
 }
@@ -465,9 +465,13 @@ fn offsets_match_the_contract() {
     assert_eq!(offset_of!(ControlCheckpoint, t0_s), 64);
     assert_eq!(offset_of!(ControlCheckpoint, last_v_mps), 72);
     assert_eq!(offset_of!(ControlCheckpoint, last_w_radps), 80);
-    assert_eq!(offset_of!(ControlCheckpoint, controller), 88);
-    assert_eq!(offset_of!(ControlCheckpoint, initial_len), 408);
-    assert_eq!(offset_of!(ControlCheckpoint, initial), 416);
+    assert_eq!(offset_of!(ControlCheckpoint, t_s), 88);
+    assert_eq!(offset_of!(ControlCheckpoint, psi_rad), 128);
+    assert_eq!(offset_of!(ControlCheckpoint, features_used), 136);
+    assert_eq!(offset_of!(ControlCheckpoint, phase), 140);
+    assert_eq!(offset_of!(ControlCheckpoint, controller), 144);
+    assert_eq!(offset_of!(ControlCheckpoint, initial_len), 464);
+    assert_eq!(offset_of!(ControlCheckpoint, initial), 472);
     assert_eq!(offset_of!(Telemetry, t_s), 32);
     assert_eq!(offset_of!(Telemetry, psi_rad), 72);
     assert_eq!(offset_of!(Telemetry, features_used), 80);

@@ -145,6 +145,27 @@ fn restored_tasks_continue_bit_for_bit(scenario: &Scenario) -> Vec<StepPhase> {
         }
         assert!(!task.restoring());
         assert_eq!(task.steps(), seq + 1);
+        // Lockstep: the checkpointed step's command and telemetry again, exactly as sent.
+        let mut again = Sent::default();
+        assert!(
+            task.resend(&mut ControlOutboxes {
+                references: &mut again.references,
+                commands: &mut again.commands,
+                telemetry: &mut again.telemetry,
+                failures: &mut again.failures,
+                checkpoints: &mut again.checkpoints,
+            })
+            .unwrap()
+        );
+        assert_eq!(
+            bytes(&again.commands),
+            bytes(&sent.commands[seq as usize..])
+        );
+        assert_eq!(
+            bytes(&again.telemetry),
+            bytes(&sent.telemetry[seq as usize..])
+        );
+        assert!(again.references.is_empty() && again.checkpoints.is_empty());
         // The frame it restored after, exposed again (a lockstep resume): not stepped twice.
         task.odometry(&odometry);
         task.frame(&frame_msg);

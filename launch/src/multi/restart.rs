@@ -142,6 +142,16 @@ impl Restarts {
             .checkpoints
             .drain(|m| checkpoint = Some(Box::new(*m)))?;
         let checkpoint = checkpoint.filter(|_| node.builtin.is_some_and(|b| b.name == "control"));
+        if let (Some(cp), Some(command)) = (&checkpoint, run.last_command())
+            && command > cp.header.seq
+        {
+            // It died between the command and the checkpoint of that step.
+            eprintln!(
+                "warning: the dead control's last step (frame {command}) was not checkpointed: \
+                 the restarted one goes on from the step of frame {}",
+                cp.header.seq
+            );
+        }
         if respawn.lockstep {
             // The frames exposed that no command answered: the one in flight, exposed again.
             let exposed = run.last_frame().map_or(0, |f| f + 1);

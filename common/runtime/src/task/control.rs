@@ -61,6 +61,10 @@ pub struct ControlTask {
     done: Option<u64>,
     /// A restarted task until it has restored its checkpoint.
     restore: Option<Restore>,
+    /// Lockstep, restored: the checkpointed step's command and telemetry, to send again (the
+    /// dead process may have died before it sent them; the plant ignores a command it has
+    /// applied already, the launcher one it has recorded).
+    resend: Option<Box<RestoredCheckpoint>>,
 }
 
 impl ControlTask {
@@ -78,6 +82,7 @@ impl ControlTask {
             steps: 0,
             done: None,
             restore: None,
+            resend: None,
         }
     }
 
@@ -131,8 +136,30 @@ impl ControlTask {
         self.stage = Some(restored);
         self.done = Some(cp.seq);
         self.steps = cp.steps;
-        self.restore = None;
+        if let Some(Restore::Pending(cp)) = self.restore.take()
+            && self.lockstep
+        {
+            self.resend = Some(cp);
+        }
         Ok(())
+    }
+
+    /// Lockstep, just restored: sends the checkpointed step's command and telemetry again
+    /// (`true`), so that a plant still waiting for that command gets it. A service calls it on
+    /// every wake-up, before [`ControlTask::step`].
+    pub fn resend(&mut self, out: &mut ControlOutboxes<'_>) -> Result<bool, TaskError> {
+        let Some(cp) = self.resend.take() else {
+            return Ok(false);
+        };
+        let header = Header::new(cp.seq, cp.capture_ns, source::CONTROL);
+        out.commands.send_with(&mut |m| cp.command(header, m))?;
+        out.telemetry.send_with(&mut |m| cp.telemetry(header, m))?;
+        tracing::info!(
+            target: LOG_TARGET,
+            seq = cp.seq,
+            "the checkpointed step's command and telemetry sent again"
+        );
+        Ok(true)
     }
 
     /// The target view p'', which builds the control stage: one teach per run (contract v1),
@@ -274,17 +301,19 @@ impl ControlTask {
                         "reference views published"
                     );
                 }
+                self.steps += 1;
+                // Before the command: whatever the plant has acted on is checkpointed (a
+                // restarted control sends the command and telemetry of its checkpoint again).
+                let (checkpoint, steps) = (control.checkpoint(), self.steps);
+                let telemetry = (&step.telemetry, step.phase);
+                out.checkpoints.send_with(&mut |m| {
+                    checkpoint_to_msg(&checkpoint, steps, telemetry, out_header, m)
+                })?;
                 out.commands
                     .send_with(&mut |m| command_to_msg(&step.command, out_header, m))?;
                 out.telemetry.send_with(&mut |m| {
                     telemetry_to_msg(&step.telemetry, step.phase, out_header, m)
                 })?;
-                self.steps += 1;
-                // After the command: a control restarted from it never sends a command twice
-                // (one lost between the two sends is the plant's to wait for again).
-                let (checkpoint, steps) = (control.checkpoint(), self.steps);
-                out.checkpoints
-                    .send_with(&mut |m| checkpoint_to_msg(&checkpoint, steps, out_header, m))?;
             }
             Err(e) => {
                 self.ended = true;
@@ -480,7 +509,7 @@ mod tests {
         // The initial move: a command and its telemetry, no reference views.
         assert_eq!(
             outs.take_log(),
-            [("commands", 0), ("telemetry", 0), ("checkpoints", 0)]
+            [("checkpoints", 0), ("commands", 0), ("telemetry", 0)]
         );
         let expected = in_process.step(&plain0, 0.0, None).unwrap();
         let sent = outs.commands.sent[0];
@@ -502,15 +531,15 @@ mod tests {
         assert!(outs.take_log().is_empty());
         task.odometry(&odometry(1, d0));
         assert_eq!(outs.step(&mut task), Some(1));
-        // The move is over: the real reference views first, then the command (stop), then the
-        // telemetry, then the checkpoint.
+        // The move is over: the real reference views first, then the checkpoint, the command
+        // (stop) and the telemetry.
         assert_eq!(
             outs.take_log(),
             [
                 ("references", 1),
+                ("checkpoints", 1),
                 ("commands", 1),
-                ("telemetry", 1),
-                ("checkpoints", 1)
+                ("telemetry", 1)
             ]
         );
         let expected = in_process.step(&plain1, d0, None).unwrap();
