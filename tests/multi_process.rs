@@ -127,7 +127,9 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
                 "{service}"
             );
             let sent_per_frame = steady["samples_sent"].as_u64().unwrap() / frames;
-            assert!((1..=2).contains(&sent_per_frame), "{service}: {steady}");
+            // Control: its checkpoint, command and telemetry.
+            let most = if service == "control" { 3 } else { 2 };
+            assert!((1..=most).contains(&sent_per_frame), "{service}: {steady}");
             let log = read(&sandbox.out(name).join(format!("logs/{service}.jsonl")));
             assert!(log.lines().count() < 20, "{service} logs per frame:\n{log}");
         }

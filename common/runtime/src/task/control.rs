@@ -1,8 +1,9 @@
 //! The control service's logic (`trifocal-control`, docs/CONTRACT.md, "One lockstep step"):
 //! the join of a frame's `FeatureFrame`, its `TensorEstimate` and the plant's `Odometry`, the
 //! control stage's step on them, and its outputs in the order the loop needs: the
-//! `ReferenceViews` the stage announces, the `VelocityCommand`, the `Telemetry`; or the
-//! `RunFailure` that ends the run.
+//! `ReferenceViews` the stage announces, the `ControlCheckpoint`, the `VelocityCommand`, the
+//! `Telemetry`; or the `RunFailure` that ends the run. A task restarted during the run
+//! ([`ControlTask::restarted`]) restores a checkpoint first.
 //!
 //! Inputs are handed over as they arrive, each kind in its own order; only the latest of each
 //! is kept. A step is taken for the latest frame once its estimate is in, and in lockstep its
@@ -243,12 +244,13 @@ impl ControlTask {
     /// The step of the frame whose inputs are all in, if any: returns the frame's seq when a
     /// step (or the failure that ended the run) was sent, `None` when nothing was ready or the
     /// ready frame was consumed without output (see [`ControlTask::ready`]). Outputs in the
-    /// service's order: reference views (when the stage announces a set), then the command,
-    /// then the telemetry; or a failure.
+    /// service's order: reference views (when the stage announces a set), then the
+    /// checkpoint, the command, the telemetry; or a failure.
     ///
     /// Reference views go before the command so that they reach the tensor service before the
-    /// frame the command leads to; the command before the telemetry, which only the launcher
-    /// reads: it is off the loop's critical path.
+    /// frame the command leads to; the checkpoint before the command, so that whatever the
+    /// plant acts on is checkpointed; the command before the telemetry, which only the
+    /// launcher reads: it is off the loop's critical path.
     pub fn step(&mut self, out: &mut ControlOutboxes<'_>) -> Result<Option<u64>, TaskError> {
         let Some(seq) = self.ready() else {
             return Ok(None);
