@@ -16,6 +16,7 @@ mod render;
 mod replay;
 mod replay_mcap;
 mod run;
+mod rundir;
 mod sweep;
 mod table;
 mod teach;
@@ -24,8 +25,11 @@ mod teach;
 const EXIT_NOT_CONVERGED: u8 = 3;
 /// Exit status of an error: bad scenario, impossible scenario, I/O, a service that died.
 const EXIT_ERROR: u8 = 2;
-/// Exit status after Ctrl-C (128 + SIGINT, as shells report it).
-const EXIT_INTERRUPTED: u8 = 130;
+/// Exit status after a signal that stops the run: 128 + its number, as shells report it (130
+/// Ctrl-C / SIGINT, 143 SIGTERM, 129 SIGHUP).
+fn exit_interrupted(signal: i32) -> u8 {
+    u8::try_from(128 + signal).unwrap_or(130)
+}
 
 #[derive(Parser)]
 #[command(
@@ -424,6 +428,8 @@ fn main() -> ExitCode {
             out,
             image,
         } => {
+            // As a service: SIGTERM / SIGINT / SIGHUP end its wait (`wait_on`) cleanly.
+            trifocal_runtime::domain::install_signal_handler();
             let period = std::time::Duration::from_micros(period_us);
             image
                 .as_deref()
@@ -443,12 +449,11 @@ fn main() -> ExitCode {
         }
     };
     result.unwrap_or_else(|e| {
-        if matches!(
-            e.downcast_ref::<multi::LaunchError>(),
-            Some(multi::LaunchError::Interrupted)
-        ) {
-            eprintln!("interrupted: every service was stopped");
-            return ExitCode::from(EXIT_INTERRUPTED);
+        if let Some(interrupted @ multi::LaunchError::Interrupted { signal }) =
+            e.downcast_ref::<multi::LaunchError>()
+        {
+            eprintln!("{interrupted}");
+            return ExitCode::from(exit_interrupted(*signal));
         }
         eprintln!("error: {}", chain(&e));
         ExitCode::from(EXIT_ERROR)

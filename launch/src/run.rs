@@ -81,6 +81,7 @@ pub fn run(
         overrides.push(format!("images.record={value}"));
     }
     let scenario = load_scenario(path, &overrides)?;
+    let _claim = crate::rundir::claim(&out)?;
     let (summary, _) = execute(&scenario, &name, &path.display().to_string(), mode, &out)?;
     Ok(summary.converged)
 }
@@ -88,8 +89,10 @@ pub fn run(
 /// Where `run --record-images` records, in the run directory.
 pub const RECORDING_DIR: &str = "recording";
 
-/// Runs a loaded scenario (`origin` names it in errors), writes the run directory `out` and
-/// prints the summary.
+/// Runs a loaded scenario (`origin` names it in errors), writes the run directory `out` (which
+/// the caller has claimed, [`crate::rundir::claim`]) and prints the summary. A multi-process run
+/// the launcher ended (a stall, a dead service, a signal) writes its run directory too, with the
+/// steps so far and the failure, then returns the error that sets the exit status.
 pub fn execute(
     scenario: &Scenario,
     name: &str,
@@ -102,6 +105,7 @@ pub fn execute(
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
 
+    let mut aborted = None;
     let record = match mode {
         Mode::InProcess => {
             if scenario.timing.mode == TimingMode::Realtime {
@@ -132,12 +136,18 @@ pub fn execute(
                 TimingMode::Realtime => "realtime",
             };
             eprintln!("running {name} as services ({timing}, domain `{domain}`) ...");
-            multi::run_multi_process(scenario, domain, out).with_context(|| origin.to_owned())?
+            let run = multi::run_multi_process(scenario, domain, out)
+                .with_context(|| origin.to_owned())?;
+            aborted = run.aborted;
+            run.record
         }
     };
     let summary = Summary::new(name, scenario, mode.label(), &record);
     write_run_dir(out, name, scenario, &summary, &record)?;
     print_summary(&summary, out);
+    if let Some(e) = aborted {
+        return Err(anyhow::Error::new(e).context(origin.to_owned()));
+    }
     Ok((summary, record))
 }
 

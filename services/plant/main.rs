@@ -4,8 +4,11 @@
 //! receive time of a command minus the `capture_ns` of the frame it was computed from (every
 //! frame after frame 0, the start).
 //!
-//! Watchdog: in realtime, no command for 2 Ts stops the robot (v = w = 0) with a warning; in
-//! lockstep, none for `timing.command_timeout_s` ends the run (`RunFailure` STALLED).
+//! Watchdog: in realtime, no command for 2 Ts stops the robot (v = w = 0) with a warning (and no
+//! command ever drives it longer than that, however late the plant looks); in lockstep, none for
+//! `timing.command_timeout_s` ends the run (`RunFailure` STALLED). A pause of the run (the
+//! launcher stops every process on Ctrl-Z and continues them on `fg`) pauses the simulated
+//! world: the robot moves on from where it stood, and the watchdog counts from the resume.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -58,6 +61,9 @@ struct PlantService {
     expected: u64,
     /// Realtime: the instant the plant state holds at.
     last_ns: u64,
+    /// The last resume after a pause: a frame captured before it waited out the pause, which
+    /// is no latency of the pipeline's.
+    resumed_ns: u64,
     last_command: Instant,
     /// No command for this long: the watchdog.
     silence: Duration,
@@ -94,6 +100,15 @@ impl PlantService {
         Ok(())
     }
 
+    /// Realtime: the plant state moved on to `now` under the applied command, for at most the
+    /// watchdog's silence (beyond it the watchdog stops the robot: a plant that looks late, or
+    /// was stopped, does not make the robot jump).
+    fn advance_to(&mut self, now: u64) {
+        let dt = ((now.saturating_sub(self.last_ns)) as f64 * 1e-9).min(self.silence.as_secs_f64());
+        self.plant.step(&self.applied, dt);
+        self.last_ns = now;
+    }
+
     /// Until the launcher's start order (history 1: it may be there already).
     fn await_start(&mut self) -> Result<(), ServiceError> {
         let mut start = false;
@@ -124,9 +139,7 @@ impl PlantService {
             }
         } else if self.applied != STOP {
             let now = monotonic_ns();
-            self.plant
-                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
-            self.last_ns = now;
+            self.advance_to(now);
             tracing::warn!("no command for {:?}: robot stopped", self.silence);
             self.applied = STOP;
             self.publish(self.expected, 0, now)?;
@@ -162,9 +175,7 @@ impl PlantService {
                 self.applied = command;
                 self.expected += 1;
             } else {
-                self.plant
-                    .step(&self.applied, (received - self.last_ns) as f64 * 1e-9);
-                self.last_ns = received;
+                self.advance_to(received);
                 self.applied = command;
                 self.expected = command.frame_seq + 1;
             }
@@ -174,7 +185,7 @@ impl PlantService {
             // omission to correct for). Frame 0 is the start, not a loop frame: in an image
             // run it carries the tracker's association with the teach image (seconds), which
             // the robot waits out standing still.
-            if command.frame_seq > 0 {
+            if command.frame_seq > 0 && m.header.capture_ns >= self.resumed_ns {
                 record_ns(
                     work.histogram(END_TO_END),
                     received.saturating_sub(m.header.capture_ns),
@@ -207,6 +218,7 @@ impl Service for PlantService {
             started: false,
             expected: 0,
             last_ns: 0,
+            resumed_ns: 0,
             last_command: Instant::now(),
             silence: if lockstep {
                 Duration::from_secs_f64(scenario.timing.command_timeout_s)
@@ -240,12 +252,26 @@ impl Service for PlantService {
         }
     }
 
+    /// After a pause: the world paused with the run. The watchdog counts from now; in realtime
+    /// the state holds at now (the pause is no motion) and is published, which the camera,
+    /// waiting for a pose after the pause, starts its ticks from again.
+    fn resumed(&mut self) -> Result<(), ServiceError> {
+        let now = monotonic_ns();
+        self.resumed_ns = now;
+        self.last_command = Instant::now();
+        if self.started && !self.lockstep {
+            self.last_ns = now;
+            self.publish(self.expected, 0, now)?;
+        }
+        tracing::info!("resumed after a pause");
+        Ok(())
+    }
+
     /// Leaving: the robot stops.
     fn stop(&mut self, _: &mut Work) -> Result<(), ServiceError> {
         if self.started && !self.lockstep {
             let now = monotonic_ns();
-            self.plant
-                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
+            self.advance_to(now);
             self.applied = STOP;
             self.publish(self.expected, 0, now)?;
         }

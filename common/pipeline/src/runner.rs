@@ -120,6 +120,11 @@ pub enum Failure {
     Control(String),
     #[error("camera failed: {0}")]
     Camera(String),
+    /// The run was ended from outside its stages: the multi-process launcher saw it stall (the
+    /// sentence names the silent stage), lost a service, or was asked to stop (SIGINT, SIGTERM,
+    /// SIGHUP). The steps before count, as for any failure.
+    #[error("{0}")]
+    Aborted(String),
 }
 
 /// Why a run could not start.

@@ -315,6 +315,7 @@ fn run_start(base: &Scenario, index: usize, start: [f64; 3]) -> SweepOutcome {
         Some(Failure::Estimation(_)) => OutcomeKind::EstimationFailed,
         Some(Failure::Control(_)) => OutcomeKind::ControlFailed,
         Some(Failure::Camera(_)) => OutcomeKind::CameraFailed,
+        Some(Failure::Aborted(_)) => OutcomeKind::Error,
     };
     write_steps_csv(&mut outcome.steps_csv, &run.steps).expect("writing to a Vec cannot fail");
     outcome.summary = Some(summary);

@@ -40,6 +40,66 @@ struct LastSeq {
     frame: Option<u64>,
     estimate: Option<u64>,
     command: Option<u64>,
+    pose: Option<u64>,
+}
+
+/// The stages of the loop, in its order, each named by the output the launcher watches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Feature frames (the camera, or the tracker of an image camera).
+    Camera,
+    /// Tensor estimates.
+    Tensor,
+    /// Velocity commands (and telemetry).
+    Control,
+    /// Ground-truth poses (and odometry).
+    Plant,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 4] = [Stage::Camera, Stage::Tensor, Stage::Control, Stage::Plant];
+
+    /// The topic of its output.
+    pub fn topic(self) -> msgs::Topic {
+        use msgs::Message;
+        match self {
+            Stage::Camera => msgs::FeatureFrame::TOPIC,
+            Stage::Tensor => msgs::TensorEstimate::TOPIC,
+            Stage::Control => msgs::VelocityCommand::TOPIC,
+            Stage::Plant => msgs::GroundTruthPose::TOPIC,
+        }
+    }
+
+    /// Its usual name, `the tensor service`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Stage::Camera => "the camera",
+            Stage::Tensor => "the tensor service",
+            Stage::Control => "the control service",
+            Stage::Plant => "the plant",
+        }
+    }
+}
+
+/// Samples received from each stage, in [`Stage::ALL`]'s order: compared with an earlier count,
+/// the first stage whose count has not moved is the one that went silent (the stages after it
+/// starve; in realtime the ones before it go on: the camera ticks on its own clock).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StageOutputs([u64; 4]);
+
+impl StageOutputs {
+    /// The first stage that sent nothing since `earlier`.
+    pub fn first_silent_since(&self, earlier: &StageOutputs) -> Option<Stage> {
+        Stage::ALL
+            .into_iter()
+            .zip(self.0.iter().zip(earlier.0.iter()))
+            .find(|(_, (now, then))| now == then)
+            .map(|(stage, _)| stage)
+    }
+
+    fn count(&mut self, stage: Stage) {
+        self.0[stage as usize] += 1;
+    }
 }
 
 /// Frames kept until their step is recorded (the last one is the final image).
@@ -73,6 +133,7 @@ pub struct RunAssembler {
     images: Images,
     virtual_target: Option<VirtualTargetSummary>,
     last_seq: LastSeq,
+    outputs: StageOutputs,
     recent_frames: VecDeque<(u64, Vec<Feature>)>,
     plain: FeatureFrame,
     refs: ReferenceViews,
@@ -111,6 +172,7 @@ impl RunAssembler {
             images: Images::default(),
             virtual_target: None,
             last_seq: LastSeq::default(),
+            outputs: StageOutputs::default(),
             recent_frames: VecDeque::with_capacity(RECENT_FRAMES),
             plain: FeatureFrame::new(0, 0.0),
             refs: ReferenceViews::empty(),
@@ -136,10 +198,13 @@ impl RunAssembler {
 
     pub fn command(&mut self, m: &msgs::VelocityCommand) {
         self.last_seq.command = self.last_seq.command.max(Some(m.header.seq));
+        self.outputs.count(Stage::Control);
         self.commands.insert(m.header.seq, command_from_msg(m));
     }
 
     pub fn pose(&mut self, m: &msgs::GroundTruthPose) {
+        self.last_seq.pose = self.last_seq.pose.max(Some(m.header.seq));
+        self.outputs.count(Stage::Plant);
         if self.lockstep {
             self.poses_by_seq.insert(m.header.seq, *m);
         } else {
@@ -168,6 +233,7 @@ impl RunAssembler {
 
     pub fn frame(&mut self, m: &msgs::FeatureFrame) {
         self.last_seq.frame = self.last_seq.frame.max(Some(m.header.seq));
+        self.outputs.count(Stage::Camera);
         if frame_from_msg(m, &mut self.plain).is_err() {
             return;
         }
@@ -192,6 +258,7 @@ impl RunAssembler {
 
     pub fn estimate(&mut self, m: &msgs::TensorEstimate) {
         self.last_seq.estimate = self.last_seq.estimate.max(Some(m.header.seq));
+        self.outputs.count(Stage::Tensor);
         if m.status == msgs::tensor_status::OK && m.header.seq >= self.next_seq {
             self.estimates.insert(
                 m.header.seq,
@@ -208,6 +275,29 @@ impl RunAssembler {
     /// Steps recorded so far.
     pub fn steps_recorded(&self) -> usize {
         self.steps.len()
+    }
+
+    /// Samples received from each stage so far.
+    pub fn outputs(&self) -> StageOutputs {
+        self.outputs
+    }
+
+    /// Lockstep: the first stage with nothing for frame `frame_seq` (the plant: no pose after
+    /// its command), when one is.
+    pub fn silent_at(&self, frame_seq: u64) -> Option<Stage> {
+        let l = &self.last_seq;
+        let behind = |last: Option<u64>, seq: u64| last.is_none_or(|s| s < seq);
+        if behind(l.frame, frame_seq) {
+            Some(Stage::Camera)
+        } else if behind(l.estimate, frame_seq) {
+            Some(Stage::Tensor)
+        } else if behind(l.command, frame_seq) {
+            Some(Stage::Control)
+        } else if behind(l.pose, frame_seq + 1) {
+            Some(Stage::Plant)
+        } else {
+            None
+        }
     }
 
     /// The frame whose step comes next.
@@ -239,10 +329,10 @@ impl RunAssembler {
                 frame_seq,
                 timeout_s,
             } => {
-                let silent = match &self.last_seq {
-                    l if l.frame.is_none_or(|s| s < frame_seq) => "the camera",
-                    l if l.estimate.is_none_or(|s| s < frame_seq) => "the tensor service",
-                    _ => "the control service",
+                // The plant reports it: a command is what it misses.
+                let silent = match self.silent_at(frame_seq) {
+                    Some(stage @ (Stage::Camera | Stage::Tensor)) => stage.label(),
+                    _ => Stage::Control.label(),
                 };
                 self.outcome = Some(Outcome::Stalled {
                     frame_seq,
@@ -349,10 +439,24 @@ impl RunAssembler {
         }
     }
 
+    /// The newest ground truth received.
+    fn latest_pose(&self) -> Option<PlanarPose> {
+        let latest = if self.lockstep {
+            self.poses_by_seq.last_key_value().map(|(_, p)| p)
+        } else {
+            self.pose_history.back()
+        };
+        latest.map(pose_from_msg)
+    }
+
     /// What the run left.
     pub fn finish(self) -> Assembled {
         Assembled {
-            final_pose: self.final_pose.unwrap_or(self.start_pose),
+            // A run ended from outside (a stall, a signal) ends where the plant last said.
+            final_pose: self
+                .final_pose
+                .or_else(|| self.latest_pose())
+                .unwrap_or(self.start_pose),
             steps: self.steps,
             images: self.images,
             virtual_target: self.virtual_target,

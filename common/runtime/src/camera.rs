@@ -245,6 +245,25 @@ impl<S: FrameSource> Service for CameraService<S> {
         }
     }
 
+    /// Realtime, after a pause: the frames' time leaves the pause out (the exposure due when
+    /// the camera stopped is the next one), and the grid starts again from the plant's first
+    /// pose after the pause (the plant publishes one as it resumes): the latest pose, from
+    /// before it, moved on by the pause (`pose_at`) would be a jump of the robot.
+    fn resumed(&mut self) -> Result<(), ServiceError> {
+        if !self.realtime {
+            return Ok(());
+        }
+        if let Some(tick) = self.next_tick.take() {
+            let paused = Instant::now().saturating_duration_since(tick);
+            if let Some(first) = self.first_capture_ns.as_mut() {
+                *first += paused.as_nanos() as u64;
+            }
+            self.latest = None;
+            tracing::info!(paused_s = paused.as_secs_f64(), "resumed after a pause");
+        }
+        Ok(())
+    }
+
     fn wake(&mut self, wake: Wake, work: &mut Work) -> Result<(), ServiceError> {
         // History (the target view) for subscribers that connected since the last wake-up.
         match &self.outlet {

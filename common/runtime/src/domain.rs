@@ -26,16 +26,17 @@ pub fn quiet_iceoryx2_logs() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
 }
 
-/// Installs iceoryx2's SIGINT / SIGTERM handler now (iceoryx2 0.10 installs it on first use):
-/// a signal during start-up is then recorded instead of killing the process half-way. Call
-/// first thing in every binary of the run.
+/// Installs the signal handlers of a service ([`crate::signals`]): SIGINT, SIGTERM and SIGHUP
+/// are recorded as a request to stop, SIGCONT is counted, SIGTSTP stops the process. Call
+/// first thing in every binary of the run: a signal during start-up is then recorded instead of
+/// killing the process half-way.
 pub fn install_signal_handler() {
-    let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
+    crate::signals::install(crate::signals::TerminalStop::Stop);
 }
 
-/// Whether SIGINT or SIGTERM arrived since the last look (the flag is consumed).
+/// Whether SIGINT, SIGTERM or SIGHUP has arrived (the request stays: every reader sees it).
 pub fn termination_requested() -> bool {
-    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+    crate::signals::termination_requested()
 }
 
 /// The domain a run uses unless told otherwise.

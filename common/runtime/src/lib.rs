@@ -10,6 +10,7 @@
 //! - [`camera`], the camera harness on top: a camera is its capture code;
 //! - [`task`], the tensor and control services' message-level logic without IPC: the services
 //!   and an offline replay of recorded messages run the same code;
+//! - [`signals`], SIGINT / SIGTERM / SIGHUP as a clean stop, SIGTSTP / SIGCONT as a pause;
 //! - [`process`], child processes, CPU time and CPU pinning for the launcher and the bench.
 
 pub mod assemble;
@@ -21,4 +22,5 @@ pub mod ipc;
 pub mod process;
 pub mod replay;
 pub mod service;
+pub mod signals;
 pub mod task;

@@ -277,8 +277,7 @@ pub fn run(opts: &BenchOptions) -> anyhow::Result<()> {
             }
         }
         let dir = out.join(format!("pipeline-{placement}"));
-        std::fs::create_dir_all(&dir)
-            .with_context(|| format!("cannot create {}", dir.display()))?;
+        let _claim = crate::rundir::claim(&dir)?;
         let domain = format!("bench{}_{i}", std::process::id());
         results.push(pipeline(&scenario, &domain, &dir, placement)?);
     }
@@ -424,7 +423,11 @@ fn pipeline(
     dir: &Path,
     placement: &'static str,
 ) -> anyhow::Result<BenchResult> {
-    let record = multi::run_multi_process(scenario, domain, dir)?;
+    let run = multi::run_multi_process(scenario, domain, dir)?;
+    if let Some(e) = run.aborted {
+        return Err(e.into());
+    }
+    let record = run.record;
     let summary = trifocal_pipeline::output::Summary::new(
         &format!("bench-pipeline-{placement}"),
         scenario,

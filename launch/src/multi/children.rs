@@ -1,6 +1,11 @@
 //! The launcher's child processes: each process of the graph started in its own process group,
-//! tied to the launcher's life, optionally pinned to a CPU; reaped with its CPU time; stopped
-//! with SIGTERM, then SIGKILL after a grace period.
+//! tied to the launcher's life, optionally pinned to a CPU; reaped with its CPU time; paused
+//! and continued with the run (SIGSTOP / SIGCONT to its group); stopped with SIGTERM, then
+//! SIGKILL after a grace period.
+//!
+//! A dead child: [`check`] reaps every child that exited on its own and returns the first as
+//! [`LaunchError::ServiceDied`]; the supervisor ends the run with it (the run directory keeps
+//! the steps so far), and [`stop`] stops the others.
 
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
@@ -162,6 +167,22 @@ pub(super) fn spawn(
     })
 }
 
+/// SIGSTOP to every running child's group (the launcher pauses the run before stopping itself).
+pub(super) fn pause(children: &[Child]) {
+    for c in children.iter().filter(|c| c.status.is_none()) {
+        c.signal(libc::SIGSTOP);
+    }
+}
+
+/// SIGCONT to every running child's group (the launcher was continued), in start order:
+/// downstream first (the plant), so each stage is looking again when the first sample after the
+/// pause reaches it.
+pub(super) fn resume(children: &[Child]) {
+    for c in children.iter().filter(|c| c.status.is_none()) {
+        c.signal(libc::SIGCONT);
+    }
+}
+
 /// The first process found dead, as the error that ends the run.
 pub(super) fn check(children: &mut [Child]) -> Result<(), LaunchError> {
     for c in children.iter_mut() {
@@ -197,6 +218,9 @@ pub(super) fn stop(children: &mut [Child]) {
 fn stop_group(mut children: Vec<&mut Child>) {
     for c in children.iter_mut().filter(|c| c.status.is_none()) {
         c.signal(libc::SIGTERM);
+        // A stopped process (paused, or frozen by someone's SIGSTOP) acts on SIGTERM only
+        // once continued: it then saves its histograms and leaves as any other.
+        c.signal(libc::SIGCONT);
     }
     let deadline = Instant::now() + STOP_GRACE;
     for c in children.iter_mut().filter(|c| c.status.is_none()) {

@@ -12,7 +12,9 @@ mod supervise;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use trifocal_pipeline::runner::{Latency, ProcessUse, RecordingCheck, RunError, RunRecord, STAGES};
+use trifocal_pipeline::runner::{
+    Failure, Latency, ProcessUse, RecordingCheck, RunError, RunRecord, STAGES,
+};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::domain::{Domain, DomainError, DomainLock, clean_stale_domains};
 use trifocal_runtime::graph::{END_TO_END, Graph};
@@ -76,8 +78,11 @@ pub enum LaunchError {
     },
     #[error("the run stalled at frame {frame_seq}: {detail}")]
     Stalled { frame_seq: u64, detail: String },
-    #[error("interrupted: every service was stopped")]
-    Interrupted,
+    #[error(
+        "interrupted: every service was stopped ({})",
+        trifocal_runtime::signals::signal_name(*signal)
+    )]
+    Interrupted { signal: i32 },
 }
 
 impl LaunchError {
@@ -90,17 +95,29 @@ impl LaunchError {
     }
 }
 
+/// A multi-process run that started: its record, and what ended it when the launcher did.
+pub struct MultiRun {
+    /// Every step recorded until the end; its `failure` says what ended the run.
+    pub record: RunRecord,
+    /// The launcher ended the run (a stall, a dead service, a signal): the error that sets
+    /// the exit status, once the run directory is written.
+    pub aborted: Option<LaunchError>,
+}
+
 /// Runs `scenario` as separate processes in `domain`, writing the services' logs and latency
-/// files into `run_dir`.
+/// files into `run_dir` (claimed by the caller and emptied of an earlier run's files:
+/// [`crate::rundir::claim`]). An error: the run did not start (or could not be set up); once it has
+/// started, whatever ends it, the record of its steps comes back ([`MultiRun`]).
 pub fn run_multi_process(
     scenario: &Scenario,
     domain_name: &str,
     run_dir: &Path,
-) -> Result<RunRecord, LaunchError> {
+) -> Result<MultiRun, LaunchError> {
     let wall = Instant::now();
     let launcher_sent = trifocal_runtime::ipc::sent_per_topic();
-    // Ctrl-C from here on is recorded, not fatal: the run stops its services and cleans up.
-    trifocal_runtime::domain::install_signal_handler();
+    // Ctrl-C, SIGTERM and SIGHUP from here on are recorded, not fatal: the run stops its
+    // services and cleans up. Ctrl-Z pauses the run (the services with the launcher).
+    trifocal_runtime::signals::install(trifocal_runtime::signals::TerminalStop::Pause);
     trifocal_runtime::domain::quiet_iceoryx2_logs();
     let graph = Graph::new(scenario)?;
     let domain = Domain::new(domain_name)?;
@@ -136,14 +153,6 @@ pub fn run_multi_process(
     std::fs::create_dir_all(&config_dir)
         .map_err(|e| LaunchError::io("cannot create", &config_dir, e))?;
     write(&config_dir.join("iceoryx2.toml"), &domain.iox2_config())?;
-    // What an earlier run in this directory left would pass for this run's.
-    for name in graph.histograms() {
-        let _ = std::fs::remove_file(histogram_path(run_dir, name));
-        let _ = std::fs::remove_file(service::steady_state_path(run_dir, name));
-        let _ = std::fs::remove_file(files::sent_path(run_dir, name));
-    }
-    let _ = std::fs::remove_file(files::recorded_path(run_dir));
-    let _ = std::fs::remove_file(run_dir.join(RECORDING_FILE));
 
     // No `?` in here: whatever happens, the domain is cleaned below.
     let result = (|| {
@@ -161,11 +170,22 @@ pub fn run_multi_process(
                 }
             }
         }
-        let result =
-            spawned.and_then(|()| supervise::supervise(scenario, &graph, &ports, &mut running));
+        let result = spawned.and_then(|()| {
+            let supervised = supervise::supervise(scenario, &graph, &ports, &mut running);
+            let run = supervised.run;
+            match supervised.ended {
+                Ok(failure) => Ok((failure, None, run)),
+                // The run started: the steps before the end are kept, and the failure says
+                // what ended it.
+                Err(e) if supervised.started => {
+                    Ok((Some(Failure::Aborted(e.to_string())), Some(e), run))
+                }
+                Err(e) => Err(e),
+            }
+        });
         children::stop(&mut running);
         let wall_s = spawned_at.elapsed().as_secs_f64();
-        result.map(|(failure, run)| {
+        result.map(|(failure, aborted, run)| {
             let mut per_process: Vec<(String, f64)> = running
                 .iter()
                 .filter_map(|c| Some((c.name.clone(), c.status?.1)))
@@ -188,7 +208,7 @@ pub fn run_multi_process(
                 wall_s,
                 recording: check_recording(&graph, run_dir, &launcher_sent),
             };
-            (failure, run, processes)
+            (failure, aborted, run, processes)
         })
     })();
 
@@ -198,7 +218,7 @@ pub fn run_multi_process(
     if domain.release_if_unused() {
         lock.forget();
     }
-    let (failure, run, processes) = result?;
+    let (failure, aborted, run, processes) = result?;
     let run = run.finish();
     if run.dropped > 0 {
         eprintln!(
@@ -217,7 +237,7 @@ pub fn run_multi_process(
     if skipped > 0 {
         eprintln!("note: {skipped} invalid frames were counted and skipped");
     }
-    Ok(RunRecord {
+    let record = RunRecord {
         final_pose: run.final_pose,
         steps: run.steps,
         failure,
@@ -227,7 +247,8 @@ pub fn run_multi_process(
         wall_s: wall.elapsed().as_secs_f64(),
         processes: Some(processes),
         rendered: None,
-    })
+    };
+    Ok(MultiRun { record, aborted })
 }
 
 /// The recorder's file in the run directory.

@@ -84,7 +84,10 @@ pub fn write_run_dir(
     let camera = scenario
         .camera_model()
         .map_err(|e| ReportError::Plot(e.to_string()))?;
-    write_plots(out, record, &camera, name)?;
+    // A run ended from outside before its first step has nothing to draw; its summary says why.
+    if !record.steps.is_empty() || record.failure.is_none() {
+        write_plots(out, record, &camera, name)?;
+    }
     if let Some(images) = &record.rendered {
         images.write(out).map_err(ReportError::Plot)?;
     }

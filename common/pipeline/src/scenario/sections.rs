@@ -196,6 +196,9 @@ pub struct Timing {
     pub mode: TimingMode,
     /// Lockstep: the plant ends the run with an error when no command arrives for this long, s.
     pub command_timeout_s: f64,
+    /// Realtime: the launcher ends the run as stalled, naming the first stage whose output
+    /// stopped, when no step is recorded for this long, s.
+    pub stall_timeout_s: f64,
 }
 
 /// See [`Timing::mode`].
@@ -367,6 +370,7 @@ impl Default for Timing {
             period_s: 0.3,
             mode: TimingMode::Lockstep,
             command_timeout_s: 10.0,
+            stall_timeout_s: 15.0,
         }
     }
 }

@@ -307,6 +307,12 @@ impl Scenario {
             0.0,
             3600.0,
         )?;
+        left_open(
+            "timing.stall_timeout_s",
+            self.timing.stall_timeout_s,
+            0.0,
+            3600.0,
+        )?;
         self.services.validate()?;
         positive("tolerance.position_m", self.tolerance.position_m)?;
         positive("tolerance.orientation_deg", self.tolerance.orientation_deg)?;

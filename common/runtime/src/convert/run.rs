@@ -44,6 +44,9 @@ pub fn failure_to_msg(failure: &Failure, header: Header, out: &mut msgs::RunFail
         Failure::Estimation(_) => out.kind = failure_kind::ESTIMATION,
         Failure::Control(_) => out.kind = failure_kind::CONTROL,
         Failure::Camera(_) => out.kind = failure_kind::CAMERA,
+        // The launcher's own verdict, never a stage's: sent at all, it reads back as a control
+        // failure with the same sentence.
+        Failure::Aborted(_) => out.kind = failure_kind::CONTROL,
     }
     out.set_text(&failure.to_string());
 }

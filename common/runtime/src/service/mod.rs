@@ -4,8 +4,10 @@
 //! - the command line every service takes ([`ServiceArgs`], the launcher passes all of it);
 //! - logging: a JSON-lines file in the run directory plus stderr ([`logging`]);
 //! - the loop: a first pass without waiting (a sample may be queued already), then waits on
-//!   the listener until it is notified, the deadline passes or SIGTERM / SIGINT arrives
-//!   ([`wait_on`]), never busy;
+//!   the listener until it is notified, the deadline passes or SIGTERM / SIGINT / SIGHUP
+//!   arrives ([`wait_on`]), never busy;
+//! - after a pause (SIGSTOP then SIGCONT: the launcher pauses the run on Ctrl-Z):
+//!   [`Service::resumed`], then a first pass again;
 //! - per frame ([`Work`]): the stage-time histogram and the steady-state allocation count;
 //! - on exit: the histograms and the counts saved into the run directory ([`files`]), and the
 //!   exit status (0 after a clean stop, 1 with the error logged).
@@ -93,7 +95,14 @@ pub trait Service: Sized {
     /// [`Wake::Deadline`].
     fn wake(&mut self, wake: Wake, work: &mut Work) -> Result<(), ServiceError>;
 
-    /// Leaving, after SIGTERM or SIGINT: last samples, the final log line.
+    /// The process was stopped and continued (the launcher paused the run): its clocks jumped
+    /// by the pause. A service whose timers or timestamps follow the wall clock moves them on
+    /// here, so that the pause is neither a stall nor a jump of the robot.
+    fn resumed(&mut self) -> Result<(), ServiceError> {
+        Ok(())
+    }
+
+    /// Leaving, after SIGTERM, SIGINT or SIGHUP: last samples, the final log line.
     fn stop(&mut self, _work: &mut Work) -> Result<(), ServiceError> {
         Ok(())
     }
@@ -165,8 +174,8 @@ impl Work {
     }
 }
 
-/// A service binary's `main`: parses the command line, sets up logging, runs `S` until SIGTERM
-/// or SIGINT and turns the result into the exit status: 0 after a clean stop, 1 with the error
+/// A service binary's `main`: parses the command line, sets up logging, runs `S` until SIGTERM,
+/// SIGINT or SIGHUP and turns the result into the exit status: 0 after a clean stop, 1 with the error
 /// logged otherwise.
 pub fn main<S: Service>() -> ExitCode {
     crate::domain::install_signal_handler();
@@ -216,6 +225,11 @@ fn run<S: Service>(ctx: &ServiceContext) -> Result<(), ServiceError> {
     // The first pass does not wait: a sample may be queued already.
     let mut wake = Wake::Events;
     while wake != Wake::Stop {
+        if crate::signals::take_resumed() {
+            service.resumed()?;
+            // What was due during the pause is looked at afresh, not as an expired deadline.
+            wake = Wake::Events;
+        }
         service.wake(wake, &mut work)?;
         wake = wait_on(service.listener(), service.deadline())?;
     }
@@ -230,7 +244,7 @@ pub enum Wake {
     Events,
     /// The deadline passed first.
     Deadline,
-    /// SIGTERM or SIGINT: leave the loop.
+    /// SIGTERM, SIGINT or SIGHUP: leave the loop.
     Stop,
 }
 
@@ -238,7 +252,9 @@ pub enum Wake {
 /// signal lands between the flag check and the blocking call.
 const STOP_CHECK: std::time::Duration = std::time::Duration::from_secs(1);
 
-/// Waits on one listener until it is notified, `deadline` passes, or SIGTERM / SIGINT arrives.
+/// Waits on one listener until it is notified, `deadline` passes, or SIGTERM / SIGINT / SIGHUP
+/// arrives. After a pause, an expired deadline returns at once: the caller asks
+/// [`crate::signals::take_resumed`] whether it was the pause.
 /// A service waits this way rather than on an iceoryx2 WaitSet, which allocates on the heap at
 /// every wake-up (0.10): with one wake-up source per service, blocking on the listener itself
 /// is all a WaitSet would do, with no allocation and one syscall less.
@@ -247,9 +263,8 @@ pub fn wait_on(
     deadline: Option<std::time::Instant>,
 ) -> Result<Wake, ServiceError> {
     use iceoryx2::port::listener::ListenerWaitError;
-    use iceoryx2_bb_posix::signal::SignalHandler;
     loop {
-        if SignalHandler::termination_requested() {
+        if crate::signals::termination_requested() {
             return Ok(Wake::Stop);
         }
         let now = std::time::Instant::now();

@@ -1,0 +1,162 @@
+//! A run directory belongs to one run: every file in it belongs to the summary beside it.
+//!
+//! [`claim`] takes the directory for the run's life: an exclusive `flock` on the directory
+//! itself (no lock file to go stale: the kernel drops the lock when the process ends, however
+//! it ends), so a second run into a live one is refused; a directory an earlier run left is
+//! emptied of that run's files first; a non-empty directory holding anything trifocal-servo does
+//! not write is refused, and nothing in it is touched.
+
+use std::fs::File;
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+
+/// A run's hold on its directory, released when dropped (or when the process ends).
+#[derive(Debug)]
+pub struct RunDir {
+    _lock: File,
+}
+
+/// What a run writes at the top of its directory. Directories: the services' logs, the iceoryx2
+/// config, a recording (`--record-images`), a replay of `run.mcap`.
+fn written_by_a_run(name: &str, is_dir: bool) -> bool {
+    if is_dir {
+        return matches!(name, "logs" | "config" | "recording" | "replay");
+    }
+    let ends = |prefix: &str, suffixes: &[&str]| {
+        name.starts_with(prefix) && suffixes.iter().any(|s| name.ends_with(s))
+    };
+    let figure = name
+        .rsplit_once('.')
+        .is_some_and(|(stem, ext)| matches!(ext, "png" | "svg") && FIGURES.contains(&stem));
+    matches!(
+        name,
+        "summary.json"
+            | "steps.csv"
+            | "scenario.toml"
+            | "run.mcap"
+            | "recorded.txt"
+            | "replay.json"
+            | "replay.csv"
+    ) || ends("latency_", &[".hgrm", ".hdr"])
+        || ends("steady_", &[".txt"])
+        || ends("sent_", &[".txt"])
+        || figure
+}
+
+/// The plots of a run and the images of an image run (`*.png`, `*.svg`).
+const FIGURES: &[&str] = &[
+    "path",
+    "pose",
+    "velocities",
+    "outputs",
+    "image",
+    "estimate",
+    "image_target",
+    "image_initial",
+    "image_last",
+    "tracks_initial",
+    "tracks_last",
+];
+
+/// Claims `dir` for one run: creates it if needed; refuses it when another run holds it, or
+/// when it holds files no run writes; removes what an earlier run left in it.
+pub fn claim(dir: &Path) -> anyhow::Result<RunDir> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let lock = File::open(dir).with_context(|| format!("cannot open {}", dir.display()))?;
+    // SAFETY: a valid open descriptor; flock has no other preconditions.
+    if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let e = std::io::Error::last_os_error();
+        if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+            bail!(
+                "run directory {} is in use by another run (a live launcher holds it): wait \
+                 for it to end or choose another --out",
+                dir.display()
+            );
+        }
+        return Err(e).with_context(|| format!("cannot lock {}", dir.display()));
+    }
+    let mut earlier: Vec<(PathBuf, bool)> = Vec::new();
+    let mut foreign = Vec::new();
+    let entries =
+        std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("cannot read {}", dir.display()))?;
+        let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if written_by_a_run(&name, is_dir) {
+            earlier.push((entry.path(), is_dir));
+        } else {
+            foreign.push(name);
+        }
+    }
+    if !foreign.is_empty() {
+        foreign.sort();
+        let shown = foreign.len().min(5);
+        let more = match foreign.len() - shown {
+            0 => String::new(),
+            n => format!(" and {n} more"),
+        };
+        bail!(
+            "{} is not empty and not a run directory: it holds {}{more}, which trifocal-servo \
+             does not write; choose another --out (a run empties a run directory it reuses, \
+             and deletes nothing else)",
+            dir.display(),
+            foreign[..shown].join(", ")
+        );
+    }
+    for (path, is_dir) in earlier {
+        let removed = if is_dir {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        removed.with_context(|| format!("cannot remove {} (an earlier run's)", path.display()))?;
+    }
+    Ok(RunDir { _lock: lock })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("tfs-rundir-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    #[test]
+    fn an_earlier_runs_files_go_and_a_foreign_directory_is_left_alone() {
+        let dir = scratch("reuse");
+        std::fs::create_dir_all(dir.join("logs")).unwrap();
+        for f in [
+            "summary.json",
+            "steps.csv",
+            "latency_tensor.hdr",
+            "path.png",
+            "logs/x.jsonl",
+        ] {
+            std::fs::write(dir.join(f), "old").unwrap();
+        }
+        let held = claim(&dir).unwrap();
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+        // Held: a second claim is refused while the first lives, then granted.
+        let err = claim(&dir).unwrap_err().to_string();
+        assert!(err.contains("in use by another run"), "{err}");
+        drop(held);
+        drop(claim(&dir).unwrap());
+
+        std::fs::write(dir.join("steps.csv"), "old").unwrap();
+        std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+        let err = format!("{:#}", claim(&dir).unwrap_err());
+        assert!(
+            err.contains("not a run directory") && err.contains("notes.txt"),
+            "{err}"
+        );
+        // Nothing touched.
+        assert!(dir.join("steps.csv").is_file() && dir.join("notes.txt").is_file());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
