@@ -405,3 +405,46 @@ fn a_reused_run_directory_holds_only_the_new_runs_files_and_a_foreign_one_is_ref
     assert_eq!(names(&foreign), ["notes.txt", "steps.csv"]);
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
+
+#[test]
+fn sigterm_stops_an_in_process_run_and_keeps_its_steps() {
+    use std::io::BufRead;
+    let sandbox = Sandbox::new("inproc");
+    let out = sandbox.out("ip");
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_trifocal-servo"))
+        .arg("run")
+        .arg(scenario("l2-hypercatadioptric"))
+        .arg("--in-process")
+        .arg("--out")
+        .arg(&out)
+        // Far longer than the test: it ends by the signal.
+        .args(["--set", "t_end_s=3600", "--set", "timing.period_s=0.01"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the launcher starts");
+    // It says it runs once the scenario is loaded and its signal handler is in place.
+    let mut stderr = std::io::BufReader::new(launcher.stderr.take().unwrap());
+    let mut said = String::new();
+    while !said.contains("in-process ...") {
+        assert!(stderr.read_line(&mut said).unwrap() > 0, "{said}");
+    }
+    signal(launcher.id(), libc::SIGTERM);
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = launcher.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            start.elapsed() < WATCHDOG,
+            "the in-process run did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::io::Read::read_to_string(&mut stderr, &mut said).unwrap();
+    assert_eq!(status.code(), Some(128 + libc::SIGTERM), "{said}");
+    assert!(said.contains("interrupted"), "{said}");
+    let s = summary(&out);
+    assert!(s["failure"].as_str().unwrap().contains("(SIGTERM)"), "{s}");
+    assert_eq!(s["steps"].as_u64(), Some(steps(&out).len() as u64));
+}

@@ -455,6 +455,10 @@ fn main() -> ExitCode {
             eprintln!("{interrupted}");
             return ExitCode::from(exit_interrupted(*signal));
         }
+        if let Some(interrupted) = e.downcast_ref::<run::Interrupted>() {
+            eprintln!("{interrupted}");
+            return ExitCode::from(exit_interrupted(interrupted.signal));
+        }
         eprintln!("error: {}", chain(&e));
         ExitCode::from(EXIT_ERROR)
     })

@@ -144,7 +144,7 @@ pub fn replay(o: &ReplayOptions, mode: &Mode) -> anyhow::Result<ReplayReport> {
             " (no ground truth: the plant integrates the commands, errors are not known)"
         }
     );
-    let _claim = crate::rundir::claim(&out)?;
+    let _claim = crate::rundir::claim_beside(&out, &folder)?;
     let (_, record) = execute(&scenario, &name, &folder.display().to_string(), mode, &out)?;
     let report = ReplayReport::new(&record, poses.as_deref());
     report

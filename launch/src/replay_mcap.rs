@@ -56,7 +56,7 @@ fn run_name(path: &Path) -> String {
 pub fn replay(path: &Path, from: FromStage, out: Option<PathBuf>) -> anyhow::Result<bool> {
     let (log, scenario) = open(path)?;
     let out = out.unwrap_or_else(|| path.parent().unwrap_or(Path::new(".")).join("replay"));
-    let _claim = crate::rundir::claim(&out)?;
+    let _claim = crate::rundir::claim_beside(&out, path)?;
     let name = run_name(path);
     eprintln!(
         "replaying {} from the {} stage ({} messages) ...",

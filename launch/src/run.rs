@@ -2,12 +2,13 @@
 //! run directory.
 
 use std::io::IsTerminal;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use trifocal_pipeline::output::Summary;
 use trifocal_pipeline::report::write_run_dir;
-use trifocal_pipeline::runner::{RunRecord, run_in_process_with_progress};
+use trifocal_pipeline::runner::{Failure, RunRecord, run_in_process_with_progress};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::graph::{Graph, RECORDER};
 
@@ -43,6 +44,13 @@ pub fn scenario_name(path: &Path) -> String {
     path.file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "scenario".into())
+}
+
+/// An in-process run stopped by a signal (its run directory is written first).
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted: the run stopped at its current step ({})", trifocal_runtime::signals::signal_name(*signal))]
+pub struct Interrupted {
+    pub signal: i32,
 }
 
 /// What `run` records besides the run directory's usual files.
@@ -113,6 +121,8 @@ pub fn execute(
                     "warning: timing.mode = realtime applies to multi-process runs; in-process runs are lockstep"
                 );
             }
+            // SIGINT, SIGTERM, SIGHUP end the run after its current step, which is kept.
+            trifocal_runtime::domain::install_signal_handler();
             eprintln!("running {name} in-process ...");
             let terminal = std::io::stderr().is_terminal();
             let t_end = scenario.t_end_s;
@@ -123,10 +133,19 @@ pub fn execute(
                     shown = t;
                     eprint!("\r  t = {t:5.1} s of {t_end} s");
                 }
+                match trifocal_runtime::signals::termination_signal() {
+                    Some(signal) => {
+                        ControlFlow::Break(Failure::Aborted(Interrupted { signal }.to_string()))
+                    }
+                    None => ControlFlow::Continue(()),
+                }
             })
             .with_context(|| origin.to_owned())?;
             if terminal {
                 eprintln!();
+            }
+            if let Some(signal) = trifocal_runtime::signals::termination_signal() {
+                aborted = Some(anyhow::Error::new(Interrupted { signal }));
             }
             record
         }
@@ -138,7 +157,7 @@ pub fn execute(
             eprintln!("running {name} as services ({timing}, domain `{domain}`) ...");
             let run = multi::run_multi_process(scenario, domain, out)
                 .with_context(|| origin.to_owned())?;
-            aborted = run.aborted;
+            aborted = run.aborted.map(anyhow::Error::new);
             run.record
         }
     };
@@ -146,7 +165,7 @@ pub fn execute(
     write_run_dir(out, name, scenario, &summary, &record)?;
     print_summary(&summary, out);
     if let Some(e) = aborted {
-        return Err(anyhow::Error::new(e).context(origin.to_owned()));
+        return Err(e.context(origin.to_owned()));
     }
     Ok((summary, record))
 }

@@ -60,6 +60,22 @@ const FIGURES: &[&str] = &[
     "tracks_last",
 ];
 
+/// [`claim`] for a run that reads `input` (a replay's recording): refused when `input` is inside
+/// `dir`, which the claim would empty.
+pub fn claim_beside(dir: &Path, input: &Path) -> anyhow::Result<RunDir> {
+    let resolve = |p: &Path| std::fs::canonicalize(p).or_else(|_| std::path::absolute(p));
+    if let (Ok(d), Ok(i)) = (resolve(dir), resolve(input))
+        && i.starts_with(&d)
+    {
+        bail!(
+            "--out {} holds {}, which a run into it would replace: choose another --out",
+            dir.display(),
+            input.display()
+        );
+    }
+    claim(dir)
+}
+
 /// Claims `dir` for one run: creates it if needed; refuses it when another run holds it, or
 /// when it holds files no run writes; removes what an earlier run left in it.
 pub fn claim(dir: &Path) -> anyhow::Result<RunDir> {
@@ -157,6 +173,24 @@ mod tests {
         );
         // Nothing touched.
         assert!(dir.join("steps.csv").is_file() && dir.join("notes.txt").is_file());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_replay_into_the_directory_of_its_recording_is_refused() {
+        let dir = scratch("beside");
+        std::fs::create_dir_all(dir.join("recording")).unwrap();
+        std::fs::write(dir.join("run.mcap"), "recorded").unwrap();
+        for input in [dir.join("run.mcap"), dir.join("recording")] {
+            let err = claim_beside(&dir, &input).unwrap_err().to_string();
+            assert!(err.contains("choose another --out"), "{err}");
+        }
+        assert_eq!(
+            std::fs::read_to_string(dir.join("run.mcap")).unwrap(),
+            "recorded"
+        );
+        // Beside it (the default `replay/`): fine.
+        drop(claim_beside(&dir.join("replay"), &dir.join("run.mcap")).unwrap());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,6 +1,7 @@
 //! The in-process lockstep runner: camera -> tensor -> control -> plant by function calls, in
 //! simulated time, deterministic for a given scenario and seed.
 
+use std::ops::ControlFlow;
 use std::time::Instant;
 
 use hdrhistogram::Histogram;
@@ -498,13 +499,15 @@ impl VirtualTargetSummary {
 
 /// Runs a validated scenario in one process, lockstep.
 pub fn run_in_process(scenario: &Scenario) -> Result<RunRecord, RunError> {
-    run_in_process_with_progress(scenario, |_| {})
+    run_in_process_with_progress(scenario, |_| ControlFlow::Continue(()))
 }
 
-/// [`run_in_process`], calling `progress(t_s)` with the time since t = 0 after every law step.
+/// [`run_in_process`], calling `progress(t_s)` after every step with the time since t = 0 (NaN
+/// before the law starts); `Break(failure)` ends the run there with that failure, the steps so
+/// far kept (a run stopped by a signal).
 pub fn run_in_process_with_progress(
     scenario: &Scenario,
-    progress: impl FnMut(f64),
+    progress: impl FnMut(f64) -> ControlFlow<Failure>,
 ) -> Result<RunRecord, RunError> {
     run_loop(scenario, progress, None)
 }
@@ -517,12 +520,12 @@ pub fn run_in_process_paced(
     scenario: &Scenario,
     period: std::time::Duration,
 ) -> Result<RunRecord, RunError> {
-    run_loop(scenario, |_| {}, Some(period))
+    run_loop(scenario, |_| ControlFlow::Continue(()), Some(period))
 }
 
 fn run_loop(
     scenario: &Scenario,
-    mut progress: impl FnMut(f64),
+    mut progress: impl FnMut(f64) -> ControlFlow<Failure>,
     pace: Option<std::time::Duration>,
 ) -> Result<RunRecord, RunError> {
     let wall = Instant::now();
@@ -606,9 +609,6 @@ fn run_loop(
         });
         images.last.clear();
         images.last.extend_from_slice(frame.features());
-        if !out.telemetry.t_s.is_nan() {
-            progress(out.telemetry.t_s);
-        }
         plant.step(&out.command, ts);
         let moved = Instant::now();
         record(&mut camera_ns, rendered - capture);
@@ -628,6 +628,11 @@ fn run_loop(
                 failure = Some(f);
                 break;
             }
+        }
+        // Asked to stop (a signal): the steps so far are the run's.
+        if let ControlFlow::Break(f) = progress(out.telemetry.t_s) {
+            failure = Some(f);
+            break;
         }
     }
     let stages = [camera_ns, tensor_ns, control_ns, plant_ns];

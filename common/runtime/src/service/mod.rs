@@ -225,7 +225,9 @@ fn run<S: Service>(ctx: &ServiceContext) -> Result<(), ServiceError> {
     // The first pass does not wait: a sample may be queued already.
     let mut wake = Wake::Events;
     while wake != Wake::Stop {
-        if crate::signals::take_resumed() {
+        // The launcher follows its SIGTERM with a SIGCONT (for a stopped process): that one is
+        // no resume. SIGTERM, sent first, is handled first (lower number), so it is seen here.
+        if crate::signals::take_resumed() && !crate::signals::termination_requested() {
             service.resumed()?;
             // What was due during the pause is looked at afresh, not as an expired deadline.
             wake = Wake::Events;
