@@ -211,7 +211,7 @@ fn ctrl_z_pauses_a_realtime_run_and_fg_resumes_it_with_no_stall_and_no_jump() {
         let ((seq0, t0, x0, y0), (seq1, t1, x1, y1)) = (pair[0], pair[1]);
         let dt = t1 - t0;
         assert!(
-            !(dt >= paused.as_secs_f64() / 3.0),
+            dt.is_nan() || dt < paused.as_secs_f64() / 3.0,
             "the law's time jumped by {dt} s at frame {seq0}: {text}"
         );
         let frames_s = (seq1 - seq0) * 0.02;
