@@ -173,19 +173,22 @@ fn ctrl_z_pauses_a_realtime_run_and_fg_resumes_it_with_no_stall_and_no_jump() {
     // A stall timeout shorter than the pause: a pause counted as silence would end the run.
     let args = [SHORT_REALTIME, &["--set", "timing.stall_timeout_s=1"]].concat();
     let mut launcher = launch(&sandbox.domain, &out, &args);
-    // Past the initial move (1 m at 0.5 m/s: 100 frames), so that the law's time runs.
-    wait_for_frame(&mut launcher, &out, 120);
-    let services: Vec<u32> = children_of(launcher.id())
-        .into_iter()
-        .map(|(p, _)| p)
-        .collect();
-    assert_eq!(services.len(), 4);
-    signal(launcher.id(), libc::SIGTSTP);
-    // The services stop with the launcher, as a shell job does.
-    wait_for_state(&[&services[..], &[launcher.id()]].concat(), 'T');
     let paused = Duration::from_millis(1500);
-    std::thread::sleep(paused);
-    signal(launcher.id(), libc::SIGCONT);
+    // Twice: in the initial move (1 m at 0.5 m/s: frames 0 to 100; a robot moved through the
+    // pause would jump 0.75 m) and in the law (whose time must leave the pause out).
+    for frame in [50, 130] {
+        wait_for_frame(&mut launcher, &out, frame);
+        let services: Vec<u32> = children_of(launcher.id())
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect();
+        assert_eq!(services.len(), 4);
+        signal(launcher.id(), libc::SIGTSTP);
+        // The services stop with the launcher, as a shell job does.
+        wait_for_state(&[&services[..], &[launcher.id()]].concat(), 'T');
+        std::thread::sleep(paused);
+        signal(launcher.id(), libc::SIGCONT);
+    }
     let (status, text) = finish(launcher);
     assert_eq!(
         status.code(),

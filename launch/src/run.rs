@@ -48,7 +48,10 @@ pub fn scenario_name(path: &Path) -> String {
 
 /// An in-process run stopped by a signal (its run directory is written first).
 #[derive(Debug, thiserror::Error)]
-#[error("interrupted: the run stopped at its current step ({})", trifocal_runtime::signals::signal_name(*signal))]
+#[error(
+    "interrupted: the run stopped at its current step ({})",
+    trifocal_runtime::signals::signal_name(*signal)
+)]
 pub struct Interrupted {
     pub signal: i32,
 }

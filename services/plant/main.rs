@@ -4,11 +4,11 @@
 //! receive time of a command minus the `capture_ns` of the frame it was computed from (every
 //! frame after frame 0, the start).
 //!
-//! Watchdog: in realtime, no command for 2 Ts stops the robot (v = w = 0) with a warning (and no
-//! command ever drives it longer than that, however late the plant looks); in lockstep, none for
-//! `timing.command_timeout_s` ends the run (`RunFailure` STALLED). A pause of the run (the
-//! launcher stops every process on Ctrl-Z and continues them on `fg`) pauses the simulated
-//! world: the robot moves on from where it stood, and the watchdog counts from the resume.
+//! Watchdog: in realtime, no command for 2 Ts stops the robot (v = w = 0) with a warning; in
+//! lockstep, none for `timing.command_timeout_s` ends the run (`RunFailure` STALLED). A pause
+//! of the run (the launcher stops every process on Ctrl-Z and continues them on `fg`) pauses
+//! the simulated world: the robot moves on from where it stood, and the watchdog counts from
+//! the resume.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -100,12 +100,14 @@ impl PlantService {
         Ok(())
     }
 
-    /// Realtime: the plant state moved on to `now` under the applied command, for at most the
-    /// watchdog's silence (beyond it the watchdog stops the robot: a plant that looks late, or
-    /// was stopped, does not make the robot jump).
+    /// Realtime: the plant state moved on to `now` under the applied command (a replaying
+    /// plant: the recording's clock moved on to it). A pause is not in it: [`Self::resumed`]
+    /// moves `last_ns` to the resume.
     fn advance_to(&mut self, now: u64) {
-        let dt = ((now.saturating_sub(self.last_ns)) as f64 * 1e-9).min(self.silence.as_secs_f64());
-        self.plant.step(&self.applied, dt);
+        self.plant.step(
+            &self.applied,
+            now.saturating_sub(self.last_ns) as f64 * 1e-9,
+        );
         self.last_ns = now;
     }
 

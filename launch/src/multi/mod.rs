@@ -106,8 +106,8 @@ pub struct MultiRun {
 
 /// Runs `scenario` as separate processes in `domain`, writing the services' logs and latency
 /// files into `run_dir` (claimed by the caller and emptied of an earlier run's files:
-/// [`crate::rundir::claim`]). An error: the run did not start (or could not be set up); once it has
-/// started, whatever ends it, the record of its steps comes back ([`MultiRun`]).
+/// [`crate::rundir::claim`]). An error: the run did not start (or could not be set up); once
+/// it has started, whatever ends it, the record of its steps comes back ([`MultiRun`]).
 pub fn run_multi_process(
     scenario: &Scenario,
     domain_name: &str,

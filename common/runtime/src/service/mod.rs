@@ -175,8 +175,8 @@ impl Work {
 }
 
 /// A service binary's `main`: parses the command line, sets up logging, runs `S` until SIGTERM,
-/// SIGINT or SIGHUP and turns the result into the exit status: 0 after a clean stop, 1 with the error
-/// logged otherwise.
+/// SIGINT or SIGHUP and turns the result into the exit status: 0 after a clean stop, 1 with the
+/// error logged otherwise.
 pub fn main<S: Service>() -> ExitCode {
     crate::domain::install_signal_handler();
     let args = ServiceArgs::parse();
