@@ -166,8 +166,8 @@ impl Restarts {
         );
         let until = Instant::now() + Duration::from_secs_f64(backoff_s);
         while Instant::now() < until {
-            if trifocal_runtime::domain::termination_requested() {
-                return Err(LaunchError::Interrupted);
+            if let Some(signal) = trifocal_runtime::signals::termination_signal() {
+                return Err(LaunchError::Interrupted { signal });
             }
             ports.drain_into(run)?;
             std::thread::sleep(POLL.min(until.saturating_duration_since(Instant::now())));
@@ -190,8 +190,8 @@ impl Restarts {
 
         let deadline = Instant::now() + RECONNECT_TIMEOUT;
         loop {
-            if trifocal_runtime::domain::termination_requested() {
-                return Err(LaunchError::Interrupted);
+            if let Some(signal) = trifocal_runtime::signals::termination_signal() {
+                return Err(LaunchError::Interrupted { signal });
             }
             children::check(children)?;
             ports.drain_into(run)?;
