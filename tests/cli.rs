@@ -63,7 +63,15 @@ fn a_converged_run_writes_its_directory_and_exits_0() {
         out.to_str().unwrap(),
     ]);
     assert_exit(&o, 0);
-    assert!(text(&o.stdout).contains("converged"));
+    // "converged" is also in "NOT converged": the verdict is the line's last word.
+    assert!(
+        text(&o.stdout)
+            .lines()
+            .any(|l| l.trim_start().starts_with("final error") && l.ends_with(": converged")),
+        "{}",
+        text(&o.stdout)
+    );
+    assert!(!text(&o.stdout).contains("NOT converged"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     for key in [
@@ -155,6 +163,21 @@ fn bad_scenarios_exit_2_naming_the_key() {
             "services.camera.subscribes",
         ),
         ("services.watch.cpu=0", "services.watch.command"),
+        // A built-in service's process: its topics are the contract's, its CPU a number.
+        (
+            "services.camera.publishes=[\"velocity_command\"]",
+            "services.camera.publishes",
+        ),
+        ("services.camera.cpu=-1", "services.camera.cpu"),
+        ("services.camera.cpu=4096", "services.camera.cpu"),
+        (
+            "services.camera.env={ \"\" = \"1\" }",
+            "services.camera.env",
+        ),
+        ("services.camera.command=\"\"", "services.camera.command"),
+        // Frame 0 is the initial image: it cannot be faulted (in either mode).
+        ("faults.nan_frames=[0]", "faults.nan_frames"),
+        ("faults.empty_frames=[0, 5]", "faults.empty_frames"),
     ] {
         let o = run(&[
             "run",
@@ -282,4 +305,119 @@ fn render_writes_the_target_and_start_views() {
         "{err}"
     );
     assert!(!tmp.0.join("outside").exists());
+}
+
+/// A CPU that the machine does not have is refused before any process starts, naming the key
+/// and the CPUs there are.
+#[test]
+fn a_service_pinned_to_a_missing_cpu_is_refused() {
+    let tmp = TempDir::new("cpu");
+    let o = run(&[
+        "run",
+        scenario("l1-hypercatadioptric").to_str().unwrap(),
+        "--domain",
+        &format!("cli_cpu_{}", std::process::id()),
+        "--set",
+        "services.camera.cpu=1000",
+        "--out",
+        tmp.0.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 2);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("services.camera.cpu = 1000: this machine has CPUs 0 to"),
+        "{err}"
+    );
+    assert!(!tmp.0.join("summary.json").exists());
+}
+
+/// Fewer than 12 points in view at the start is an impossible scenario: exit 2 with the count,
+/// in either mode, before anything moves.
+#[test]
+fn fewer_than_12_visible_points_exits_2() {
+    let tmp = TempDir::new("few");
+    for extra in [
+        &["--in-process"][..],
+        &["--domain", &format!("cli_few_{}", std::process::id())],
+    ] {
+        let mut args = vec![
+            "run",
+            // The same start as closed_loop.rs's too_few_visible_points_is_a_clear_error.
+            scenario("l2-perspective")
+                .to_str()
+                .unwrap()
+                .to_owned()
+                .leak(),
+            "--set",
+            "points.count=12",
+            "--set",
+            "start=[4, -9, 80]",
+            "--out",
+        ];
+        args.push(tmp.0.to_str().unwrap());
+        args.extend_from_slice(extra);
+        let o = run(&args);
+        assert_exit(&o, 2);
+        let err = text(&o.stderr);
+        assert!(
+            err.contains("of the scene's points are visible") && err.contains("12"),
+            "{extra:?}: {err}"
+        );
+        assert!(!tmp.0.join("summary.json").exists(), "{extra:?}");
+    }
+}
+
+/// A bad `--domain` is the option's error, not the scenario file's.
+#[test]
+fn an_invalid_domain_is_an_error_of_the_option() {
+    let file = scenario("l1-hypercatadioptric");
+    let o = run(&["run", file.to_str().unwrap(), "--domain", "a/b"]);
+    assert_exit(&o, 2);
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("--domain") && err.contains("invalid domain name `a/b`"),
+        "{err}"
+    );
+    assert!(
+        !err.contains(file.to_str().unwrap()),
+        "blamed on the scenario file: {err}"
+    );
+}
+
+/// `sweep` runs every start and writes its table, its statistics and a steps.csv per start.
+#[test]
+fn sweep_runs_every_start_and_writes_its_tables() {
+    let tmp = TempDir::new("sweep");
+    let out = tmp.0.join("sweep");
+    let o = run(&[
+        "sweep",
+        scenario("l2-hypercatadioptric").to_str().unwrap(),
+        "--starts",
+        "4",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(report["total"], 4, "{report}");
+    let converged = report["converged"].as_u64().unwrap();
+    assert!(
+        text(&o.stdout).contains(&format!("{converged} of 4 starts converged")),
+        "{}",
+        text(&o.stdout)
+    );
+    // Starts behind or in front of the target within 5-15 m converge with the approach: the
+    // README's 100 of 100 at this noise; a sweep that converges none is broken.
+    assert!(converged >= 1, "{report}");
+    let per_start = std::fs::read_dir(out.join("starts"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".csv"))
+        .count();
+    assert_eq!(per_start, 4);
 }

@@ -45,8 +45,16 @@ struct Execution {
     #[arg(long)]
     in_process: bool,
     /// The iceoryx2 domain of a multi-process run (`default`: iceoryx2's default config).
-    #[arg(long, default_value = trifocal_runtime::domain::DEFAULT_DOMAIN)]
+    #[arg(long, default_value = trifocal_runtime::domain::DEFAULT_DOMAIN, value_parser = parse_domain)]
     domain: String,
+}
+
+/// A domain name is checked with the command line, so that a bad one is the option's error
+/// (clap's usage error, exit 2), not an error of the scenario file being run.
+fn parse_domain(name: &str) -> Result<String, String> {
+    trifocal_runtime::domain::Domain::new(name)
+        .map(|_| name.to_string())
+        .map_err(|e| e.to_string())
 }
 
 impl Execution {

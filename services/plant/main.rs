@@ -62,6 +62,9 @@ struct PlantService {
     /// No command for this long: the watchdog.
     silence: Duration,
     stalled: bool,
+    /// Realtime: how often the watchdog stopped the robot. A period the machine cannot hold
+    /// trips it at nearly every frame: one warning then, and the count at the end.
+    watchdog_stops: u64,
     pending: [Option<msgs::VelocityCommand>; PENDING],
 }
 
@@ -127,7 +130,13 @@ impl PlantService {
             self.plant
                 .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
             self.last_ns = now;
-            tracing::warn!("no command for {:?}: robot stopped", self.silence);
+            self.watchdog_stops += 1;
+            if self.watchdog_stops == 1 {
+                tracing::warn!(
+                    "no command for {:?} (2 Ts): robot stopped (further stops are counted)",
+                    self.silence
+                );
+            }
             self.applied = STOP;
             self.publish(self.expected, 0, now)?;
         }
@@ -214,6 +223,7 @@ impl Service for PlantService {
                 Duration::from_secs_f64(2.0 * ts)
             },
             stalled: false,
+            watchdog_stops: 0,
             pending: [None; PENDING],
         })
     }
@@ -248,6 +258,16 @@ impl Service for PlantService {
                 .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
             self.applied = STOP;
             self.publish(self.expected, 0, now)?;
+        }
+        if self.watchdog_stops > 1 {
+            tracing::warn!(
+                stops = self.watchdog_stops,
+                "the watchdog stopped the robot {} times, for no command within 2 Ts = {:?}: \
+                 the loop cannot keep up with timing.period_s = {} s on this machine",
+                self.watchdog_stops,
+                self.silence,
+                self.ts
+            );
         }
         tracing::info!(commands = self.expected, "robot stopped, plant stopping");
         Ok(())

@@ -669,13 +669,25 @@ mod tests {
     /// The AVX2 + FMA copy and the portable code give bit-identical estimates: every sum has
     /// its order fixed in the source (no fused multiply-add is introduced without fast-math),
     /// so a run means the same thing on every x86-64 CPU.
+    ///
+    /// On a CPU without AVX2 + FMA there is nothing to compare: the test says so on stderr
+    /// (`cargo test -- --nocapture` shows it), and fails instead when `TRIFOCAL_REQUIRE_AVX2`
+    /// is set (a CI machine known to have them must not skip it silently).
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn simd_and_portable_paths_agree_bit_for_bit() {
         if !(std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("fma"))
         {
-            return; // nothing to compare on this CPU
+            assert!(
+                std::env::var_os("TRIFOCAL_REQUIRE_AVX2").is_none(),
+                "TRIFOCAL_REQUIRE_AVX2 is set but this CPU lacks AVX2 or FMA"
+            );
+            eprintln!(
+                "SKIPPED simd_and_portable_paths_agree_bit_for_bit: this CPU lacks AVX2 or FMA, \
+                 so the AVX2 path is neither used nor compared"
+            );
+            return;
         }
         let camera =
             crate::camera::Camera::new(&crate::camera::Calibration::paper_hypercatadioptric())

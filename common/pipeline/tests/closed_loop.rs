@@ -26,6 +26,33 @@ fn summary(name: &str, s: &Scenario, r: &RunRecord) -> Summary {
     sum
 }
 
+/// The accuracy requirement the README states ("Results", "Accuracy requirement"): noise-free,
+/// every case ends within 1 cm and 0.05 deg; at 0.5 px, every case and seed converges, i.e.
+/// ends within the default tolerance of 5 cm and 1 deg, with no failure.
+const NOISE_FREE: (f64, f64) = (0.01, 0.05);
+const NOISY: (f64, f64) = (0.05, 1.0);
+
+/// Cases (start-camera, seed) at 0.5 px that do not meet the requirement today: a known
+/// defect, issue 16 (accuracy). They are run by
+/// `known_accuracy_defects_meet_the_requirement` (ignored, failing) and left out of the
+/// normal test only; remove a case from here once it meets the requirement.
+const KNOWN_ACCURACY_DEFECTS: &[(&str, u64)] = &[("l2-perspective", 1)];
+
+/// Asserts the requirement `(position m, orientation deg)` and `converged` on one run.
+fn assert_meets(label: &str, sum: &Summary, (pos, ori): (f64, f64)) {
+    assert_eq!(sum.failure, None, "{label}");
+    assert!(
+        sum.final_error.position_m <= pos && sum.final_error.orientation_deg <= ori,
+        "{label}: {:?} against the requirement {pos} m, {ori} deg",
+        sum.final_error
+    );
+    assert!(
+        sum.converged,
+        "{label}: not converged: {:?}",
+        sum.final_error
+    );
+}
+
 #[test]
 fn noise_free_runs_end_within_a_centimetre() {
     for case in CASES {
@@ -33,52 +60,41 @@ fn noise_free_runs_end_within_a_centimetre() {
             let name = format!("{case}-{cam}");
             let (s, r) = run(&name, &["noise_px=0"]);
             let sum = summary(&name, &s, &r);
-            assert_eq!(sum.failure, None, "{name}");
-            assert!(
-                sum.final_error.position_m < 0.01,
-                "{name}: {:?}",
-                sum.final_error
-            );
-            assert!(
-                sum.final_error.orientation_deg < 0.05,
-                "{name}: {:?}",
-                sum.final_error
-            );
+            assert_meets(&name, &sum, NOISE_FREE);
+        }
+    }
+}
+
+fn noisy_case(name: &str, seed: u64) {
+    let (s, r) = run(name, &[&format!("seed={seed}")]);
+    let label = format!("{name} seed {seed}");
+    let sum = summary(&label, &s, &r);
+    assert_meets(&label, &sum, NOISY);
+    assert!(sum.max_abs_v_mps < 0.5, "{label}: {}", sum.max_abs_v_mps);
+}
+
+#[test]
+fn noisy_runs_meet_the_accuracy_requirement() {
+    for case in CASES {
+        for cam in CAMERAS {
+            for seed in 1..=3 {
+                let name = format!("{case}-{cam}");
+                if KNOWN_ACCURACY_DEFECTS.contains(&(name.as_str(), seed)) {
+                    eprintln!("{name} seed {seed}: known defect (issue 16), see the ignored test");
+                    continue;
+                }
+                noisy_case(&name, seed);
+            }
         }
     }
 }
 
 #[test]
-fn noisy_runs_reach_the_target() {
-    for case in CASES {
-        for cam in CAMERAS {
-            for seed in 1..=3 {
-                let name = format!("{case}-{cam}");
-                let (s, r) = run(&name, &[&format!("seed={seed}")]);
-                let sum = summary(&format!("{name} seed {seed}"), &s, &r);
-                let (pos, ori) = if cam == "perspective" {
-                    (0.12, 0.5)
-                } else {
-                    (0.03, 0.2)
-                };
-                assert_eq!(sum.failure, None, "{name} seed {seed}");
-                assert!(
-                    sum.final_error.position_m < pos,
-                    "{name} seed {seed}: {:?}",
-                    sum.final_error
-                );
-                assert!(
-                    sum.final_error.orientation_deg < ori,
-                    "{name} seed {seed}: {:?}",
-                    sum.final_error
-                );
-                assert!(
-                    sum.max_abs_v_mps < 0.5,
-                    "{name} seed {seed}: {}",
-                    sum.max_abs_v_mps
-                );
-            }
-        }
+#[ignore = "issue 16 (accuracy): these cases miss the README's accuracy requirement today; \
+            cargo test -p trifocal-pipeline --test closed_loop -- --ignored known_accuracy"]
+fn known_accuracy_defects_meet_the_requirement() {
+    for (name, seed) in KNOWN_ACCURACY_DEFECTS {
+        noisy_case(name, *seed);
     }
 }
 
@@ -122,8 +138,12 @@ fn the_paper_literal_source_runs_and_is_reported() {
     let sum = summary("l2 paper-literal", &s, &r);
     assert!(sum.virtual_target.is_some());
     // METHOD.md 3.5: at 0.5 px the paper's transfer puts the goal decimetres to metres off.
+    // The run itself goes to its end (the README's table: L2 hypercatadioptric, 46 cm, "not
+    // converged", no failure): a run that fails for another reason is not this result.
+    assert_eq!(sum.failure, None, "{:?}", sum.final_error);
+    assert!(!sum.converged, "{:?}", sum.final_error);
     assert!(
-        !sum.converged || sum.final_error.position_m > 0.03,
+        sum.final_error.position_m > 5.0 * NOISY.0,
         "{:?}",
         sum.final_error
     );

@@ -187,12 +187,16 @@ impl RunLog {
         let by_topic: BTreeMap<String, Topic> = msgs::every_topic()
             .map(|t| (schema::channel_topic(t), t))
             .collect();
+        // mcap's MessageStream allocates whatever length a record inside a chunk claims: a
+        // damaged length would abort the process. A first pass with the length bounded finds
+        // how far the file is readable; the stream stops there.
+        let (readable_messages, bounded_damage) = bounded_scan(&buf);
         let stream = MessageStream::new_with_options(&buf, options).map_err(|e| {
             // The magic was there: anything else is damage right after it.
             log.damage = Some(format!("unreadable from the start: {e}"));
         });
         if let Ok(stream) = stream {
-            for item in stream {
+            for item in stream.take(readable_messages) {
                 let message = match item {
                     Ok(m) => m,
                     Err(e) => {
@@ -247,6 +251,9 @@ impl RunLog {
                 }
             }
         }
+        if let (None, Some(e)) = (&log.damage, &bounded_damage) {
+            log.damage = Some(damage(e, log.messages.len(), whole));
+        }
         if !whole && log.damage.is_none() {
             log.damage = Some(format!(
                 "the file is cut short (no MCAP footer: a recorder that was killed, or a copy \
@@ -298,6 +305,39 @@ impl RunLog {
 }
 
 /// Why the stream stopped, in words.
+/// Longest record a recording may hold, uncompressed: the largest message of the contract is a
+/// few KiB and an image a few MiB (this project's recorder writes 4 MiB chunks).
+const MAX_RECORD_BYTES: usize = 256 << 20;
+
+/// How many messages the file yields before its first damage, and that damage (`None`: none
+/// before the end), read as [`RunLog::open`] reads it but with every record's length bounded
+/// by [`MAX_RECORD_BYTES`] (mcap then refuses a longer one instead of allocating it).
+fn bounded_scan(buf: &[u8]) -> (usize, Option<mcap::McapError>) {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(MAX_RECORD_BYTES),
+    );
+    let (mut fed, mut messages) = (0, 0);
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(LinearReadEvent::ReadRequest(want)) => {
+                let n = want.min(buf.len() - fed);
+                reader.insert(n).copy_from_slice(&buf[fed..fed + n]);
+                reader.notify_read(n);
+                fed += n;
+            }
+            Ok(LinearReadEvent::Record { opcode, .. }) => {
+                messages += usize::from(opcode == mcap::records::op::MESSAGE);
+            }
+            Err(e) => return (messages, Some(e)),
+        }
+    }
+    (messages, None)
+}
+
 fn damage(e: &mcap::McapError, read: usize, whole: bool) -> String {
     let what = if whole {
         "the file is damaged"

@@ -181,7 +181,7 @@ impl Domain {
             let prefix = self.prefix();
             let root = PathBuf::from(self.config.global.root_path().to_string());
             for dir in [PathBuf::from("/dev/shm"), root] {
-                remove_prefixed(&dir, &prefix);
+                let _ = remove_prefixed(&dir, &prefix);
             }
         }
         true
@@ -198,19 +198,38 @@ impl Domain {
     }
 }
 
-/// Removes the files under `dir` (recursively) whose names start with `prefix`.
-fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
+/// Removes the files under `dir` (recursively) whose names start with `prefix`, and every
+/// folder that held such files and is empty once they are gone: a node's details folder
+/// (`nodes/<node id>/`) is named after the node, not the prefix, and belongs to that one node,
+/// so once its files are removed nothing of the domain may stay behind in it. A folder that
+/// held none of the domain's files is left alone (another domain's node being created), and so
+/// are the folders directly under `dir` (iceoryx2's shared `nodes/` and `services/`).
+/// Returns whether `dir` held any of the domain's files.
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> bool {
+    remove_prefixed_below(dir, prefix, 0)
+}
+
+fn remove_prefixed_below(dir: &std::path::Path, prefix: &str, depth: usize) -> bool {
     let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
+        return false;
     };
+    let mut held = false;
     for e in entries.flatten() {
         let path = e.path();
         if e.file_type().is_ok_and(|t| t.is_dir()) {
-            remove_prefixed(&path, prefix);
+            if remove_prefixed_below(&path, prefix, depth + 1) {
+                held = true;
+                if depth > 0 {
+                    // Fails, as it should, when anything else is in it.
+                    let _ = std::fs::remove_dir(&path);
+                }
+            }
         } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            held = true;
             let _ = std::fs::remove_file(&path);
         }
     }
+    held
 }
 
 /// The registry folder: one lock file per domain the launcher has used.

@@ -170,6 +170,23 @@ impl Scenario {
         }
         positive("tracking.robust_threshold_sigma", t.robust_threshold_sigma)?;
 
+        // Faults: frame 0 is the initial image, which every later frame is compared with (the
+        // run's reference view, taken once); it cannot be skipped as a later bad frame is.
+        for (key, frames) in [
+            ("faults.nan_frames", &self.faults.nan_frames),
+            ("faults.empty_frames", &self.faults.empty_frames),
+        ] {
+            if frames.contains(&0) {
+                return Err(InvalidValue::new(
+                    key,
+                    format!(
+                        "{key} contains frame 0, the initial image every later frame is \
+                         compared with: a run cannot start without it; fault frames from 1 on"
+                    ),
+                ));
+            }
+        }
+
         // Images: teach, replay, record.
         let i = &self.images;
         for (key, path) in [

@@ -2,6 +2,7 @@
 //! and stderr, shared with the launcher's terminal (warnings and errors only).
 
 use std::fs::File;
+use std::io::IsTerminal;
 use std::path::Path;
 use std::sync::Mutex;
 
@@ -19,8 +20,11 @@ pub(super) fn init(name: &str, run_dir: Option<&Path>) -> Result<(), ServiceErro
     let filter = |default: &str| {
         EnvFilter::try_from_env(LOG_ENV).unwrap_or_else(|_| EnvFilter::new(default))
     };
+    // Colour only for a terminal: the launcher's stderr is often a file or a pipe (CI, a
+    // test, `2> log`), where escape codes are noise.
     let stderr = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
         .with_filter(filter("warn"));
     let file = match run_dir {
@@ -31,6 +35,7 @@ pub(super) fn init(name: &str, run_dir: Option<&Path>) -> Result<(), ServiceErro
             Some(
                 tracing_subscriber::fmt::layer()
                     .json()
+                    .with_ansi(false)
                     .with_writer(Mutex::new(file))
                     .with_filter(filter("info")),
             )

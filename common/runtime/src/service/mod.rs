@@ -52,6 +52,28 @@ pub struct ServiceArgs {
 /// gives it (`[services.<name>]`).
 pub const SERVICE_NAME_ENV: &str = "TRIFOCAL_SERVICE";
 
+/// A fault for tests of the latency figures: a service whose environment sets this to a number
+/// of microseconds spends that long more on every frame (a sleep inside its stage time, so the
+/// stage's histogram and the end-to-end latency both grow by it). Set it per process with the
+/// scenario's `[services.<name>] env = { TRIFOCAL_FAULT_DELAY_US = "30000" }`.
+pub const FAULT_DELAY_ENV: &str = "TRIFOCAL_FAULT_DELAY_US";
+
+/// The delay [`FAULT_DELAY_ENV`] asks for; an unreadable value is an error naming it.
+fn fault_delay() -> Result<Option<std::time::Duration>, ServiceError> {
+    match std::env::var(FAULT_DELAY_ENV) {
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Err(e) => Err(format!("{FAULT_DELAY_ENV}: {e}").into()),
+        Ok(v) => v
+            .trim()
+            .parse::<u64>()
+            .map(|us| Some(std::time::Duration::from_micros(us)))
+            .map_err(|e| {
+                format!("{FAULT_DELAY_ENV} = {v:?} is not a whole number of microseconds: {e}")
+                    .into()
+            }),
+    }
+}
+
 /// A service's start-up state.
 pub struct ServiceContext {
     /// The name the graph gives it (`TRIFOCAL_SERVICE`), else [`Service::NAME`]: its node, log,
@@ -106,15 +128,18 @@ pub struct Work {
     steady: steady::SteadyState,
     /// Histograms saved beside the stage's own (the plant's end-to-end latency).
     extra: Vec<(&'static str, Histogram<u64>)>,
+    /// [`FAULT_DELAY_ENV`].
+    delay: Option<std::time::Duration>,
 }
 
 impl Work {
-    fn new(name: &str, scenario: &Scenario) -> Self {
+    fn new(name: &str, scenario: &Scenario, delay: Option<std::time::Duration>) -> Self {
         Self {
             name: name.to_owned(),
             latency: latency_histogram(),
             steady: steady::SteadyState::new(scenario),
             extra: Vec::new(),
+            delay,
         }
     }
 
@@ -122,7 +147,11 @@ impl Work {
     /// timed from now until [`Work::end`].
     pub fn begin(&mut self, seq: u64) -> Instant {
         self.steady.frame(seq);
-        Instant::now()
+        let begun = Instant::now();
+        if let Some(delay) = self.delay {
+            std::thread::sleep(delay);
+        }
+        begun
     }
 
     /// The frame's work begun at `begun` is done: its time goes into the stage's histogram.
@@ -211,8 +240,12 @@ fn start(name: &str, args: &ServiceArgs) -> Result<ServiceContext, ServiceError>
 
 /// The loop: a first pass, then one wake-up at a time until a stop is asked for.
 fn run<S: Service>(ctx: &ServiceContext) -> Result<(), ServiceError> {
+    let delay = fault_delay()?;
+    if let Some(d) = delay {
+        tracing::warn!("{FAULT_DELAY_ENV}: every frame is delayed by {d:?} (a test fault)");
+    }
     let mut service = S::new(ctx)?;
-    let mut work = Work::new(&ctx.name, &ctx.scenario);
+    let mut work = Work::new(&ctx.name, &ctx.scenario, delay);
     // The first pass does not wait: a sample may be queued already.
     let mut wake = Wake::Events;
     while wake != Wake::Stop {
