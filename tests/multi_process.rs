@@ -601,10 +601,6 @@ fn a_failed_multi_process_run_exits_3_with_its_failure() {
 fn stale_resources_of_another_domain_are_cleaned_at_start() {
     let a = Sandbox::new("stalea");
     let b = Sandbox::new("staleb");
-    // A is a domain a launcher used (its registry entry, not held by any run).
-    let registry = trifocal_runtime::domain::registry_dir();
-    std::fs::create_dir_all(&registry).unwrap();
-    std::fs::write(registry.join(&a.domain), "0\n").unwrap();
     let scenario_file = a.out("scenario.toml");
     std::fs::copy(scenario("l1-hypercatadioptric"), &scenario_file).unwrap();
     let mut tensor = Command::new(env!("CARGO_BIN_EXE_trifocal-tensor"))
@@ -625,10 +621,16 @@ fn stale_resources_of_another_domain_are_cleaned_at_start() {
     tensor.kill().unwrap();
     tensor.wait().unwrap();
     assert!(!a.leftovers().is_empty());
+    // A is a domain a launcher used (its registry entry, held by no run). Registered only now:
+    // a launcher starting meanwhile would find it empty and forget it.
+    let registry = trifocal_runtime::domain::registry_dir();
+    std::fs::create_dir_all(&registry).unwrap();
+    std::fs::write(registry.join(&a.domain), "0\n").unwrap();
 
     let (status, text) = b.run("l1-hypercatadioptric", "run", &[]);
     assert_eq!(status.code(), Some(0), "{text}");
-    assert!(text.contains("removed the stale resources of"), "{text}");
+    // Any launcher that starts meanwhile (another test's, in its own domain) cleans A as well,
+    // so which one said "removed the stale resources" is not this test's to know: A is clean.
     assert_eq!(
         a.leftovers(),
         Vec::<String>::new(),

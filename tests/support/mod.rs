@@ -339,8 +339,10 @@ pub fn short_realtime_run(sandbox: &Sandbox, extra: &[&str]) -> serde_json::Valu
     );
     // The initial move (t_s empty or NaN), then the law from t = 0 to its end, 2 s.
     let last_t: f64 = rows.last().unwrap()[1].parse().unwrap();
+    // The camera's clock decides the last frame: within a frame of the end, or two when the
+    // last one was dropped.
     assert!(
-        last_t >= 2.0 - 0.02 - 1e-9,
+        last_t >= 2.0 - 2.0 * 0.02 - 1e-9,
         "the law stopped at t = {last_t} s: {text}"
     );
     assert!(
