@@ -237,3 +237,35 @@ proptest! {
         load(SCENARIOS[file], &args)?;
     }
 }
+
+/// Regression (found by `set_overrides_load_or_are_clear_errors`): a room or block metres to
+/// 1e308 across made the texel count overflow (a panic in debug builds, a wrong count in
+/// release); it is refused, naming `world.texel_m`.
+#[test]
+fn a_world_too_large_to_texture_is_refused_not_a_panic() {
+    for sets in [
+        &["world.x_min_m=-1e308", "world.x_max_m=1e308"][..],
+        &[
+            "world.y_min_m=-1e300",
+            "world.y_max_m=1e300",
+            "world.texel_m=1e-300",
+        ],
+    ] {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let err = Scenario::from_toml_str_with_overrides(SCENARIOS[0], ORIGIN, &sets)
+            .expect_err("a room that cannot be textured");
+        let text = err.to_string();
+        assert!(
+            text.contains("world.") && text.starts_with(ORIGIN),
+            "{sets:?}: {text}"
+        );
+    }
+    // The case the fuzz test found, for every key it can be given to.
+    for key in keys() {
+        let sets = vec![format!("{key}=[-1e-320, 1e308]")];
+        match Scenario::from_toml_str_with_overrides(SCENARIOS[0], ORIGIN, &sets) {
+            Ok(s) => assert!(s.validate().is_ok(), "{key}"),
+            Err(e) => assert!(e.to_string().starts_with(ORIGIN), "{key}: {e}"),
+        }
+    }
+}

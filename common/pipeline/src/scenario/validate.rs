@@ -384,7 +384,8 @@ impl Scenario {
             .into_iter()
             .chain(w.blocks.iter().map(|b| b.surface_size_m(&room)))
             .map(|size| trifocal_vision::render::Texture::texels(size, w.texel_m))
-            .sum();
+            // Saturating: a huge room's count must compare as huge, not overflow.
+            .fold(0, u64::saturating_add);
         if texels > trifocal_vision::render::MAX_WORLD_TEXELS {
             return Err(InvalidValue::new(
                 "world.texel_m",
