@@ -409,6 +409,38 @@ mod tests {
             .to_string()
     }
 
+    /// What a named domain's release removes from iceoryx2's folder: its files, and a node's
+    /// details folder (named after the node id, not the prefix) once they empty it, even when
+    /// iceoryx2 itself could not remove the node; never the shared folders, nor a folder with
+    /// another domain's files, nor an empty one that held none of ours.
+    #[test]
+    fn releasing_a_domain_removes_the_node_folders_it_empties() {
+        let root =
+            std::env::temp_dir().join(format!("trifocal-unit-release-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let ours = root.join("nodes/111");
+        let theirs = root.join("nodes/222");
+        let forming = root.join("nodes/333");
+        for dir in [&ours, &theirs, &forming, &root.join("services")] {
+            std::fs::create_dir_all(dir).unwrap();
+        }
+        std::fs::write(ours.join("tfs_a.1.port_tag"), "").unwrap();
+        std::fs::write(ours.join("tfs_a.2.service_tag"), "").unwrap();
+        std::fs::write(theirs.join("tfs_b.1.port_tag"), "").unwrap();
+        std::fs::write(root.join("nodes/tfs_a.111.node_monitor"), "").unwrap();
+        std::fs::write(root.join("services/tfs_a.x.service"), "").unwrap();
+        assert!(remove_prefixed(&root, "tfs_a."));
+        assert!(!ours.exists(), "the emptied node folder is left");
+        assert!(theirs.join("tfs_b.1.port_tag").exists());
+        assert!(
+            forming.exists(),
+            "an empty folder that held none of ours is removed"
+        );
+        assert!(root.join("nodes").is_dir() && root.join("services").is_dir());
+        assert!(!root.join("services/tfs_a.x.service").exists());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
     #[test]
     fn a_claim_waits_out_another_launchers_cleanup_of_the_domain() {
         let domain = unique("cleaned");
