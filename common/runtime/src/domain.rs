@@ -182,7 +182,7 @@ impl Domain {
             let prefix = self.prefix();
             let root = PathBuf::from(self.config.global.root_path().to_string());
             for dir in [PathBuf::from("/dev/shm"), root] {
-                remove_prefixed(&dir, &prefix);
+                let _ = remove_prefixed(&dir, &prefix);
             }
         }
         true
@@ -199,19 +199,38 @@ impl Domain {
     }
 }
 
-/// Removes the files under `dir` (recursively) whose names start with `prefix`.
-fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
+/// Removes the files under `dir` (recursively) whose names start with `prefix`, and every
+/// folder that held such files and is empty once they are gone: a node's details folder
+/// (`nodes/<node id>/`) is named after the node, not the prefix, and belongs to that one node,
+/// so once its files are removed nothing of the domain may stay behind in it. A folder that
+/// held none of the domain's files is left alone (another domain's node being created), and so
+/// are the folders directly under `dir` (iceoryx2's shared `nodes/` and `services/`).
+/// Returns whether `dir` held any of the domain's files.
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> bool {
+    remove_prefixed_below(dir, prefix, 0)
+}
+
+fn remove_prefixed_below(dir: &std::path::Path, prefix: &str, depth: usize) -> bool {
     let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
+        return false;
     };
+    let mut held = false;
     for e in entries.flatten() {
         let path = e.path();
         if e.file_type().is_ok_and(|t| t.is_dir()) {
-            remove_prefixed(&path, prefix);
+            if remove_prefixed_below(&path, prefix, depth + 1) {
+                held = true;
+                if depth > 0 {
+                    // Fails, as it should, when anything else is in it.
+                    let _ = std::fs::remove_dir(&path);
+                }
+            }
         } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            held = true;
             let _ = std::fs::remove_file(&path);
         }
     }
+    held
 }
 
 /// The registry folder: one lock file per domain the launcher has used.
@@ -389,6 +408,38 @@ mod tests {
             .unwrap()
             .trim()
             .to_string()
+    }
+
+    /// What a named domain's release removes from iceoryx2's folder: its files, and a node's
+    /// details folder (named after the node id, not the prefix) once they empty it, even when
+    /// iceoryx2 itself could not remove the node; never the shared folders, nor a folder with
+    /// another domain's files, nor an empty one that held none of ours.
+    #[test]
+    fn releasing_a_domain_removes_the_node_folders_it_empties() {
+        let root =
+            std::env::temp_dir().join(format!("trifocal-unit-release-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let ours = root.join("nodes/111");
+        let theirs = root.join("nodes/222");
+        let forming = root.join("nodes/333");
+        for dir in [&ours, &theirs, &forming, &root.join("services")] {
+            std::fs::create_dir_all(dir).unwrap();
+        }
+        std::fs::write(ours.join("tfs_a.1.port_tag"), "").unwrap();
+        std::fs::write(ours.join("tfs_a.2.service_tag"), "").unwrap();
+        std::fs::write(theirs.join("tfs_b.1.port_tag"), "").unwrap();
+        std::fs::write(root.join("nodes/tfs_a.111.node_monitor"), "").unwrap();
+        std::fs::write(root.join("services/tfs_a.x.service"), "").unwrap();
+        assert!(remove_prefixed(&root, "tfs_a."));
+        assert!(!ours.exists(), "the emptied node folder is left");
+        assert!(theirs.join("tfs_b.1.port_tag").exists());
+        assert!(
+            forming.exists(),
+            "an empty folder that held none of ours is removed"
+        );
+        assert!(root.join("nodes").is_dir() && root.join("services").is_dir());
+        assert!(!root.join("services/tfs_a.x.service").exists());
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]

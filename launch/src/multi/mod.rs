@@ -191,6 +191,9 @@ pub fn run_multi_process(
             let (run, restarts) = (supervised.run, supervised.restarts);
             match supervised.ended {
                 Ok(failure) => Ok((failure, None, run, restarts)),
+                // A stage found the run impossible before its first step (too few points):
+                // an error of the scenario, as in process, with no run to keep.
+                Err(e @ LaunchError::Run(_)) => Err(e),
                 // The run started: the steps before the end are kept, and the failure says
                 // what ended it.
                 Err(e) if supervised.started => Ok((
