@@ -55,7 +55,7 @@ fn control_step(c: &mut Criterion) {
         if let Some(refs) = &out.references {
             tensor.set_references(refs.clone());
         }
-        plant.step(&out.command, ts);
+        plant.step(&out.command, ts).expect("a valid command");
         seq += 1;
         if out.telemetry.t_s >= 10.0 {
             synthetic.render(plant.pose(), seq, seq as f64 * ts, &mut frame);

@@ -87,7 +87,7 @@ pub fn replay(path: &Path, from: FromStage, out: Option<PathBuf>) -> anyhow::Res
     if replayed.ended_early {
         println!(
             "  the recording ends at step {} before the run did (cut short, or stopped)",
-            record.steps.len()
+            record.steps.count()
         );
     }
     println!(

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use trifocal_pipeline::output::Summary;
 use trifocal_pipeline::report::write_run_dir;
-use trifocal_pipeline::runner::{RunRecord, run_in_process_with_progress};
+use trifocal_pipeline::runner::{RunRecord, run_in_process_writing};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 use trifocal_runtime::graph::{Graph, RECORDER};
 
@@ -113,14 +113,16 @@ pub fn execute(
             let terminal = std::io::stderr().is_terminal();
             let t_end = scenario.t_end_s;
             let mut shown = f64::NEG_INFINITY;
-            let record = run_in_process_with_progress(scenario, |t| {
+            // Each step is written to steps.csv as it is taken: a fixed memory at any length.
+            let progress = |t: f64| {
                 // A progress line on a terminal, redrawn every simulated 10 s.
                 if terminal && t - shown >= 10.0 {
                     shown = t;
                     eprint!("\r  t = {t:5.1} s of {t_end} s");
                 }
-            })
-            .with_context(|| origin.to_owned())?;
+            };
+            let record = run_in_process_writing(scenario, progress, &out.join("steps.csv"))
+                .with_context(|| origin.to_owned())?;
             if terminal {
                 eprintln!();
             }

@@ -14,10 +14,10 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use trifocal_msgs::{self as msgs, Header, monotonic_ns, run_command, source};
 use trifocal_pipeline::frame::VelocityCommand;
-use trifocal_pipeline::plant::Plant;
+use trifocal_pipeline::plant::{Plant, PlantFault};
 use trifocal_pipeline::scenario::TimingMode;
 use trifocal_runtime::convert::{
-    OdometryReading, command_from_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
+    OdometryReading, command_from_msg, failure_to_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
 };
 use trifocal_runtime::graph::END_TO_END;
 use trifocal_runtime::ipc::{Publisher, Subscriber};
@@ -62,6 +62,8 @@ struct PlantService {
     /// No command for this long: the watchdog.
     silence: Duration,
     stalled: bool,
+    /// The plant refused a command or a pose (`guard`): the run has ended, the robot stands.
+    failed: bool,
     pending: [Option<msgs::VelocityCommand>; PENDING],
 }
 
@@ -110,9 +112,35 @@ impl PlantService {
         Ok(())
     }
 
+    /// The last check before the wheels refused `fault` (at frame `frame_seq`): the robot
+    /// stops where it is, the run ends with the failure, and no command moves it any more.
+    fn refuse(&mut self, fault: PlantFault, frame_seq: u64) -> Result<(), ServiceError> {
+        self.failed = true;
+        self.applied = STOP;
+        let failure = fault.into_failure(frame_seq);
+        tracing::error!(frame = frame_seq, "the run ends: {failure}");
+        let header = Header::new(frame_seq, 0, source::PLANT);
+        self.failures
+            .send(|m| failure_to_msg(&failure, header, m))?;
+        Ok(())
+    }
+
+    /// Realtime: the applied command (checked when it came) up to `now`.
+    fn advance_to(&mut self, now: u64) -> Result<(), ServiceError> {
+        let dt = now.saturating_sub(self.last_ns) as f64 * 1e-9;
+        self.last_ns = now;
+        if let Err(fault) = self.plant.step(&self.applied, dt) {
+            self.refuse(fault, self.applied.frame_seq)?;
+        }
+        Ok(())
+    }
+
     /// No command within the watchdog's silence.
     fn silent(&mut self) -> Result<(), ServiceError> {
         self.last_command = Instant::now(); // the next warning after another silence
+        if self.failed {
+            return Ok(());
+        }
         if self.lockstep {
             if !self.stalled {
                 self.stalled = true;
@@ -124,9 +152,10 @@ impl PlantService {
             }
         } else if self.applied != STOP {
             let now = monotonic_ns();
-            self.plant
-                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
-            self.last_ns = now;
+            self.advance_to(now)?;
+            if self.failed {
+                return Ok(());
+            }
             tracing::warn!("no command for {:?}: robot stopped", self.silence);
             self.applied = STOP;
             self.publish(self.expected, 0, now)?;
@@ -145,6 +174,9 @@ impl PlantService {
         })?;
         for i in 0..n {
             let Some(m) = self.pending[i] else { continue };
+            if self.failed {
+                continue;
+            }
             let begun = work.begin(m.header.seq);
             let received = monotonic_ns();
             self.last_command = Instant::now();
@@ -158,13 +190,25 @@ impl PlantService {
                     );
                     continue;
                 }
-                self.plant.step(&command, self.ts);
+                if let Err(fault) = self.plant.step(&command, self.ts) {
+                    self.refuse(fault, command.frame_seq)?;
+                    continue;
+                }
                 self.applied = command;
                 self.expected += 1;
             } else {
-                self.plant
-                    .step(&self.applied, (received - self.last_ns) as f64 * 1e-9);
-                self.last_ns = received;
+                // Checked before it is applied from now on; the previous one up to now.
+                if let Err(fault) = self.plant.check(&command) {
+                    self.advance_to(received)?;
+                    if !self.failed {
+                        self.refuse(fault.into(), command.frame_seq)?;
+                    }
+                    continue;
+                }
+                self.advance_to(received)?;
+                if self.failed {
+                    continue;
+                }
                 self.applied = command;
                 self.expected = command.frame_seq + 1;
             }
@@ -214,6 +258,7 @@ impl Service for PlantService {
                 Duration::from_secs_f64(2.0 * ts)
             },
             stalled: false,
+            failed: false,
             pending: [None; PENDING],
         })
     }
@@ -242,10 +287,9 @@ impl Service for PlantService {
 
     /// Leaving: the robot stops.
     fn stop(&mut self, _: &mut Work) -> Result<(), ServiceError> {
-        if self.started && !self.lockstep {
+        if self.started && !self.lockstep && !self.failed {
             let now = monotonic_ns();
-            self.plant
-                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
+            self.advance_to(now)?;
             self.applied = STOP;
             self.publish(self.expected, 0, now)?;
         }

@@ -184,14 +184,32 @@ pub enum EstimationError {
     )]
     NoConsensus { inliers: usize, need: usize },
     #[error(
-        "degenerate configuration: the triplets do not determine the tensor \
-         (only {distinct} distinct of {got}; {need} are needed, and not all on one line or plane)"
+        "degenerate configuration: the triplets do not determine the tensor ({})",
+        degenerate_detail(*got, *distinct, *need)
     )]
     Degenerate {
         got: usize,
         distinct: usize,
         need: usize,
     },
+}
+
+/// Why triplets are degenerate: too few distinct ones, or enough that are numerically too
+/// alike (bearings nearly parallel, or on one line or plane) for the system to have a
+/// one-dimensional null space.
+fn degenerate_detail(got: usize, distinct: usize, need: usize) -> String {
+    if distinct < need {
+        format!(
+            "only {distinct} distinct of {got}; {need} are needed, and not all on one line or \
+             plane"
+        )
+    } else {
+        format!(
+            "{got} triplets, {distinct} of them distinct, {need} needed: distinct but numerically \
+             degenerate, their bearings too nearly parallel or on one line or plane for the \
+             linear system to have a one-dimensional null space"
+        )
+    }
 }
 
 /// A reusable estimator: fixed-capacity workspaces, so estimating allocates nothing.

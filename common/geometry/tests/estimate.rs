@@ -315,6 +315,43 @@ fn duplicate_points_are_a_clear_error() {
 }
 
 #[test]
+fn distinct_but_numerically_degenerate_triplets_are_not_called_too_few() {
+    // One point seen 20 times, each time a hair apart (a virtual camera far above the scene
+    // sees every point like this): every triplet distinct, together no tensor.
+    let mut est = TensorEstimator::new();
+    let t = tensor_cases()[1].triplets()[0];
+    let near: Vec<BearingTriplet> = (0..20)
+        .map(|k| {
+            let e = k as f64 * 1e-13;
+            BearingTriplet::new(
+                t.target + DVec3::new(e, -e, 0.0),
+                t.c1,
+                t.c2 + DVec3::splat(e),
+            )
+        })
+        .collect();
+    let err = est.estimate(&near, UnknownSet::Virtual20).unwrap_err();
+    let EstimationError::Degenerate {
+        got,
+        distinct,
+        need,
+    } = err
+    else {
+        panic!("{err}");
+    };
+    assert_eq!((got, distinct), (20, 20));
+    assert!(distinct >= need);
+    let text = err.to_string();
+    assert!(!text.contains("only 20 distinct of 20"), "{text}");
+    assert!(
+        text.contains(
+            "20 triplets, 20 of them distinct, 5 needed: distinct but numerically degenerate"
+        ),
+        "{text}"
+    );
+}
+
+#[test]
 fn capacity_is_enforced() {
     let mut est = TensorEstimator::new();
     let t = tensor_cases()[0].triplets();

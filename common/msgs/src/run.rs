@@ -41,6 +41,13 @@ pub mod failure_kind {
     /// The tracker cannot start (`text`): the teach image is too poor, or frame 0 shares too
     /// few features with it. The run cannot start.
     pub const CAMERA_START: u32 = 8;
+    /// A value that must not go on was not finite (`text` names it with its values, e.g.
+    /// `command (v = NaN m/s, w = NaN rad/s)`; `header.source` is the stage that stopped it:
+    /// control before sending a command, the plant before applying one).
+    pub const NON_FINITE: u32 = 9;
+    /// A command beyond the run's limits (`text`: its values and the bounds), stopped by the
+    /// stage in `header.source`.
+    pub const OUT_OF_LIMITS: u32 = 10;
 }
 
 /// Capacity of [`RunFailure::text`], bytes of UTF-8.

@@ -11,6 +11,7 @@ use crate::frame::{
     FeatureFrame, FrameFault, Recovered, ReferenceKind, ReferenceViews, TensorOutput,
     VelocityCommand, ViewSet,
 };
+use crate::guard::{CommandBounds, CommandFault};
 
 /// Fewest points the start and target views must share: T(0) has 12 unknowns... and needs 3
 /// triplets at the very least, but a usable estimate under noise needs far more.
@@ -133,6 +134,17 @@ pub enum ControlStageError {
         /// The heading the tensor measured, NaN when the measurement was not finite.
         measured_phi_deg: f64,
     },
+    /// The tensor estimate of the frame has a non-finite element: nothing can be measured.
+    #[error("frame {frame_seq}: non-finite tensor estimate ({element} = {value})")]
+    NonFiniteEstimate {
+        frame_seq: u64,
+        element: trifocal_geometry::tensor::Element,
+        value: f64,
+    },
+    /// The command computed is not finite or beyond the limits ([`CommandBounds::check`]): it
+    /// is not sent, and the run ends.
+    #[error("frame {frame_seq}: {fault}")]
+    BadCommand { frame_seq: u64, fault: CommandFault },
 }
 
 /// Settings of the stage, from the scenario.
@@ -163,6 +175,10 @@ pub struct ControlStage {
     controller: Option<Controller>,
     /// The last command sent, held over a skipped frame (none yet: stand still).
     last: (f64, f64),
+    /// What a command may be before it leaves the stage.
+    bounds: CommandBounds,
+    /// Frames whose command is made NaN before the check (`faults.nan_commands`).
+    nan_commands: Vec<u64>,
 }
 
 impl ControlStage {
@@ -177,7 +193,16 @@ impl ControlStage {
             vt: None,
             controller: None,
             last: (0.0, 0.0),
+            bounds: CommandBounds::new(&settings.controller.limits, settings.move_speed_mps),
+            nan_commands: Vec::new(),
         }
+    }
+
+    /// The commands of these frames made NaN before the stage checks them (a test of the
+    /// check: `faults.nan_commands`).
+    pub fn with_nan_commands(mut self, frames: Vec<u64>) -> Self {
+        self.nan_commands = frames;
+        self
     }
 
     /// The reference views whose estimates the next step needs (`None` during the initial
@@ -223,7 +248,32 @@ impl ControlStage {
                 telemetry: Telemetry::NONE,
             });
         }
-        let out = self.step_valid(frame, odometry_m, estimate)?;
+        if let Some(e) = estimate {
+            let flat = e.tensor.to_flat();
+            if let Some((n, &value)) = flat.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(ControlStageError::NonFiniteEstimate {
+                    frame_seq: frame.seq,
+                    element: trifocal_geometry::tensor::Element {
+                        i: (n / 9) as u8,
+                        j: (n / 3 % 3) as u8,
+                        k: (n % 3) as u8,
+                    },
+                    value,
+                });
+            }
+        }
+        let mut out = self.step_valid(frame, odometry_m, estimate)?;
+        if self.nan_commands.contains(&frame.seq) {
+            out.command.v = f64::NAN;
+            out.command.w = f64::NAN;
+        }
+        // The one check before a command leaves control, in process and in the service.
+        self.bounds
+            .check(&out.command)
+            .map_err(|fault| ControlStageError::BadCommand {
+                frame_seq: frame.seq,
+                fault,
+            })?;
         self.last = (out.command.v, out.command.w);
         Ok(out)
     }

@@ -7,6 +7,7 @@
 pub mod camera;
 pub mod control_stage;
 pub mod frame;
+pub mod guard;
 pub mod image_camera;
 pub mod image_tracking;
 pub mod output;
@@ -16,6 +17,7 @@ pub mod replay_report;
 pub mod report;
 pub mod runner;
 pub mod scenario;
+pub mod steps;
 pub mod sweep;
 pub mod teach;
 pub mod tensor_stage;

@@ -8,7 +8,6 @@ use serde::Serialize;
 use trifocal_geometry::camera::ModelKind;
 use trifocal_geometry::tensor::PlanarPose;
 
-use crate::control_stage::StepPhase;
 use crate::runner::{RunRecord, StepRecord};
 use crate::scenario::Scenario;
 
@@ -21,35 +20,46 @@ pub const STEPS_HEADER: &str =
 pub fn write_steps_csv(mut out: impl Write, steps: &[StepRecord]) -> io::Result<()> {
     writeln!(out, "{STEPS_HEADER}")?;
     for s in steps {
-        let t = &s.telemetry;
-        writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            s.seq,
-            cell(t.t_s),
-            cell(s.pose.x),
-            cell(s.pose.y),
-            cell(s.pose.phi.to_degrees()),
-            cell(s.command.v),
-            cell(s.command.w.to_degrees()),
-            cell(t.xi1),
-            cell(t.xi2),
-            cell(t.xi1d),
-            cell(t.xi2d),
-            cell(t.psi.to_degrees()),
-            t.features_used,
-            s.phase.label()
-        )?;
+        write_step_row(&mut out, s)?;
     }
     Ok(())
 }
 
-/// Shortest representation that reads back to the same f64 (deterministic), empty for NaN.
-fn cell(v: f64) -> String {
-    if v.is_nan() {
-        String::new()
-    } else {
-        format!("{v}")
+/// One row of `steps.csv` (what [`write_steps_csv`] writes for each step, and a
+/// [`StepLog`](crate::steps::StepLog) as each step arrives).
+pub fn write_step_row(mut out: impl Write, s: &StepRecord) -> io::Result<()> {
+    let t = &s.telemetry;
+    writeln!(
+        out,
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        s.seq,
+        Cell(t.t_s),
+        Cell(s.pose.x),
+        Cell(s.pose.y),
+        Cell(s.pose.phi.to_degrees()),
+        Cell(s.command.v),
+        Cell(s.command.w.to_degrees()),
+        Cell(t.xi1),
+        Cell(t.xi2),
+        Cell(t.xi1d),
+        Cell(t.xi2d),
+        Cell(t.psi.to_degrees()),
+        t.features_used,
+        s.phase.label()
+    )
+}
+
+/// Shortest representation that reads back to the same f64 (deterministic), empty for NaN;
+/// written in place (no `String` per cell: a long run writes millions).
+struct Cell(f64);
+
+impl std::fmt::Display for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_nan() {
+            Ok(())
+        } else {
+            write!(f, "{}", self.0)
+        }
     }
 }
 
@@ -186,24 +196,23 @@ impl ApproachOut {
     /// `None` when no step was an approach step. Times count every step from the first go step
     /// to the first turn step, and from there to the hand-over (skipped frames included).
     pub fn of(steps: &[StepRecord], ts: f64) -> Option<Self> {
-        let first = steps.iter().position(|s| s.phase.is_approach())?;
-        let end = steps[first..]
-            .iter()
-            .position(|s| s.phase.is_law())
-            .map_or(steps.len(), |i| first + i);
-        let turn = steps[first..end]
-            .iter()
-            .position(|s| s.phase == StepPhase::ApproachTurn)
-            .map_or(end, |i| first + i);
-        let path_m = steps[first..end]
-            .iter()
-            .map(|s| s.command.v.abs() * ts)
-            .sum();
+        Self::of_log(
+            &crate::steps::StepLog::from_steps(steps.iter().copied()),
+            ts,
+        )
+    }
+
+    /// The same from a log's running aggregates (every step, also those it did not keep).
+    pub fn of_log(log: &crate::steps::StepLog, ts: f64) -> Option<Self> {
+        let a = log.approach();
+        let first = a.first?;
+        let end = a.end.map_or(log.count(), |(i, _)| i);
+        let turn = a.turn.unwrap_or(end);
         Some(Self {
             go_s: (turn - first) as f64 * ts,
             turn_s: (end - turn) as f64 * ts,
-            path_m,
-            handover_s: steps.get(end).map(|s| s.telemetry.t_s),
+            path_m: a.sum_abs_v * ts,
+            handover_s: a.end.map(|(_, t)| t),
         })
     }
 }
@@ -309,8 +318,6 @@ impl Summary {
             (ModelKind::Unified, Some(z)) => format!("unified, zeta = {z}"),
             (ModelKind::Unified, None) => "unified".into(),
         };
-        let max_abs =
-            |f: fn(&StepRecord) -> f64| run.steps.iter().map(f).fold(0.0f64, |a, v| a.max(v.abs()));
         Self {
             scenario: scenario_name.to_string(),
             description: scenario.description.clone(),
@@ -318,7 +325,7 @@ impl Summary {
             camera,
             seed: scenario.seed,
             noise_px: scenario.noise_px,
-            steps: run.steps.len(),
+            steps: run.steps.count() as usize,
             final_pose: PoseOut {
                 x_m: p.x,
                 y_m: p.y,
@@ -331,8 +338,8 @@ impl Summary {
             converged,
             failure: run.failure.as_ref().map(|f| f.to_string()),
             warning: scenario.domain_warning(),
-            max_abs_v_mps: max_abs(|s| s.command.v),
-            max_abs_w_dps: max_abs(|s| s.command.w.to_degrees()),
+            max_abs_v_mps: run.steps.max_abs_v(),
+            max_abs_w_dps: run.steps.max_abs_w().to_degrees(),
             virtual_target: run.virtual_target.as_ref().map(|vt| VirtualTargetOut {
                 normaliser: vt.normaliser.to_string(),
                 phi1_deg: vt.phi1.to_degrees(),
@@ -341,7 +348,7 @@ impl Summary {
                 virtual_height_m: vt.virtual_height_m,
                 points: vt.points,
             }),
-            approach: ApproachOut::of(&run.steps, scenario.timing.period_s),
+            approach: ApproachOut::of_log(&run.steps, scenario.timing.period_s),
             latency_us: LatencyOut {
                 end_to_end: Percentiles::of(&run.latency.end_to_end),
                 stages: InOrder(

@@ -8,6 +8,7 @@ use trifocal_control::wrap;
 use trifocal_geometry::tensor::PlanarPose;
 
 use crate::frame::VelocityCommand;
+use crate::guard::{CommandBounds, CommandFault};
 use crate::recording::{Recording, RecordingError};
 use crate::scenario::Scenario;
 
@@ -16,6 +17,32 @@ pub struct Plant {
     pose: PlanarPose,
     odometry_m: f64,
     replay: Option<Replay>,
+    /// What a command may be ([`Plant::for_scenario`]'s); without, only finite is checked.
+    bounds: Option<CommandBounds>,
+}
+
+/// Why the plant refused to move: the last check before the wheels.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum PlantFault {
+    #[error(transparent)]
+    Command(#[from] CommandFault),
+    /// Integrating a valid command gave a non-finite pose (the pose is left as it was).
+    #[error("non-finite pose (x = {x} m, y = {y} m, phi = {phi} rad)")]
+    NonFinitePose { x: f64, y: f64, phi: f64 },
+}
+
+impl PlantFault {
+    /// The failure that ends the run, at the frame whose command the plant was applying.
+    pub fn into_failure(self, frame_seq: u64) -> crate::runner::Failure {
+        match self {
+            PlantFault::Command(fault) => fault.into_failure("plant", frame_seq),
+            PlantFault::NonFinitePose { x, y, phi } => crate::runner::Failure::NonFinite {
+                stage: "plant".to_owned(),
+                frame_seq,
+                what: format!("pose (x = {x} m, y = {y} m, phi = {phi} rad)"),
+            },
+        }
+    }
 }
 
 /// The recorded poses a replaying plant follows, frame by frame.
@@ -35,18 +62,23 @@ impl Plant {
             pose: start,
             odometry_m: 0.0,
             replay: None,
+            bounds: None,
         }
     }
 
     /// The scenario's robot: at its start, or following the ground truth of the recording it
     /// replays (a recording without poses: the commands move a simulated robot from `start`).
     pub fn for_scenario(scenario: &Scenario) -> Result<Self, RecordingError> {
-        let Some(dir) = &scenario.images.replay else {
-            return Ok(Self::new(scenario.start_pose()));
-        };
-        Ok(match Recording::open(dir)?.poses() {
-            Some(poses) => Self::replaying(poses, scenario.timing.period_s),
+        let plant = match &scenario.images.replay {
             None => Self::new(scenario.start_pose()),
+            Some(dir) => match Recording::open(dir)?.poses() {
+                Some(poses) => Self::replaying(poses, scenario.timing.period_s),
+                None => Self::new(scenario.start_pose()),
+            },
+        };
+        Ok(Self {
+            bounds: Some(CommandBounds::for_scenario(scenario)),
+            ..plant
         })
     }
 
@@ -61,6 +93,7 @@ impl Plant {
                 elapsed_s: 0.0,
                 frame: 0,
             }),
+            bounds: None,
         }
     }
 
@@ -79,16 +112,41 @@ impl Plant {
         self.odometry_m
     }
 
-    /// Applies `command` for `dt` seconds. The heading is kept in [-180, 180) deg (the
-    /// approach may turn the robot all the way round). A replaying plant moves to the
-    /// recorded pose of the frame `dt` later instead (the last one after the recording), and
-    /// its odometry counts the recorded motion along the heading.
-    pub fn step(&mut self, command: &VelocityCommand, dt: f64) {
+    /// Whether `command` may drive the robot: finite, and within the scenario's bounds
+    /// ([`CommandBounds::check`], the check control made before sending it).
+    pub fn check(&self, command: &VelocityCommand) -> Result<(), CommandFault> {
+        match &self.bounds {
+            Some(bounds) => bounds.check(command),
+            None if command.v.is_finite() && command.w.is_finite() => Ok(()),
+            None => Err(CommandFault::NonFinite {
+                v: command.v,
+                w: command.w,
+            }),
+        }
+    }
+
+    /// Applies `command` for `dt` seconds, once [`Plant::check`] accepts it (else nothing
+    /// moves). The heading is kept in [-180, 180) deg (the approach may turn the robot all the
+    /// way round). A replaying plant moves to the recorded pose of the frame `dt` later instead
+    /// (the last one after the recording), and its odometry counts the recorded motion along
+    /// the heading. A pose that would not be finite is refused too (the robot stays).
+    pub fn step(&mut self, command: &VelocityCommand, dt: f64) -> Result<(), PlantFault> {
+        self.check(command)?;
         let Some(r) = &mut self.replay else {
-            self.pose = integrate(self.pose, command.v, command.w, dt);
-            self.pose.phi = wrap(self.pose.phi);
-            self.odometry_m += command.v * dt;
-            return;
+            let mut pose = integrate(self.pose, command.v, command.w, dt);
+            pose.phi = wrap(pose.phi);
+            let odometry_m = self.odometry_m + command.v * dt;
+            let finite = [pose.x, pose.y, pose.phi, odometry_m];
+            if !finite.iter().all(|v| v.is_finite()) {
+                return Err(PlantFault::NonFinitePose {
+                    x: pose.x,
+                    y: pose.y,
+                    phi: pose.phi,
+                });
+            }
+            self.pose = pose;
+            self.odometry_m = odometry_m;
+            return Ok(());
         };
         r.elapsed_s += dt;
         let frame = ((r.elapsed_s / r.period_s).round() as usize).min(r.poses.len() - 1);
@@ -101,12 +159,62 @@ impl Plant {
         }
         r.frame = r.frame.max(frame);
         self.pose = r.poses[r.frame];
+        Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_plant_refuses_a_non_finite_or_excessive_command_and_a_non_finite_pose() {
+        let scenario = Scenario::from_toml_str(
+            "start = [4, -9, 40]\n[camera]\nmodel = \"unified\"\nzeta = 0.9\nf_px = 178\n\
+             cx = 400\ncy = 300\nwidth = 800\nheight = 600\n",
+            "l2.toml",
+        )
+        .unwrap();
+        let mut p = Plant::for_scenario(&scenario).unwrap();
+        let start = p.pose();
+        let cmd = |v: f64, w: f64| VelocityCommand { frame_seq: 3, v, w };
+        let w_max = 30f64.to_radians();
+        for bad in [cmd(f64::NAN, 0.0), cmd(0.1, f64::INFINITY)] {
+            let e = p.step(&bad, 0.3).unwrap_err();
+            assert!(
+                matches!(e, PlantFault::Command(CommandFault::NonFinite { .. })),
+                "{e}"
+            );
+        }
+        for bad in [cmd(0.51, 0.0), cmd(0.0, -w_max * 1.001)] {
+            let e = p.step(&bad, 0.3).unwrap_err();
+            assert!(
+                matches!(e, PlantFault::Command(CommandFault::OutOfLimits { .. })),
+                "{e}"
+            );
+        }
+        assert_eq!(
+            (p.pose(), p.odometry_m()),
+            (start, 0.0),
+            "a refused command moves nothing"
+        );
+        p.step(&cmd(0.5, w_max), 0.3).unwrap();
+        assert_ne!(p.pose(), start);
+        // A valid command over an absurd time: the pose would not be finite.
+        let before = p.pose();
+        let e = p.step(&cmd(0.5, 0.0), f64::INFINITY).unwrap_err();
+        assert!(matches!(e, PlantFault::NonFinitePose { .. }), "{e}");
+        assert_eq!(p.pose(), before);
+        let failure = e.into_failure(3).to_string();
+        assert!(
+            failure.starts_with("the plant stage stopped the run at frame 3: non-finite pose"),
+            "{failure}"
+        );
+        // Without a scenario (no bounds), only finiteness.
+        let mut free = Plant::new(start);
+        free.step(&cmd(5.0, 0.0), 0.1).unwrap();
+        assert!(free.step(&cmd(f64::NAN, 0.0), 0.1).is_err());
+    }
 
     #[test]
     fn a_replaying_plant_follows_the_recorded_poses_and_counts_their_distance() {
@@ -124,14 +232,14 @@ mod tests {
             w: 0.0,
         };
         assert_eq!(p.pose(), poses[0]);
-        p.step(&stop, 0.3);
+        p.step(&stop, 0.3).unwrap();
         assert_eq!(p.pose(), poses[1]);
         // Two periods at once (realtime: a late command): both steps are counted.
-        p.step(&stop, 0.6);
+        p.step(&stop, 0.6).unwrap();
         assert_eq!(p.pose(), poses[3]);
         assert!((p.odometry_m() - 0.2).abs() < 1e-12, "{}", p.odometry_m());
         // Past the end: the last pose.
-        p.step(&stop, 0.3);
+        p.step(&stop, 0.3).unwrap();
         assert_eq!(p.pose(), poses[3]);
 
         // Facing -x (phi = 90 deg): forward is -x, backward +x.
@@ -142,9 +250,9 @@ mod tests {
             PlanarPose::new(1.8, 1.0, half_pi),
         ];
         let mut p = Plant::replaying(poses, 0.1);
-        p.step(&stop, 0.1);
+        p.step(&stop, 0.1).unwrap();
         assert!((p.odometry_m() - 0.3).abs() < 1e-12, "{}", p.odometry_m());
-        p.step(&stop, 0.1);
+        p.step(&stop, 0.1).unwrap();
         assert!((p.odometry_m() - 0.2).abs() < 1e-12, "{}", p.odometry_m());
         assert!(p.is_replaying() && !Plant::new(PlanarPose::default()).is_replaying());
     }

@@ -19,7 +19,8 @@ use crate::frame::{
 use crate::image_camera::{ImageCamera, ImageCameraError};
 use crate::image_tracking::{ImageTracking, TrackedImages};
 use crate::plant::Plant;
-use crate::scenario::{CameraOutput, RobustMode, Scenario, TimingMode};
+use crate::scenario::{CameraOutput, RobustMode, Scenario};
+use crate::steps::StepLog;
 use crate::tensor_stage::TensorStage;
 use trifocal_vision::image::Image;
 use trifocal_vision::render::RenderError;
@@ -120,6 +121,25 @@ pub enum Failure {
     Control(String),
     #[error("camera failed: {0}")]
     Camera(String),
+    /// A value that must not go on (`guard`): a non-finite tensor estimate or command (the
+    /// control stage), or command or pose (the plant). `what` names it with its values, e.g.
+    /// `command (v = NaN m/s, w = NaN rad/s)`.
+    #[error("the {stage} stage stopped the run at frame {frame_seq}: non-finite {what}")]
+    NonFinite {
+        stage: String,
+        frame_seq: u64,
+        what: String,
+    },
+    /// A finite command beyond the run's bounds ([`crate::guard::CommandBounds`]): stopped
+    /// before it left control, or before the plant applied it.
+    #[error(
+        "the {stage} stage stopped the run at frame {frame_seq}: command beyond the limits: {what}"
+    )]
+    OutOfLimits {
+        stage: String,
+        frame_seq: u64,
+        what: String,
+    },
 }
 
 /// Why a run could not start.
@@ -142,6 +162,9 @@ pub enum RunError {
          view and from the start, at least {need} are needed"
     )]
     TooFewVisible { got: usize, need: usize },
+    /// The steps file could not be created (`steps.csv` of the run directory).
+    #[error("cannot create {path}: {message}")]
+    Output { path: String, message: String },
 }
 
 impl From<ImageCameraError> for RunError {
@@ -224,7 +247,9 @@ pub struct VirtualTargetSummary {
 /// Everything a finished run produced.
 #[derive(Clone, Debug)]
 pub struct RunRecord {
-    pub steps: Vec<StepRecord>,
+    /// Every step, written to `steps.csv` as it came or kept in memory ([`StepLog`]), with a
+    /// bounded copy for the plots.
+    pub steps: StepLog,
     /// Pose after the last command.
     pub final_pose: PlanarPose,
     pub failure: Option<Failure>,
@@ -309,7 +334,7 @@ pub fn tensor_stage(scenario: &Scenario, camera: &Camera) -> TensorStage {
 
 /// The control stage of a scenario, given the target view p''.
 pub fn control_stage(scenario: &Scenario, target_view: ViewSet) -> ControlStage {
-    ControlStage::new(
+    let stage = ControlStage::new(
         ControlSettings {
             controller: scenario.controller_config(),
             virtual_target: scenario.virtual_target_config(),
@@ -317,7 +342,8 @@ pub fn control_stage(scenario: &Scenario, target_view: ViewSet) -> ControlStage 
             move_speed_mps: scenario.initial_move.speed_mps,
         },
         target_view,
-    )
+    );
+    stage.with_nan_commands(scenario.faults.nan_commands.clone())
 }
 
 /// When a run ends: `t_end_s / Ts` law steps after t = 0; an initial move that does not end
@@ -352,17 +378,10 @@ pub enum StepVerdict {
 
 impl RunLength {
     pub fn new(scenario: &Scenario) -> Self {
-        let ts = scenario.timing.period_s;
+        // Counted by the scenario, whose validation bounds them (`scenario::MAX_STEPS`).
         Self {
-            law_steps: (scenario.t_end_s / ts).round() as u64,
-            move_steps: {
-                let nominal = (scenario.initial_move.d0_m / scenario.initial_move.speed_mps / ts)
-                    .ceil() as u64;
-                match scenario.timing.mode {
-                    TimingMode::Lockstep => nominal + 2,
-                    TimingMode::Realtime => nominal + nominal / 4 + 5 + 2,
-                }
-            },
+            law_steps: scenario.law_steps(),
+            move_steps: scenario.move_steps(),
             t0_seq: None,
             approaching: false,
             steps_before: 0,
@@ -469,6 +488,18 @@ impl Failure {
                 frame_seq,
                 phi_deg: measured_phi_deg,
             }),
+            ControlStageError::NonFiniteEstimate {
+                frame_seq,
+                element,
+                value,
+            } => Ok(Failure::NonFinite {
+                stage: "control".to_owned(),
+                frame_seq,
+                what: format!("tensor estimate ({element} = {value})"),
+            }),
+            ControlStageError::BadCommand { frame_seq, fault } => {
+                Ok(fault.into_failure("control", frame_seq))
+            }
             other => Ok(Failure::Control(other.to_string())),
         }
     }
@@ -501,7 +532,23 @@ pub fn run_in_process_with_progress(
     scenario: &Scenario,
     progress: impl FnMut(f64),
 ) -> Result<RunRecord, RunError> {
-    run_loop(scenario, progress, None)
+    run_loop(scenario, progress, None, StepLog::in_memory())
+}
+
+/// [`run_in_process_with_progress`] writing each step to `steps_csv` as it is taken, in memory
+/// only a bounded copy ([`StepLog::writing`]): a run of any length within the scenario's
+/// bounds in a fixed memory. The file is whole (flushed) when this returns; an error writing
+/// it is in the record's [`StepLog::error`].
+pub fn run_in_process_writing(
+    scenario: &Scenario,
+    progress: impl FnMut(f64),
+    steps_csv: &std::path::Path,
+) -> Result<RunRecord, RunError> {
+    let log = StepLog::writing(steps_csv).map_err(|e| RunError::Output {
+        path: steps_csv.display().to_string(),
+        message: e.to_string(),
+    })?;
+    run_loop(scenario, progress, None, log)
 }
 
 /// [`run_in_process`] with frames on a fixed grid of `period` of wall-clock time (sleeping in
@@ -512,13 +559,14 @@ pub fn run_in_process_paced(
     scenario: &Scenario,
     period: std::time::Duration,
 ) -> Result<RunRecord, RunError> {
-    run_loop(scenario, |_| {}, Some(period))
+    run_loop(scenario, |_| {}, Some(period), StepLog::in_memory())
 }
 
 fn run_loop(
     scenario: &Scenario,
     mut progress: impl FnMut(f64),
     pace: Option<std::time::Duration>,
+    mut steps: StepLog,
 ) -> Result<RunRecord, RunError> {
     let wall = Instant::now();
     let camera = Camera::new(&scenario.camera)?;
@@ -545,7 +593,6 @@ fn run_loop(
     let mut frame = FeatureFrame::new(0, 0.0);
     let mut failure = None;
     let mut virtual_target = None;
-    let mut steps = Vec::with_capacity(length.max_steps() as usize);
 
     let mut tick = Instant::now();
     for seq in 0.. {
@@ -590,6 +637,13 @@ fn run_loop(
                 virtual_target = Some(vt);
             }
         }
+        // The plant checks the command again before the wheels; a refused one ends the run
+        // before its step is recorded, as in a multi-process run (no pose follows it).
+        if let Err(fault) = plant.step(&out.command, ts) {
+            failure = Some(fault.into_failure(seq));
+            break;
+        }
+        let moved = Instant::now();
         steps.push(StepRecord {
             seq,
             pose,
@@ -604,8 +658,6 @@ fn run_loop(
         if !out.telemetry.t_s.is_nan() {
             progress(out.telemetry.t_s);
         }
-        plant.step(&out.command, ts);
-        let moved = Instant::now();
         record(&mut camera_ns, rendered - capture);
         record(&mut tensor_ns, estimated - rendered);
         record(&mut control_ns, controlled - estimated);
@@ -625,6 +677,7 @@ fn run_loop(
             }
         }
     }
+    steps.finish();
     let stages = [camera_ns, tensor_ns, control_ns, plant_ns];
     let latency = Latency {
         end_to_end,

@@ -161,6 +161,9 @@ pub enum OutcomeKind {
     ControlFailed,
     /// Stopped: an image could not be rendered or tracked ([`Failure::Camera`]).
     CameraFailed,
+    /// Stopped: a non-finite estimate, command or pose, or a command beyond the limits
+    /// ([`Failure::NonFinite`], [`Failure::OutOfLimits`]).
+    UnsafeValue,
     /// Could not run: the start is invalid (e.g. |phi| >= 90 deg), too few points are visible
     /// from it, or the run panicked.
     Error,
@@ -169,7 +172,7 @@ pub enum OutcomeKind {
 impl OutcomeKind {
     /// The label used in `sweep.csv` and the report (`converged`, `outside-tolerance`,
     /// `features-lost`, `heading-limit`, `estimation-failed`, `control-failed`, `camera-failed`,
-    /// `error`).
+    /// `unsafe-value`, `error`).
     pub fn label(self) -> &'static str {
         match self {
             Self::Converged => "converged",
@@ -179,6 +182,7 @@ impl OutcomeKind {
             Self::EstimationFailed => "estimation-failed",
             Self::ControlFailed => "control-failed",
             Self::CameraFailed => "camera-failed",
+            Self::UnsafeValue => "unsafe-value",
             Self::Error => "error",
         }
     }
@@ -315,6 +319,7 @@ fn run_start(base: &Scenario, index: usize, start: [f64; 3]) -> SweepOutcome {
         Some(Failure::Estimation(_)) => OutcomeKind::EstimationFailed,
         Some(Failure::Control(_)) => OutcomeKind::ControlFailed,
         Some(Failure::Camera(_)) => OutcomeKind::CameraFailed,
+        Some(Failure::NonFinite { .. } | Failure::OutOfLimits { .. }) => OutcomeKind::UnsafeValue,
     };
     write_steps_csv(&mut outcome.steps_csv, &run.steps).expect("writing to a Vec cannot fail");
     outcome.summary = Some(summary);
@@ -370,6 +375,7 @@ pub struct OutcomeCounts {
     pub estimation_failed: usize,
     pub control_failed: usize,
     pub camera_failed: usize,
+    pub unsafe_value: usize,
     pub error: usize,
 }
 
@@ -469,6 +475,7 @@ pub fn report(outcomes: &[SweepOutcome]) -> SweepReport {
             OutcomeKind::EstimationFailed => &mut counts.estimation_failed,
             OutcomeKind::ControlFailed => &mut counts.control_failed,
             OutcomeKind::CameraFailed => &mut counts.camera_failed,
+            OutcomeKind::UnsafeValue => &mut counts.unsafe_value,
             OutcomeKind::Error => &mut counts.error,
         } += 1;
         let psi0 = o.psi0_deg.abs();

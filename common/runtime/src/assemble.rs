@@ -15,6 +15,7 @@ use trifocal_pipeline::runner::{
     VirtualTargetSummary,
 };
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
+use trifocal_pipeline::steps::StepLog;
 
 use crate::convert::{
     ReportedEnd, command_from_msg, failure_from_msg, frame_from_msg, pose_at, pose_from_msg,
@@ -60,7 +61,7 @@ pub struct RunAssembler {
     poses_by_seq: BTreeMap<u64, msgs::GroundTruthPose>,
     /// Realtime: the latest ground-truth samples, in order.
     pose_history: VecDeque<msgs::GroundTruthPose>,
-    steps: Vec<StepRecord>,
+    steps: StepLog,
     next_seq: u64,
     dropped: u64,
     /// Failures reported since the last [`RunAssembler::advance`], applied there.
@@ -80,7 +81,8 @@ pub struct RunAssembler {
 
 /// What a finished assembly holds.
 pub struct Assembled {
-    pub steps: Vec<StepRecord>,
+    /// Finished (its file flushed, when it writes one).
+    pub steps: StepLog,
     /// The pose after the last step (the start pose when there was none).
     pub final_pose: PlanarPose,
     pub images: Images,
@@ -90,7 +92,14 @@ pub struct Assembled {
 }
 
 impl RunAssembler {
+    /// Steps kept in memory, every one of them.
     pub fn new(scenario: &Scenario) -> Self {
+        Self::with_steps(scenario, StepLog::in_memory())
+    }
+
+    /// Steps recorded into `steps` (e.g. [`StepLog::writing`] the run directory's
+    /// `steps.csv`: a run of any length in a fixed memory).
+    pub fn with_steps(scenario: &Scenario, steps: StepLog) -> Self {
         Self {
             lockstep: scenario.timing.mode == TimingMode::Lockstep,
             length: RunLength::new(scenario),
@@ -100,7 +109,7 @@ impl RunAssembler {
             estimates: BTreeMap::new(),
             poses_by_seq: BTreeMap::new(),
             pose_history: VecDeque::with_capacity(POSE_HISTORY),
-            steps: Vec::new(),
+            steps,
             next_seq: 0,
             dropped: 0,
             reported: Vec::new(),
@@ -207,7 +216,7 @@ impl RunAssembler {
 
     /// Steps recorded so far.
     pub fn steps_recorded(&self) -> usize {
-        self.steps.len()
+        self.steps.count() as usize
     }
 
     /// The frame whose step comes next.
@@ -350,7 +359,8 @@ impl RunAssembler {
     }
 
     /// What the run left.
-    pub fn finish(self) -> Assembled {
+    pub fn finish(mut self) -> Assembled {
+        self.steps.finish();
         Assembled {
             final_pose: self.final_pose.unwrap_or(self.start_pose),
             steps: self.steps,

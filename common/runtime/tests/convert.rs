@@ -757,11 +757,38 @@ fn failures_round_trip() {
         Failure::Camera(
             "frame 9: frame of (640, 480), the tracker follows images of (800, 600)".into(),
         ),
+        Failure::NonFinite {
+            stage: "control".into(),
+            frame_seq: 35,
+            what: "command (v = NaN m/s, w = NaN rad/s)".into(),
+        },
+        Failure::NonFinite {
+            stage: "plant".into(),
+            frame_seq: 36,
+            what: "pose (x = inf m, y = 1 m, phi = 0 rad)".into(),
+        },
+        Failure::OutOfLimits {
+            stage: "plant".into(),
+            frame_seq: 2,
+            what: "v = 3 m/s, w = 0 rad/s; |v| <= 0.5 m/s, |w| <= 0.5 rad/s".into(),
+        },
     ];
     for f in failures {
         failure_to_msg(&f, HEADER, &mut msg);
         assert_eq!(failure_from_msg(&msg), ReportedEnd::Failed(f.clone()));
-        assert_eq!(msg.text(), f.to_string());
+        match &f {
+            // The stage travels as the header's source, the value as the text.
+            Failure::NonFinite { stage, what, .. } | Failure::OutOfLimits { stage, what, .. } => {
+                assert_eq!(&msg.text(), what);
+                let expected = if stage == "plant" {
+                    msgs::source::PLANT
+                } else {
+                    msgs::source::CONTROL
+                };
+                assert_eq!(msg.header.source, expected);
+            }
+            _ => assert_eq!(msg.text(), f.to_string()),
+        }
     }
     too_few_visible_to_msg(7, 12, HEADER, &mut msg);
     assert_eq!(

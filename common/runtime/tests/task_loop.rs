@@ -150,7 +150,7 @@ fn the_tasks_in_a_lockstep_loop_are_the_in_process_run_bit_for_bit_and_allocate_
             }
             None => assert_ne!(estimate.status, tensor_status::OK, "frame {seq}"),
         }
-        plant.step(&command, ts);
+        plant.step(&command, ts).unwrap();
     }
     assert!(
         record.steps.len() as u64 > steady_from + 10,

@@ -144,6 +144,10 @@ pub fn run_multi_process(
     }
     let _ = std::fs::remove_file(files::recorded_path(run_dir));
     let _ = std::fs::remove_file(run_dir.join(RECORDING_FILE));
+    // Each step is written as it is assembled: a run of any length in a fixed memory.
+    let steps_csv = run_dir.join("steps.csv");
+    let steps = trifocal_pipeline::steps::StepLog::writing(&steps_csv)
+        .map_err(|e| LaunchError::io("cannot create", &steps_csv, e))?;
 
     // No `?` in here: whatever happens, the domain is cleaned below.
     let result = (|| {
@@ -161,8 +165,8 @@ pub fn run_multi_process(
                 }
             }
         }
-        let result =
-            spawned.and_then(|()| supervise::supervise(scenario, &graph, &ports, &mut running));
+        let result = spawned
+            .and_then(|()| supervise::supervise(scenario, steps, &graph, &ports, &mut running));
         children::stop(&mut running);
         let wall_s = spawned_at.elapsed().as_secs_f64();
         result.map(|(failure, run)| {
@@ -209,11 +213,7 @@ pub fn run_multi_process(
     }
     // Counted from the recorded steps (every one of them), not from the frames the launcher
     // happened to see.
-    let skipped = run
-        .steps
-        .iter()
-        .filter(|s| s.phase == trifocal_pipeline::control_stage::StepPhase::Skipped)
-        .count();
+    let skipped = run.steps.skipped();
     if skipped > 0 {
         eprintln!("note: {skipped} invalid frames were counted and skipped");
     }

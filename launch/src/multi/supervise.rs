@@ -30,9 +30,11 @@ fn ended(outcome: Outcome) -> Result<Option<Failure>, LaunchError> {
     }
 }
 
-/// Connects, starts and records the run until it ends: how it ended, and its record.
+/// Connects, starts and records the run until it ends, its steps into `steps`: how it
+/// ended, and its record.
 pub(super) fn supervise(
     scenario: &Scenario,
+    steps: trifocal_pipeline::steps::StepLog,
     graph: &Graph,
     ports: &Ports,
     children: &mut [Child],
@@ -44,7 +46,7 @@ pub(super) fn supervise(
         CameraOutput::Images => CONNECT_TIMEOUT * 4,
     };
     let deadline = Instant::now() + connect_timeout;
-    let mut run = RunAssembler::new(scenario);
+    let mut run = RunAssembler::with_steps(scenario, steps);
     loop {
         if trifocal_runtime::domain::termination_requested() {
             return Err(LaunchError::Interrupted);

@@ -67,9 +67,26 @@ pub fn write_run_dir(
         let p = out.join(file);
         std::fs::write(&p, bytes).map_err(io(&p))
     };
-    let mut csv = Vec::new();
-    write_steps_csv(&mut csv, &record.steps).map_err(io(&out.join("steps.csv")))?;
-    write("steps.csv", &csv)?;
+    let csv_path = out.join("steps.csv");
+    let steps = &record.steps;
+    if let Some(e) = steps.error() {
+        return Err(ReportError::Io {
+            path: steps.file().unwrap_or(&csv_path).to_path_buf(),
+            source: std::io::Error::other(e.to_owned()),
+        });
+    }
+    match steps.file() {
+        // Written as the steps came.
+        Some(file) if same_file(file, &csv_path) => {}
+        Some(file) => {
+            std::fs::copy(file, &csv_path).map_err(io(&csv_path))?;
+        }
+        None => {
+            let mut csv = Vec::new();
+            write_steps_csv(&mut csv, steps).map_err(io(&csv_path))?;
+            write("steps.csv", &csv)?;
+        }
+    }
     let json = serde_json::to_string_pretty(summary)
         .map_err(|e| ReportError::Plot(format!("cannot serialise the summary: {e}")))?;
     write("summary.json", json.as_bytes())?;
@@ -89,6 +106,15 @@ pub fn write_run_dir(
         images.write(out).map_err(ReportError::Plot)?;
     }
     Ok(())
+}
+
+/// Whether two paths name one file (both exist), so that a log written into the run
+/// directory is not copied onto itself.
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
 }
 
 /// Writes `path`, `pose`, `velocities`, `outputs` and `image`, each as `.png` and `.svg`, into

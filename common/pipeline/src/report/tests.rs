@@ -105,14 +105,19 @@ fn an_empty_run_is_an_error_not_a_panic() {
     let scenario = scenario();
     let mut run = run_in_process(&scenario).expect("run");
     let camera = scenario.camera_model().expect("camera");
-    run.steps.clear();
+    run.steps = crate::steps::StepLog::default();
     run.images = Default::default();
     let dir = TempDir::new("empty");
     assert!(write_plots(&dir.0, &run, &camera, "empty").is_err());
 
     // Steps before t = 0 only: outputs are all NaN, that figure is skipped.
     let mut run = run_in_process(&scenario).expect("run");
-    run.steps.retain(|s| !s.telemetry.t_s.is_finite());
+    run.steps = crate::steps::StepLog::from_steps(
+        run.steps
+            .iter()
+            .copied()
+            .filter(|s| !s.telemetry.t_s.is_finite()),
+    );
     let files = write_plots(&dir.0, &run, &camera, "initial move only").expect("plots");
     assert_eq!(files.len(), 8, "{files:?}");
     assert!(!files.iter().any(|f| f.ends_with("outputs.png")));

@@ -40,6 +40,7 @@ use trifocal_geometry::synthetic::Layout;
 use trifocal_geometry::tensor::PlanarPose;
 use trifocal_geometry::virtual_target::{TransferSource, VirtualTargetConfig};
 
+mod bounds;
 mod de;
 mod error;
 mod load;
@@ -49,6 +50,7 @@ mod sections;
 mod services;
 mod validate;
 
+pub use bounds::{MAX_MOVE_S, MAX_RECORDED_IMAGE_BYTES, MAX_STEPS};
 pub use error::{InvalidValue, ScenarioError, ScenarioErrorKind};
 pub use load::ExtraCheck;
 pub use schema::closest;
@@ -68,6 +70,23 @@ pub const MIN_POINTS: usize = 12;
 
 /// Most scene points a scenario may have: the capacity of a feature frame.
 pub const MAX_POINTS: usize = 256;
+
+/// Smallest |virtual_target.tz_norm|. The heading is read from the tz-elements,
+/// `T131, T132 = tz_norm (-cos phi, sin phi)` of the normalised Tbar(t), whose estimation noise
+/// does not shrink with tz_norm: the heading's noise grows as 1 / |tz_norm|. Runs fail from
+/// |tz_norm| = 1e-3 with every camera (L1-L3, |phi| reaches 90 deg); 0.1 is 100 times above
+/// that, and the smallest value evaluated over a whole sweep (docs/METHOD.md: it works, a little
+/// worse than 1).
+pub const MIN_TZ_NORM: f64 = 0.1;
+
+/// Largest |virtual_target.tz_norm|. The virtual camera is `|tz_norm| |T_N|` (~10 m times
+/// tz_norm) away from the real ones, and the scene (4-30 m across) shrinks in its view as
+/// 1 / tz_norm: the bearings' horizontal components, and with them the part of the normal
+/// matrix of the 20-unknown estimate they carry, vanish until the estimator finds its null
+/// space no longer one-dimensional (`DEGENERATE_EIGEN_RATIO`). Measured: degenerate from 1e5
+/// (the band scene of the perspective camera) and 1e6 (the ring); at 1e300 the law overflows to
+/// NaN. 1000 is 100 times below the first failure.
+pub const MAX_TZ_NORM: f64 = 1000.0;
 
 /// Largest |psi0| (deg) of the verified domain (docs/METHOD.md 3.11); beyond it
 /// [`Scenario::domain_warning`] warns.

@@ -44,6 +44,7 @@ pub(super) fn schema() -> Table {
         faults: Faults {
             nan_frames: vec![0],
             empty_frames: vec![0],
+            nan_commands: vec![0],
         },
         world: Default::default(),
         render: Default::default(),

@@ -214,6 +214,9 @@ pub struct Faults {
     pub nan_frames: Vec<u64>,
     /// Frames (by seq) sent with no features.
     pub empty_frames: Vec<u64>,
+    /// Frames (by seq) whose command control computes as NaN, before its last check (a test
+    /// that no NaN reaches the robot: the run ends there with a `non-finite command` failure).
+    pub nan_commands: Vec<u64>,
 }
 
 impl Faults {

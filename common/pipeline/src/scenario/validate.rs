@@ -225,6 +225,23 @@ impl Scenario {
                     .to_owned(),
             ));
         }
+        if !(super::MIN_TZ_NORM..=super::MAX_TZ_NORM).contains(&tz.abs()) {
+            return Err(InvalidValue::new(
+                "virtual_target.tz_norm",
+                format!(
+                    "virtual_target.tz_norm = {tz}: |tz_norm| must be within [{}, {}] (the \
+                     virtual camera {} the real ones: its heading is lost in the noise below, \
+                     its view of the scene degenerates above; docs/SCENARIOS.md)",
+                    super::MIN_TZ_NORM,
+                    super::MAX_TZ_NORM,
+                    if tz.abs() < super::MIN_TZ_NORM {
+                        "would nearly coincide with"
+                    } else {
+                        "would be too far from"
+                    },
+                ),
+            ));
+        }
 
         // Control.
         let c = &self.control;
@@ -307,6 +324,8 @@ impl Scenario {
             0.0,
             3600.0,
         )?;
+        // Only now are all the keys a run's length depends on in range.
+        self.check_run_length()?;
         self.services.validate()?;
         positive("tolerance.position_m", self.tolerance.position_m)?;
         positive("tolerance.orientation_deg", self.tolerance.orientation_deg)?;

@@ -1,6 +1,6 @@
 //! `RunFailure`: why a stage ended the run.
 
-use trifocal_msgs::{self as msgs, Header, failure_kind};
+use trifocal_msgs::{self as msgs, Header, failure_kind, source};
 use trifocal_pipeline::runner::{Failure, RunError};
 
 use super::count_u32;
@@ -44,8 +44,52 @@ pub fn failure_to_msg(failure: &Failure, header: Header, out: &mut msgs::RunFail
         Failure::Estimation(_) => out.kind = failure_kind::ESTIMATION,
         Failure::Control(_) => out.kind = failure_kind::CONTROL,
         Failure::Camera(_) => out.kind = failure_kind::CAMERA,
+        // The stage in the header's source, the frame in its seq, the value in the text: the
+        // sentence is rebuilt from the three.
+        Failure::NonFinite {
+            ref stage,
+            frame_seq,
+            ref what,
+        }
+        | Failure::OutOfLimits {
+            ref stage,
+            frame_seq,
+            ref what,
+        } => {
+            out.header.seq = frame_seq;
+            out.header.source = stage_source(stage);
+            out.kind = match failure {
+                Failure::NonFinite { .. } => failure_kind::NON_FINITE,
+                _ => failure_kind::OUT_OF_LIMITS,
+            };
+            out.set_text(what);
+            return;
+        }
     }
     out.set_text(&failure.to_string());
+}
+
+/// The stage names of `runner::STAGES` (and the tracker) as header sources, and back.
+const STAGE_SOURCES: [(&str, u32); 5] = [
+    ("camera", source::SYNTHETIC_CAMERA),
+    ("tensor", source::TENSOR),
+    ("control", source::CONTROL),
+    ("plant", source::PLANT),
+    ("tracker", source::TRACKER),
+];
+
+fn stage_source(stage: &str) -> u32 {
+    STAGE_SOURCES
+        .iter()
+        .find(|(name, _)| *name == stage)
+        .map_or(source::UNKNOWN, |(_, s)| *s)
+}
+
+fn source_stage(code: u32) -> String {
+    STAGE_SOURCES
+        .iter()
+        .find(|(_, s)| *s == code)
+        .map_or_else(|| format!("source {code}"), |(name, _)| (*name).to_owned())
 }
 
 /// "The scenario is impossible" into a `RunFailure` (kind `TOO_FEW_VISIBLE`).
@@ -115,6 +159,16 @@ pub fn failure_from_msg(msg: &msgs::RunFailure) -> ReportedEnd {
         failure_kind::TOO_FEW_VISIBLE => ReportedEnd::CannotStart(RunError::TooFewVisible {
             got: msg.got as usize,
             need: msg.need as usize,
+        }),
+        failure_kind::NON_FINITE => ReportedEnd::Failed(Failure::NonFinite {
+            stage: source_stage(msg.header.source),
+            frame_seq,
+            what: msg.text(),
+        }),
+        failure_kind::OUT_OF_LIMITS => ReportedEnd::Failed(Failure::OutOfLimits {
+            stage: source_stage(msg.header.source),
+            frame_seq,
+            what: msg.text(),
         }),
         failure_kind::STALLED => ReportedEnd::Stalled {
             frame_seq,

@@ -526,6 +526,33 @@ mod tests {
     }
 
     #[test]
+    fn a_non_finite_estimate_ends_the_run_with_a_named_failure_and_no_command() {
+        // The check is the control stage's, so the service and the in-process run share it.
+        let mut s = setup(&[]);
+        let log = Log::default();
+        let mut outs = past_the_move(&mut s, &log);
+        let d0 = s.scenario.initial_move.d0_m;
+        let pose = s.scenario.start_pose().ahead(d0);
+        let mut flat =
+            TrifocalTensor::from_planar_poses(s.scenario.start_pose(), pose, 0.0).to_flat();
+        flat[24] = f64::NAN; // T331
+        let (_, m) = frame(&mut s.camera, &s.scenario, pose, 1);
+        s.task.frame(&m);
+        s.task
+            .estimate(&estimate_from(1, 1, TrifocalTensor::from_flat(&flat)));
+        s.task.odometry(&odometry(1, d0));
+        assert_eq!(outs.step(&mut s.task), Some(1));
+        assert_eq!(outs.take_log(), [("failures", 1)]);
+        let failure = outs.failures.sent[0];
+        assert_eq!(
+            (failure.kind, failure.header.source, failure.header.seq),
+            (failure_kind::NON_FINITE, source::CONTROL, 1)
+        );
+        assert_eq!(failure.text(), "tensor estimate (T331 = NaN)");
+        assert!(s.task.ended() && outs.commands.sent.len() == 1);
+    }
+
+    #[test]
     fn a_start_that_sees_nothing_ends_the_run_as_impossible() {
         let Setup { mut task, .. } = setup(&[]);
         let log = Log::default();
