@@ -334,6 +334,15 @@ impl RunAssembler {
             // Older ones belong to frames control skipped (realtime).
             let tensor = self.estimates.remove(&seq);
             self.estimates.retain(|&s, _| s > seq);
+            // The pose at this frame is in its step now; the next step starts from the pose
+            // after it (seq + 1): nothing older is read again, and a long run holds no more.
+            while self
+                .poses_by_seq
+                .first_key_value()
+                .is_some_and(|(&s, _)| s <= seq)
+            {
+                self.poses_by_seq.pop_first();
+            }
             self.steps.push(StepRecord {
                 seq,
                 pose,
