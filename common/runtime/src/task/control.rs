@@ -1,8 +1,9 @@
 //! The control service's logic (`trifocal-control`, docs/CONTRACT.md, "One lockstep step"):
 //! the join of a frame's `FeatureFrame`, its `TensorEstimate` and the plant's `Odometry`, the
 //! control stage's step on them, and its outputs in the order the loop needs: the
-//! `ReferenceViews` the stage announces, the `VelocityCommand`, the `Telemetry`; or the
-//! `RunFailure` that ends the run.
+//! `ReferenceViews` the stage announces, the `ControlCheckpoint`, the `VelocityCommand`, the
+//! `Telemetry`; or the `RunFailure` that ends the run. A task restarted during the run
+//! ([`ControlTask::restarted`]) restores a checkpoint first.
 //!
 //! Inputs are handed over as they arrive, each kind in its own order; only the latest of each
 //! is kept. A step is taken for the latest frame once its estimate is in, and in lockstep its
@@ -11,13 +12,14 @@
 use trifocal_msgs::{self as msgs, Header, source, tensor_status};
 use trifocal_pipeline::control_stage::ControlStage;
 use trifocal_pipeline::frame::{FeatureFrame, ViewSet};
-use trifocal_pipeline::runner::{Failure, RunError, control_stage};
+use trifocal_pipeline::runner::{Failure, RunError, control_settings, control_stage};
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
 
 use super::{Outbox, TaskError};
 use crate::convert::{
-    command_to_msg, estimate_from_msg, failure_to_msg, frame_from_msg, odometry_from_msg,
-    references_to_msg, target_view_from_msg, telemetry_to_msg, too_few_visible_to_msg,
+    RestoredCheckpoint, checkpoint_from_msg, checkpoint_to_msg, command_to_msg, estimate_from_msg,
+    failure_to_msg, frame_from_msg, odometry_from_msg, references_to_msg, target_view_from_msg,
+    telemetry_to_msg, too_few_visible_to_msg,
 };
 
 /// The target the control service logged under before its logic moved here: `TRIFOCAL_LOG`
@@ -30,6 +32,15 @@ pub struct ControlOutboxes<'a> {
     pub commands: &'a mut dyn Outbox<msgs::VelocityCommand>,
     pub telemetry: &'a mut dyn Outbox<msgs::Telemetry>,
     pub failures: &'a mut dyn Outbox<msgs::RunFailure>,
+    pub checkpoints: &'a mut dyn Outbox<msgs::ControlCheckpoint>,
+}
+
+/// A restarted task's way back to where the dead process was.
+enum Restore {
+    /// No checkpoint yet: no step may be taken (it would start the run over).
+    Awaiting,
+    /// The checkpoint is in; the stage is rebuilt from it once the target view is.
+    Pending(Box<RestoredCheckpoint>),
 }
 
 /// The virtual target and the control law between messages.
@@ -49,6 +60,12 @@ pub struct ControlTask {
     steps: u64,
     /// The last frame handled.
     done: Option<u64>,
+    /// A restarted task until it has restored its checkpoint.
+    restore: Option<Restore>,
+    /// Lockstep, restored: the checkpointed step's command and telemetry, to send again (the
+    /// dead process may have died before it sent them; the plant ignores a command it has
+    /// applied already, the launcher one it has recorded).
+    resend: Option<Box<RestoredCheckpoint>>,
 }
 
 impl ControlTask {
@@ -65,7 +82,86 @@ impl ControlTask {
             ended: false,
             steps: 0,
             done: None,
+            restore: None,
+            resend: None,
         }
+    }
+
+    /// A task for a control process started again during the run: it takes no step until it
+    /// has the checkpoint of the dead one ([`ControlTask::checkpoint`]) and the target view,
+    /// then goes on from the checkpoint's step (frames up to it are ignored).
+    pub fn restarted(scenario: &Scenario) -> Self {
+        Self {
+            restore: Some(Restore::Awaiting),
+            ..Self::new(scenario)
+        }
+    }
+
+    /// A `ControlCheckpoint`: restored by a [`ControlTask::restarted`] task that awaits one
+    /// (the first that comes: the launcher's copy of the dead process's last), ignored
+    /// otherwise (a task reads its own back). A malformed one is an error.
+    pub fn checkpoint(&mut self, m: &msgs::ControlCheckpoint) -> Result<(), TaskError> {
+        if !matches!(self.restore, Some(Restore::Awaiting)) {
+            return Ok(());
+        }
+        let restored = checkpoint_from_msg(m)
+            .map_err(|e| TaskError::BadInput(format!("control checkpoint: {e}")))?;
+        self.restore = Some(Restore::Pending(Box::new(restored)));
+        self.restore_stage()
+    }
+
+    /// Awaiting a checkpoint, or holding one until the target view comes.
+    pub fn restoring(&self) -> bool {
+        self.restore.is_some()
+    }
+
+    /// Rebuilds the stage from a pending checkpoint once the target view has built it.
+    fn restore_stage(&mut self) -> Result<(), TaskError> {
+        let (Some(Restore::Pending(cp)), Some(stage)) = (&self.restore, &self.stage) else {
+            return Ok(());
+        };
+        let restored = ControlStage::restore(
+            control_settings(&self.scenario),
+            stage.target().clone(),
+            &cp.as_stage(),
+        )
+        .map_err(|e| TaskError::BadInput(e.to_string()))?
+        .with_nan_commands(self.scenario.faults.nan_commands.clone());
+        tracing::info!(
+            target: LOG_TARGET,
+            seq = cp.seq,
+            steps = cp.steps,
+            stage = ?cp.stage,
+            "restored from the checkpoint of the step of frame {}",
+            cp.seq
+        );
+        self.stage = Some(restored);
+        self.done = Some(cp.seq);
+        self.steps = cp.steps;
+        if let Some(Restore::Pending(cp)) = self.restore.take()
+            && self.lockstep
+        {
+            self.resend = Some(cp);
+        }
+        Ok(())
+    }
+
+    /// Lockstep, just restored: sends the checkpointed step's command and telemetry again
+    /// (`true`), so that a plant still waiting for that command gets it. A service calls it on
+    /// every wake-up, before [`ControlTask::step`].
+    pub fn resend(&mut self, out: &mut ControlOutboxes<'_>) -> Result<bool, TaskError> {
+        let Some(cp) = self.resend.take() else {
+            return Ok(false);
+        };
+        let header = Header::new(cp.seq, cp.capture_ns, source::CONTROL);
+        out.commands.send_with(&mut |m| cp.command(header, m))?;
+        out.telemetry.send_with(&mut |m| cp.telemetry(header, m))?;
+        tracing::info!(
+            target: LOG_TARGET,
+            seq = cp.seq,
+            "the checkpointed step's command and telemetry sent again"
+        );
+        Ok(true)
     }
 
     /// The target view p'', which builds the control stage: one teach per run (contract v1),
@@ -84,11 +180,16 @@ impl ControlTask {
             "target view"
         );
         self.stage = Some(control_stage(&self.scenario, view));
-        Ok(())
+        self.restore_stage()
     }
 
-    /// A frame: the latest one replaces any earlier frame whose step was not taken.
+    /// A frame: the latest one replaces any earlier frame whose step was not taken. A frame
+    /// not newer than the last one handled is ignored (a lockstep resume exposes the frame in
+    /// flight again, which this task may have stepped already).
     pub fn frame(&mut self, m: &msgs::FeatureFrame) {
+        if self.done.is_some_and(|d| m.header.seq <= d) {
+            return;
+        }
         if let Err(e) = frame_from_msg(m, &mut self.frame) {
             // A broken publisher (len beyond the capacity): an empty frame, skipped as an
             // invalid one, as the tensor service answers it.
@@ -112,6 +213,7 @@ impl ControlTask {
     /// control's queue. `false` once the run has ended: no step is awaited any more.
     pub fn waiting_for_frame(&self) -> bool {
         !self.ended
+            && self.restore.is_none()
             && self.estimate.as_ref().is_some_and(|e| {
                 self.done.is_none_or(|d| e.header.seq > d)
                     && self.frame_header.is_none_or(|h| h.seq < e.header.seq)
@@ -133,20 +235,23 @@ impl ControlTask {
             return None;
         };
         let seq = header.seq;
-        let ready =
-            !self.ended && est.header.seq == seq && (!self.lockstep || reading.header.seq == seq);
+        let ready = !self.ended
+            && self.restore.is_none()
+            && est.header.seq == seq
+            && (!self.lockstep || reading.header.seq == seq);
         ready.then_some(seq)
     }
 
     /// The step of the frame whose inputs are all in, if any: returns the frame's seq when a
     /// step (or the failure that ended the run) was sent, `None` when nothing was ready or the
     /// ready frame was consumed without output (see [`ControlTask::ready`]). Outputs in the
-    /// service's order: reference views (when the stage announces a set), then the command,
-    /// then the telemetry; or a failure.
+    /// service's order: reference views (when the stage announces a set), then the
+    /// checkpoint, the command, the telemetry; or a failure.
     ///
     /// Reference views go before the command so that they reach the tensor service before the
-    /// frame the command leads to; the command before the telemetry, which only the launcher
-    /// reads: it is off the loop's critical path.
+    /// frame the command leads to; the checkpoint before the command, so that whatever the
+    /// plant acts on is checkpointed; the command before the telemetry, which only the
+    /// launcher reads: it is off the loop's critical path.
     pub fn step(&mut self, out: &mut ControlOutboxes<'_>) -> Result<Option<u64>, TaskError> {
         let Some(seq) = self.ready() else {
             return Ok(None);
@@ -199,12 +304,19 @@ impl ControlTask {
                         "reference views published"
                     );
                 }
+                self.steps += 1;
+                // Before the command: whatever the plant has acted on is checkpointed (a
+                // restarted control sends the command and telemetry of its checkpoint again).
+                let (checkpoint, steps) = (control.checkpoint(), self.steps);
+                let telemetry = (&step.telemetry, step.phase);
+                out.checkpoints.send_with(&mut |m| {
+                    checkpoint_to_msg(&checkpoint, steps, telemetry, out_header, m)
+                })?;
                 out.commands
                     .send_with(&mut |m| command_to_msg(&step.command, out_header, m))?;
                 out.telemetry.send_with(&mut |m| {
                     telemetry_to_msg(&step.telemetry, step.phase, out_header, m)
                 })?;
-                self.steps += 1;
             }
             Err(e) => {
                 self.ended = true;
@@ -282,6 +394,7 @@ mod tests {
         commands: Logged<'a, msgs::VelocityCommand>,
         telemetry: Logged<'a, msgs::Telemetry>,
         failures: Logged<'a, msgs::RunFailure>,
+        checkpoints: Logged<'a, msgs::ControlCheckpoint>,
     }
 
     impl<'a> Outs<'a> {
@@ -299,6 +412,7 @@ mod tests {
                 commands: logged("commands", log),
                 telemetry: logged("telemetry", log),
                 failures: logged("failures", log),
+                checkpoints: logged("checkpoints", log),
             }
         }
 
@@ -308,6 +422,7 @@ mod tests {
                 commands: &mut self.commands,
                 telemetry: &mut self.telemetry,
                 failures: &mut self.failures,
+                checkpoints: &mut self.checkpoints,
             })
             .unwrap()
         }
@@ -395,7 +510,10 @@ mod tests {
         assert_eq!(task.ready(), Some(0));
         assert_eq!(outs.step(&mut task), Some(0));
         // The initial move: a command and its telemetry, no reference views.
-        assert_eq!(outs.take_log(), [("commands", 0), ("telemetry", 0)]);
+        assert_eq!(
+            outs.take_log(),
+            [("checkpoints", 0), ("commands", 0), ("telemetry", 0)]
+        );
         let expected = in_process.step(&plain0, 0.0, None).unwrap();
         let sent = outs.commands.sent[0];
         assert_eq!(
@@ -416,11 +534,16 @@ mod tests {
         assert!(outs.take_log().is_empty());
         task.odometry(&odometry(1, d0));
         assert_eq!(outs.step(&mut task), Some(1));
-        // The move is over: the real reference views first, then the command (stop), then the
-        // telemetry.
+        // The move is over: the real reference views first, then the checkpoint, the command
+        // (stop) and the telemetry.
         assert_eq!(
             outs.take_log(),
-            [("references", 1), ("commands", 1), ("telemetry", 1)]
+            [
+                ("references", 1),
+                ("checkpoints", 1),
+                ("commands", 1),
+                ("telemetry", 1)
+            ]
         );
         let expected = in_process.step(&plain1, d0, None).unwrap();
         let refs = outs.references.sent[0];
