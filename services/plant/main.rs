@@ -17,10 +17,10 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use trifocal_msgs::{self as msgs, Header, monotonic_ns, run_command, source};
 use trifocal_pipeline::frame::VelocityCommand;
-use trifocal_pipeline::plant::Plant;
+use trifocal_pipeline::plant::{Plant, PlantFault};
 use trifocal_pipeline::scenario::TimingMode;
 use trifocal_runtime::convert::{
-    OdometryReading, command_from_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
+    OdometryReading, command_from_msg, failure_to_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
 };
 use trifocal_runtime::graph::END_TO_END;
 use trifocal_runtime::ipc::{Publisher, Subscriber};
@@ -71,6 +71,8 @@ struct PlantService {
     /// Realtime: how often the watchdog stopped the robot. A period the machine cannot hold
     /// trips it at nearly every frame: one warning then, and the count at the end.
     watchdog_stops: u64,
+    /// The plant refused a command or a pose (`guard`): the run has ended, the robot stands.
+    failed: bool,
     pending: [Option<msgs::VelocityCommand>; PENDING],
 }
 
@@ -103,17 +105,6 @@ impl PlantService {
         Ok(())
     }
 
-    /// Realtime: the plant state moved on to `now` under the applied command (a replaying
-    /// plant: the recording's clock moved on to it). A pause is not in it: [`Self::resumed`]
-    /// moves `last_ns` to the resume.
-    fn advance_to(&mut self, now: u64) {
-        self.plant.step(
-            &self.applied,
-            now.saturating_sub(self.last_ns) as f64 * 1e-9,
-        );
-        self.last_ns = now;
-    }
-
     /// Until the launcher's start order (history 1: it may be there already).
     fn await_start(&mut self) -> Result<(), ServiceError> {
         let mut start = false;
@@ -126,6 +117,31 @@ impl PlantService {
             self.commands.drain(|_| {})?; // nothing before the start counts
             self.publish(0, 0, self.last_ns)?;
             self.last_command = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// The last check before the wheels refused `fault` (at frame `frame_seq`): the robot
+    /// stops where it is, the run ends with the failure, and no command moves it any more.
+    fn refuse(&mut self, fault: PlantFault, frame_seq: u64) -> Result<(), ServiceError> {
+        self.failed = true;
+        self.applied = STOP;
+        let failure = fault.into_failure(frame_seq);
+        tracing::error!(frame = frame_seq, "the run ends: {failure}");
+        let header = Header::new(frame_seq, 0, source::PLANT);
+        self.failures
+            .send(|m| failure_to_msg(&failure, header, m))?;
+        Ok(())
+    }
+
+    /// Realtime: the plant state moved on to `now` under the applied command, checked when it
+    /// came (a replaying plant: the recording's clock moved on to it). A pause is not in it:
+    /// [`Self::resumed`] moves `last_ns` to the resume.
+    fn advance_to(&mut self, now: u64) -> Result<(), ServiceError> {
+        let dt = now.saturating_sub(self.last_ns) as f64 * 1e-9;
+        self.last_ns = now;
+        if let Err(fault) = self.plant.step(&self.applied, dt) {
+            self.refuse(fault, self.applied.frame_seq)?;
         }
         Ok(())
     }
@@ -157,9 +173,10 @@ impl PlantService {
         } else {
             // A restarted control has no reading yet (odometry has no history), and the plant
             // publishes one only per command: the state now.
-            self.plant
-                .step(&self.applied, (now - self.last_ns) as f64 * 1e-9);
-            self.last_ns = now;
+            self.advance_to(now)?;
+            if self.failed {
+                return Ok(());
+            }
         }
         self.publish(self.expected, 0, now)
     }
@@ -167,6 +184,9 @@ impl PlantService {
     /// No command within the watchdog's silence.
     fn silent(&mut self) -> Result<(), ServiceError> {
         self.last_command = Instant::now(); // the next warning after another silence
+        if self.failed {
+            return Ok(());
+        }
         if self.lockstep {
             if !self.stalled {
                 self.stalled = true;
@@ -178,7 +198,10 @@ impl PlantService {
             }
         } else if self.applied != STOP {
             let now = monotonic_ns();
-            self.advance_to(now);
+            self.advance_to(now)?;
+            if self.failed {
+                return Ok(());
+            }
             self.watchdog_stops += 1;
             if self.watchdog_stops == 1 {
                 tracing::warn!(
@@ -203,6 +226,9 @@ impl PlantService {
         })?;
         for i in 0..n {
             let Some(m) = self.pending[i] else { continue };
+            if self.failed {
+                continue;
+            }
             let begun = work.begin(m.header.seq);
             let received = monotonic_ns();
             self.last_command = Instant::now();
@@ -216,11 +242,25 @@ impl PlantService {
                     );
                     continue;
                 }
-                self.plant.step(&command, self.ts);
+                if let Err(fault) = self.plant.step(&command, self.ts) {
+                    self.refuse(fault, command.frame_seq)?;
+                    continue;
+                }
                 self.applied = command;
                 self.expected += 1;
             } else {
-                self.advance_to(received);
+                // Checked before it is applied from now on; the previous one up to now.
+                if let Err(fault) = self.plant.check(&command) {
+                    self.advance_to(received)?;
+                    if !self.failed {
+                        self.refuse(fault.into(), command.frame_seq)?;
+                    }
+                    continue;
+                }
+                self.advance_to(received)?;
+                if self.failed {
+                    continue;
+                }
                 self.applied = command;
                 self.expected = command.frame_seq + 1;
             }
@@ -272,6 +312,7 @@ impl Service for PlantService {
             },
             stalled: false,
             watchdog_stops: 0,
+            failed: false,
             pending: [None; PENDING],
         })
     }
@@ -318,9 +359,9 @@ impl Service for PlantService {
 
     /// Leaving: the robot stops.
     fn stop(&mut self, _: &mut Work) -> Result<(), ServiceError> {
-        if self.started && !self.lockstep {
+        if self.started && !self.lockstep && !self.failed {
             let now = monotonic_ns();
-            self.advance_to(now);
+            self.advance_to(now)?;
             self.applied = STOP;
             self.publish(self.expected, 0, now)?;
         }

@@ -15,6 +15,7 @@ use trifocal_pipeline::runner::{
     VirtualTargetSummary,
 };
 use trifocal_pipeline::scenario::{Scenario, TimingMode};
+use trifocal_pipeline::steps::StepLog;
 
 use crate::convert::{
     ReportedEnd, command_from_msg, failure_from_msg, frame_from_msg, pose_at, pose_from_msg,
@@ -120,7 +121,7 @@ pub struct RunAssembler {
     poses_by_seq: BTreeMap<u64, msgs::GroundTruthPose>,
     /// Realtime: the latest ground-truth samples, in order.
     pose_history: VecDeque<msgs::GroundTruthPose>,
-    steps: Vec<StepRecord>,
+    steps: StepLog,
     next_seq: u64,
     dropped: u64,
     /// Failures reported since the last [`RunAssembler::advance`], applied there.
@@ -141,7 +142,8 @@ pub struct RunAssembler {
 
 /// What a finished assembly holds.
 pub struct Assembled {
-    pub steps: Vec<StepRecord>,
+    /// Finished (its file flushed, when it writes one).
+    pub steps: StepLog,
     /// The pose after the last step (the start pose when there was none).
     pub final_pose: PlanarPose,
     pub images: Images,
@@ -151,7 +153,14 @@ pub struct Assembled {
 }
 
 impl RunAssembler {
+    /// Steps kept in memory, every one of them.
     pub fn new(scenario: &Scenario) -> Self {
+        Self::with_steps(scenario, StepLog::in_memory())
+    }
+
+    /// Steps recorded into `steps` (e.g. [`StepLog::writing`] the run directory's
+    /// `steps.csv`: a run of any length in a fixed memory).
+    pub fn with_steps(scenario: &Scenario, steps: StepLog) -> Self {
         Self {
             lockstep: scenario.timing.mode == TimingMode::Lockstep,
             length: RunLength::new(scenario),
@@ -161,7 +170,7 @@ impl RunAssembler {
             estimates: BTreeMap::new(),
             poses_by_seq: BTreeMap::new(),
             pose_history: VecDeque::with_capacity(POSE_HISTORY),
-            steps: Vec::new(),
+            steps,
             next_seq: 0,
             dropped: 0,
             reported: Vec::new(),
@@ -274,7 +283,7 @@ impl RunAssembler {
 
     /// Steps recorded so far.
     pub fn steps_recorded(&self) -> usize {
-        self.steps.len()
+        self.steps.count() as usize
     }
 
     /// Samples received from each stage so far.
@@ -431,6 +440,15 @@ impl RunAssembler {
             // Older ones belong to frames control skipped (realtime).
             let tensor = self.estimates.remove(&seq);
             self.estimates.retain(|&s, _| s > seq);
+            // The pose at this frame is in its step now; the next step starts from the pose
+            // after it (seq + 1): nothing older is read again, and a long run holds no more.
+            while self
+                .poses_by_seq
+                .first_key_value()
+                .is_some_and(|(&s, _)| s <= seq)
+            {
+                self.poses_by_seq.pop_first();
+            }
             self.steps.push(StepRecord {
                 seq,
                 pose,
@@ -466,7 +484,8 @@ impl RunAssembler {
     }
 
     /// What the run left.
-    pub fn finish(self) -> Assembled {
+    pub fn finish(mut self) -> Assembled {
+        self.steps.finish();
         Assembled {
             // A run ended from outside (a stall, a signal) ends where the plant last said.
             final_pose: self

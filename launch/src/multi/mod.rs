@@ -164,6 +164,10 @@ pub fn run_multi_process(
     std::fs::create_dir_all(&config_dir)
         .map_err(|e| LaunchError::io("cannot create", &config_dir, e))?;
     write(&config_dir.join("iceoryx2.toml"), &domain.iox2_config())?;
+    // Each step is written as it is assembled: a run of any length in a fixed memory.
+    let steps_csv = run_dir.join("steps.csv");
+    let steps = trifocal_pipeline::steps::StepLog::writing(&steps_csv)
+        .map_err(|e| LaunchError::io("cannot create", &steps_csv, e))?;
 
     // No `?` in here: whatever happens, the domain is cleaned below.
     let result = (|| {
@@ -187,7 +191,8 @@ pub fn run_multi_process(
             lockstep: scenario.timing.mode == TimingMode::Lockstep,
         };
         let result = spawned.and_then(|()| {
-            let supervised = supervise::supervise(scenario, &graph, &ports, &mut running, &respawn);
+            let supervised =
+                supervise::supervise(scenario, steps, &graph, &ports, &mut running, &respawn);
             let (run, restarts) = (supervised.run, supervised.restarts);
             match supervised.ended {
                 Ok(failure) => Ok((failure, None, run, restarts)),
@@ -268,11 +273,7 @@ pub fn run_multi_process(
     }
     // Counted from the recorded steps (every one of them), not from the frames the launcher
     // happened to see.
-    let skipped = run
-        .steps
-        .iter()
-        .filter(|s| s.phase == trifocal_pipeline::control_stage::StepPhase::Skipped)
-        .count();
+    let skipped = run.steps.skipped();
     if skipped > 0 {
         eprintln!("note: {skipped} invalid frames were counted and skipped");
     }

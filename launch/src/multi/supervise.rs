@@ -52,15 +52,16 @@ fn ended(outcome: Outcome) -> Result<Option<Failure>, LaunchError> {
     }
 }
 
-/// Connects, starts and records the run until it ends.
+/// Connects, starts and records the run until it ends, its steps into `steps`.
 pub(super) fn supervise(
     scenario: &Scenario,
+    steps: trifocal_pipeline::steps::StepLog,
     graph: &Graph,
     ports: &Ports,
     children: &mut [Child],
     respawn: &Respawn<'_>,
 ) -> Supervised {
-    let mut run = RunAssembler::new(scenario);
+    let mut run = RunAssembler::with_steps(scenario, steps);
     let mut restarts = Restarts::new(graph);
     let mut started = false;
     let ended =
