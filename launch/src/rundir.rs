@@ -4,7 +4,7 @@
 //! itself (no lock file to go stale: the kernel drops the lock when the process ends, however
 //! it ends), so a second run into a live one is refused; a directory an earlier run left is
 //! emptied of that run's files first; a non-empty directory holding anything trifocal-servo does
-//! not write is refused, and nothing in it is touched.
+//! not write, or nothing that shows a run wrote it, is refused, and nothing in it is touched.
 
 use std::fs::File;
 use std::os::fd::AsRawFd;
@@ -17,6 +17,14 @@ use anyhow::{Context, bail};
 pub struct RunDir {
     _lock: File,
 }
+
+/// Written by every claim: what shows a directory is a run's, besides the files a run writes.
+/// `config/` and `logs/` alone are common names in any project: they are never removed from a
+/// directory no run marked.
+const MARKER: &str = ".trifocal-run";
+
+/// The files any run of any version leaves, one of which marks a directory as a run's.
+const EVIDENCE: &[&str] = &[MARKER, "summary.json", "steps.csv", "scenario.toml"];
 
 /// What a run writes at the top of its directory. Directories: the services' logs, the iceoryx2
 /// config, a recording (`--record-images`), a replay of `run.mcap`.
@@ -32,7 +40,8 @@ fn written_by_a_run(name: &str, is_dir: bool) -> bool {
         .is_some_and(|(stem, ext)| matches!(ext, "png" | "svg") && FIGURES.contains(&stem));
     matches!(
         name,
-        "summary.json"
+        MARKER
+            | "summary.json"
             | "steps.csv"
             | "scenario.toml"
             | "run.mcap"
@@ -122,6 +131,24 @@ pub fn claim(dir: &Path) -> anyhow::Result<RunDir> {
             foreign[..shown].join(", ")
         );
     }
+    let marked = earlier.iter().any(|(path, _)| {
+        path.file_name()
+            .is_some_and(|n| EVIDENCE.iter().any(|e| n == *e))
+    });
+    if !earlier.is_empty() && !marked {
+        let mut names: Vec<String> = earlier
+            .iter()
+            .filter_map(|(p, _)| Some(p.file_name()?.to_string_lossy().into_owned()))
+            .collect();
+        names.sort();
+        bail!(
+            "{} is not empty and nothing in it shows a run wrote it (it holds {}, but no {}): \
+             choose another --out (a run empties only a run directory it reuses)",
+            dir.display(),
+            names.join(", "),
+            EVIDENCE.join(", ")
+        );
+    }
     for (path, is_dir) in earlier {
         let removed = if is_dir {
             std::fs::remove_dir_all(&path)
@@ -130,6 +157,12 @@ pub fn claim(dir: &Path) -> anyhow::Result<RunDir> {
         };
         removed.with_context(|| format!("cannot remove {} (an earlier run's)", path.display()))?;
     }
+    let marker = dir.join(MARKER);
+    std::fs::write(
+        &marker,
+        "A trifocal-servo run directory: a run into it replaces every file runs write here.\n",
+    )
+    .with_context(|| format!("cannot write {}", marker.display()))?;
     Ok(RunDir { _lock: lock })
 }
 
@@ -157,7 +190,11 @@ mod tests {
             std::fs::write(dir.join(f), "old").unwrap();
         }
         let held = claim(&dir).unwrap();
-        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+        let left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, [MARKER], "only the new run's marker");
         // Held: a second claim is refused while the first lives, then granted.
         let err = claim(&dir).unwrap_err().to_string();
         assert!(err.contains("in use by another run"), "{err}");
@@ -173,6 +210,21 @@ mod tests {
         );
         // Nothing touched.
         assert!(dir.join("steps.csv").is_file() && dir.join("notes.txt").is_file());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_project_directory_with_only_config_and_logs_is_not_emptied() {
+        let dir = scratch("project");
+        std::fs::create_dir_all(dir.join("config")).unwrap();
+        std::fs::create_dir_all(dir.join("logs")).unwrap();
+        std::fs::write(dir.join("config/robot.yaml"), "mine").unwrap();
+        let err = format!("{:#}", claim(&dir).unwrap_err());
+        assert!(
+            err.contains("nothing in it shows a run wrote it") && err.contains("config, logs"),
+            "{err}"
+        );
+        assert!(dir.join("config/robot.yaml").is_file());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
