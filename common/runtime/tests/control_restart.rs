@@ -176,7 +176,9 @@ fn restored_tasks_continue_bit_for_bit(scenario: &Scenario) -> Vec<StepPhase> {
             task,
             sent: Sent::default(),
         });
-        plant.step(&command, ts);
+        plant
+            .step(&command, ts)
+            .expect("the plant takes every command of a converging run");
     }
     assert!(sent.failures.is_empty(), "the run failed");
     assert!(phases.len() > 20, "{} steps", phases.len());
