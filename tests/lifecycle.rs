@@ -10,7 +10,9 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod support;
-use support::{SHORT_REALTIME, Sandbox, WATCHDOG, finish, read, scenario, summary};
+use support::{
+    SHORT_REALTIME, Sandbox, WATCHDOG, children_of, finish, read, scenario, service_pid, summary,
+};
 
 /// The camera logs every frame it publishes (`seq`) into logs/camera.jsonl at this level.
 const FRAME_LOG: (&str, &str) = ("TRIFOCAL_LOG", "info,trifocal_runtime::camera=trace");
@@ -63,28 +65,6 @@ fn stat(pid: u32) -> Option<(String, char, u32)> {
     let state = rest.next()?.chars().next()?;
     let ppid = rest.next()?.parse().ok()?;
     Some((stat[open + 1..close].to_string(), state, ppid))
-}
-
-/// The launcher's children: (pid, command name).
-fn children_of(parent: u32) -> Vec<(u32, String)> {
-    std::fs::read_dir("/proc")
-        .unwrap()
-        .flatten()
-        .filter_map(|e| e.file_name().to_string_lossy().parse::<u32>().ok())
-        .filter_map(|pid| {
-            let (comm, _, ppid) = stat(pid)?;
-            (ppid == parent).then_some((pid, comm))
-        })
-        .collect()
-}
-
-/// The pid of the launcher's service `name` (`trifocal-tensor`; comm is cut to 15 characters).
-fn service_pid(launcher: u32, name: &str) -> u32 {
-    children_of(launcher)
-        .into_iter()
-        .find(|(_, comm)| name.starts_with(comm.as_str()))
-        .unwrap_or_else(|| panic!("no {name} under launcher {launcher}"))
-        .0
 }
 
 fn signal(pid: u32, sig: libc::c_int) {
@@ -258,7 +238,7 @@ fn a_killed_service_is_named_and_the_steps_before_it_are_kept() {
     let mut launcher = launch(&sandbox.domain, &out, LONG_REALTIME);
     wait_for_frame(&mut launcher, &out, 10);
     signal(
-        service_pid(launcher.id(), "trifocal-control"),
+        service_pid(launcher.id(), "trifocal-control", None),
         libc::SIGKILL,
     );
     let (status, text) = finish(launcher);
@@ -290,7 +270,7 @@ fn a_frozen_stage_in_realtime_is_named_and_the_run_kept() {
         let mut launcher = launch(&sandbox.domain, &out, &args);
         wait_for_frame(&mut launcher, &out, 10);
         signal(
-            service_pid(launcher.id(), &format!("trifocal-{service}")),
+            service_pid(launcher.id(), &format!("trifocal-{service}"), None),
             libc::SIGSTOP,
         );
         let (status, text) = finish(launcher);
@@ -330,7 +310,10 @@ fn a_frozen_stage_in_lockstep_is_named_by_the_plants_watchdog() {
     ];
     let mut launcher = launch(&sandbox.domain, &out, &args);
     wait_for_frame(&mut launcher, &out, 10);
-    signal(service_pid(launcher.id(), "trifocal-tensor"), libc::SIGSTOP);
+    signal(
+        service_pid(launcher.id(), "trifocal-tensor", None),
+        libc::SIGSTOP,
+    );
     let (status, text) = finish(launcher);
     assert_eq!(status.code(), Some(2), "{text}");
     assert_kept(

@@ -7,46 +7,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod support;
-use support::{Sandbox, WATCHDOG, finish, read, scenario, short_realtime_run, summary};
-
-/// Pids of the processes whose parent is `parent`, with their command names.
-fn children_of(parent: u32) -> Vec<(u32, String)> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-            continue;
-        };
-        // pid (comm) state ppid ...
-        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
-            continue;
-        };
-        let comm = stat[open + 1..close].to_string();
-        let ppid = stat[close + 2..].split_whitespace().nth(1);
-        if ppid.and_then(|p| p.parse::<u32>().ok()) == Some(parent) {
-            out.push((pid, comm));
-        }
-    }
-    out
-}
-
-/// Waits until the launcher `pid` has spawned `name` and its run has recorded a step.
-fn wait_for_service(launcher: u32, name: &str) -> u32 {
-    let start = Instant::now();
-    loop {
-        // comm is cut to 15 characters: "trifocal-contro".
-        if let Some((pid, _)) = children_of(launcher)
-            .into_iter()
-            .find(|(_, comm)| name.starts_with(comm.as_str()))
-        {
-            return pid;
-        }
-        assert!(start.elapsed() < WATCHDOG, "service {name} never appeared");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+use support::{
+    Sandbox, WATCHDOG, finish, read, scenario, service_pid, short_realtime_run, summary,
+};
 
 /// Waits until the run writing into `sandbox.out(out)` has sent the telemetry of frame `seq`
 /// (what the launcher records as a step): a real sign that the run is under way, where a
@@ -353,7 +316,7 @@ fn a_killed_service_ends_the_run_with_its_name_and_the_next_run_starts_cleanly()
         "trifocal-plant",
     ] {
         let child = sandbox.launch("l2-hypercatadioptric", service, &REALTIME);
-        let pid = wait_for_service(child.id(), service);
+        let pid = service_pid(child.id(), service, None);
         // Mid-run: a few steps recorded.
         wait_for_step(&sandbox, service, 5);
         // SAFETY: kill(2) on a process of this test.
@@ -378,16 +341,12 @@ fn a_killed_service_ends_the_run_with_its_name_and_the_next_run_starts_cleanly()
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 
-#[test]
-fn stale_resources_of_a_dead_process_are_cleaned_at_start() {
-    let sandbox = Sandbox::new("stale");
-    // A service started by hand in the domain, then killed: its node, ports and shared memory
-    // stay behind.
-    let scenario_file = sandbox.out("scenario.toml");
-    std::fs::copy(scenario("l1-hypercatadioptric"), &scenario_file).unwrap();
+/// A tensor service started by hand in `sandbox`'s domain, then killed once it is up: its node,
+/// ports and shared memory stay behind.
+fn kill_a_hand_started_tensor(sandbox: &Sandbox, scenario_file: &std::path::Path) {
     let mut tensor = Command::new(env!("CARGO_BIN_EXE_trifocal-tensor"))
         .args(["--domain", &sandbox.domain, "--scenario"])
-        .arg(&scenario_file)
+        .arg(scenario_file)
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
@@ -403,6 +362,16 @@ fn stale_resources_of_a_dead_process_are_cleaned_at_start() {
     tensor.kill().unwrap();
     tensor.wait().unwrap();
     assert!(!sandbox.leftovers().is_empty());
+}
+
+#[test]
+fn stale_resources_of_a_dead_process_are_cleaned_at_start() {
+    let sandbox = Sandbox::new("stale");
+    // A service started by hand in the domain, then killed: its node, ports and shared memory
+    // stay behind.
+    let scenario_file = sandbox.out("scenario.toml");
+    std::fs::copy(scenario("l1-hypercatadioptric"), &scenario_file).unwrap();
+    kill_a_hand_started_tensor(&sandbox, &scenario_file);
 
     let (status, text) = sandbox.run("l1-hypercatadioptric", "run", &[]);
     assert_eq!(status.code(), Some(0), "{text}");
@@ -433,7 +402,7 @@ fn runs_in_parallel_in_two_domains_both_converge() {
 fn a_second_run_in_a_live_domain_is_refused_and_ctrl_c_stops_cleanly() {
     let sandbox = Sandbox::new("busy");
     let live = sandbox.launch("l2-hypercatadioptric", "live", &REALTIME);
-    wait_for_service(live.id(), "trifocal-camera");
+    service_pid(live.id(), "trifocal-camera", None);
     let (status, text) = sandbox.run("l1-hypercatadioptric", "second", &[]);
     assert_eq!(status.code(), Some(2), "{text}");
     assert!(
@@ -605,24 +574,7 @@ fn stale_resources_of_another_domain_are_cleaned_at_start() {
     let b = Sandbox::new("staleb");
     let scenario_file = a.out("scenario.toml");
     std::fs::copy(scenario("l1-hypercatadioptric"), &scenario_file).unwrap();
-    let mut tensor = Command::new(env!("CARGO_BIN_EXE_trifocal-tensor"))
-        .args(["--domain", &a.domain, "--scenario"])
-        .arg(&scenario_file)
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    a.track(tensor.id());
-    let start = Instant::now();
-    while a.leftovers().len() < 3 {
-        assert!(
-            start.elapsed() < WATCHDOG,
-            "the tensor service never came up"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    tensor.kill().unwrap();
-    tensor.wait().unwrap();
-    assert!(!a.leftovers().is_empty());
+    kill_a_hand_started_tensor(&a, &scenario_file);
     // A is a domain a launcher used (its registry entry, held by no run). Registered only now:
     // a launcher starting meanwhile would find it empty and forget it.
     let registry = trifocal_runtime::domain::registry_dir();
@@ -656,7 +608,7 @@ fn a_killed_launcher_takes_its_services_with_it() {
         "trifocal-plant",
     ]
     .iter()
-    .map(|name| wait_for_service(child.id(), name))
+    .map(|name| service_pid(child.id(), name, None))
     .collect();
     wait_for_step(&sandbox, "run", 3);
     // SAFETY: kill(2) on our own child.
@@ -820,7 +772,7 @@ fn the_realtime_watchdog_stops_the_robot_when_commands_stop() {
         "initial_move.speed_mps=0.5",
     ];
     let child = sandbox.launch("l2-hypercatadioptric", "run", &args);
-    let control = wait_for_service(child.id(), "trifocal-control");
+    let control = service_pid(child.id(), "trifocal-control", None);
     wait_for_step(&sandbox, "run", 4);
     // SAFETY: kill(2) on a process of this test.
     unsafe { libc::kill(control as libc::pid_t, libc::SIGSTOP) };

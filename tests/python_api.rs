@@ -260,7 +260,7 @@ fn python_ok(py: &Path, args: &[&str]) -> String {
 fn the_python_messages_match_the_rust_contract() {
     let Some(py) = python() else { return };
     let text = python_ok(&py, &["-m", "trifocal_servo.check", "--launcher", LAUNCHER]);
-    assert!(text.starts_with("ok: 14 structures"), "{text}");
+    assert!(text.starts_with("ok: 15 structures"), "{text}");
 
     // The check can fail: a contract whose FeatureFrame is 8 bytes longer and whose
     // TargetView's features moved is refused, with both named.
@@ -746,6 +746,7 @@ fn contract_size(topic: &str) -> Option<usize> {
         .or_else(|| is::<msgs::Telemetry>(topic))
         .or_else(|| is::<msgs::RunControl>(topic))
         .or_else(|| is::<msgs::RunFailure>(topic))
+        .or_else(|| is::<msgs::ControlCheckpoint>(topic))
 }
 
 /// Every topic the recorder says it wrote (`recording.topics` of summary.json, which the

@@ -14,30 +14,7 @@ use trifocal_runtime::domain::Domain;
 use trifocal_runtime::ipc::Subscriber;
 
 mod support;
-use support::{SHORT_REALTIME, Sandbox, WATCHDOG, finish, read, summary};
-
-/// Pids of the processes whose parent is `parent`, with their command names (cut to 15
-/// characters: "trifocal-contro").
-fn children_of(parent: u32) -> Vec<(u32, String)> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-            continue;
-        };
-        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
-            continue;
-        };
-        let comm = stat[open + 1..close].to_string();
-        let ppid = stat[close + 2..].split_whitespace().nth(1);
-        if ppid.and_then(|p| p.parse::<u32>().ok()) == Some(parent) {
-            out.push((pid, comm));
-        }
-    }
-    out
-}
+use support::{SHORT_REALTIME, Sandbox, WATCHDOG, finish, read, service_pid, summary};
 
 /// Lines of `log` (a service's `logs/<name>.jsonl`) that contain `text`.
 fn log_lines(log: &Path, text: &str) -> usize {
@@ -56,21 +33,6 @@ fn wait_for_log(log: &Path, text: &str, count: usize) {
             log.display()
         );
         std::thread::sleep(Duration::from_millis(2));
-    }
-}
-
-/// The pid of the launcher's child running `binary`, other than `not`.
-fn service_pid(launcher: u32, binary: &str, not: Option<u32>) -> u32 {
-    let start = Instant::now();
-    loop {
-        if let Some((pid, _)) = children_of(launcher)
-            .into_iter()
-            .find(|(pid, comm)| binary.starts_with(comm.as_str()) && Some(*pid) != not)
-        {
-            return pid;
-        }
-        assert!(start.elapsed() < WATCHDOG, "{binary} never appeared");
-        std::thread::sleep(Duration::from_millis(5));
     }
 }
 

@@ -212,6 +212,34 @@ pub fn children(pid: u32) -> Vec<u32> {
     out
 }
 
+/// The children of `parent` with their command names (`/proc/<pid>/comm`, cut to 15
+/// characters: "trifocal-contro").
+pub fn children_of(parent: u32) -> Vec<(u32, String)> {
+    children(parent)
+        .into_iter()
+        .filter_map(|pid| {
+            let comm = std::fs::read_to_string(format!("/proc/{pid}/comm")).ok()?;
+            Some((pid, comm.trim_end().to_owned()))
+        })
+        .collect()
+}
+
+/// Waits until the launcher `launcher` runs `binary` (`trifocal-tensor`) in a process other
+/// than `not` (a restarted one): its pid.
+pub fn service_pid(launcher: u32, binary: &str, not: Option<u32>) -> u32 {
+    let start = Instant::now();
+    loop {
+        if let Some((pid, _)) = children_of(launcher)
+            .into_iter()
+            .find(|(pid, comm)| binary.starts_with(comm.as_str()) && Some(*pid) != not)
+        {
+            return pid;
+        }
+        assert!(start.elapsed() < WATCHDOG, "{binary} never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Adds the descendants of `root` to `pids` until `root` ends (a thread polling /proc).
 fn watch_descendants(root: u32, pids: Arc<Mutex<BTreeSet<u32>>>) {
     std::thread::spawn(move || {
