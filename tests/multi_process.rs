@@ -382,6 +382,36 @@ fn stale_resources_of_a_dead_process_are_cleaned_at_start() {
     assert_eq!(sandbox.leftovers(), Vec::<String>::new());
 }
 
+/// A node directory an earlier run left behind is not this sandbox's, even when one of this
+/// sandbox's processes got the same pid (pids wrap at 32768 by default): the leftovers check
+/// must not blame a run for what it never made.
+#[test]
+fn an_older_node_directory_of_a_reused_pid_is_not_a_leftover() {
+    let mut gone = Command::new("true").spawn().unwrap();
+    gone.wait().unwrap();
+    let pid = gone.id();
+    // A node id as iceoryx2 writes it (seconds, nanoseconds, pid, counter from the low bits).
+    let id = (0x7e57_u128 << 96) | (u128::from(pid) << 64) | 12345;
+    let node_dir = std::path::Path::new(support::ICEORYX2_ROOT)
+        .join("nodes")
+        .join(id.to_string());
+    std::fs::create_dir_all(&node_dir).unwrap();
+    std::fs::write(node_dir.join("earlier_run.service_tag"), "").unwrap();
+    std::thread::sleep(Duration::from_millis(1100));
+    let sandbox = Sandbox::new("reusedpid");
+    sandbox.track(pid);
+    let found = sandbox.leftovers();
+    std::fs::remove_dir_all(&node_dir).unwrap();
+    assert_eq!(found, Vec::<String>::new());
+    // The same directory made after the sandbox began is its leftover.
+    let later = Sandbox::new("reusedpid");
+    later.track(pid);
+    std::fs::create_dir_all(&node_dir).unwrap();
+    let found = later.leftovers();
+    std::fs::remove_dir_all(&node_dir).unwrap();
+    assert_eq!(found.len(), 1, "{found:?}");
+}
+
 #[test]
 fn runs_in_parallel_in_two_domains_both_converge() {
     let a = Sandbox::new("para");

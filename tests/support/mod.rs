@@ -29,6 +29,10 @@ pub struct Sandbox {
     /// their descendants, as far as [`Sandbox::launch`]'s watcher saw them: iceoryx2 names a
     /// node's directory after its creator's pid, and an emptied directory carries no prefix.
     pids: Arc<Mutex<BTreeSet<u32>>>,
+    /// When the sandbox began: a node directory older than that is not its own, whatever its
+    /// creator's pid says (pids wrap at `/proc/sys/kernel/pid_max`, 32768 by default, and a
+    /// test whose shell forks a `sleep` every 50 ms reuses many of them).
+    begun: std::time::SystemTime,
 }
 
 /// iceoryx2's root folder (its default configuration, which every domain uses).
@@ -60,6 +64,7 @@ impl Sandbox {
             domain: domain.to_string(),
             dir,
             pids: Arc::default(),
+            begun: std::time::SystemTime::now(),
         }
     }
 
@@ -84,8 +89,8 @@ impl Sandbox {
     /// What the domain's runs left behind (there should be nothing once they are over):
     /// - files carrying the domain's prefix anywhere in /dev/shm and iceoryx2's root folder
     ///   (`nodes/`, `services/`, ...);
-    /// - node directories (`nodes/<id>/`, named after the creator's pid) created by a process
-    ///   of this sandbox that is gone, even empty ones;
+    /// - node directories (`nodes/<id>/`, named after the creator's pid) created since the
+    ///   sandbox began by a process of this sandbox that is gone, even empty ones;
     /// - the default domain: nodes of this sandbox's processes still listed in the domain.
     pub fn leftovers(&self) -> Vec<String> {
         let mut found = Vec::new();
@@ -110,7 +115,13 @@ impl Sandbox {
             let Some(creator) = node_dir_creator(&path) else {
                 continue;
             };
-            if pids.contains(&creator) && !alive(creator) {
+            // Birth time where the file system keeps it, else the last change (later still).
+            let made = e
+                .metadata()
+                .and_then(|m| m.created().or_else(|_| m.modified()));
+            // A second's slack: file times come from a coarse clock.
+            let since_begun = made.is_ok_and(|t| t + Duration::from_secs(1) >= self.begun);
+            if pids.contains(&creator) && !alive(creator) && since_begun {
                 let mut inside = Vec::new();
                 walk(&path, &mut |p| inside.push(p.display().to_string()));
                 found.push(format!("{}/ holding {inside:?}", path.display()));
