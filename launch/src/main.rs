@@ -280,6 +280,44 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Final errors of the paper's cases over several seeds, in process: per case the median
+    /// and max position error, the max heading error and how many converged (Markdown, and
+    /// every run as JSON with --json).
+    Accuracy {
+        /// Folder of the scenario files `l{1,2,3}-{perspective,paracatadioptric,hypercatadioptric}.toml`.
+        #[arg(long, default_value = "launch/scenarios")]
+        scenarios: PathBuf,
+        /// Seeds FIRST-LAST (inclusive).
+        #[arg(long, default_value = "1-10", value_parser = parse_seeds)]
+        seeds: (u64, u64),
+        /// Only the cases whose name contains this (e.g. `hyper`, `l3-`).
+        #[arg(long)]
+        only: Option<String>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Applied to every case, e.g. `--set noise_px=0`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Also write every run's result to this JSON file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+/// `FIRST-LAST` seeds, inclusive.
+fn parse_seeds(text: &str) -> Result<(u64, u64), String> {
+    let (a, b) = text.split_once('-').unwrap_or((text, text));
+    let parse = |t: &str| {
+        t.trim()
+            .parse::<u64>()
+            .map_err(|e| format!("`{t}` is not a seed: {e}"))
+    };
+    let (a, b) = (parse(a)?, parse(b)?);
+    if a > b || b - a >= 10_000 {
+        return Err(format!("seeds {a}-{b}: FIRST <= LAST, at most 10000 seeds"));
+    }
+    Ok((a, b))
 }
 
 /// Exit 0 when a run converged (a replay reproduced its recording), else 3.
@@ -455,6 +493,22 @@ fn main() -> ExitCode {
         Command::Table { scenarios, seed } => {
             table::table(&scenarios, seed).map(|()| ExitCode::SUCCESS)
         }
+        Command::Accuracy {
+            scenarios,
+            seeds,
+            only,
+            threads,
+            overrides,
+            json,
+        } => table::accuracy(&table::AccuracyArgs {
+            dir: &scenarios,
+            seeds,
+            only: only.as_deref(),
+            threads,
+            overrides: &overrides,
+            json: json.as_deref(),
+        })
+        .map(|()| ExitCode::SUCCESS),
     };
     result.unwrap_or_else(|e| {
         if let Some(interrupted @ multi::LaunchError::Interrupted { signal }) =

@@ -1,4 +1,5 @@
-//! `trifocal-servo table`: the README's table of final errors of the paper's cases.
+//! `trifocal-servo table` and `accuracy`: the README's tables of final errors of the paper's
+//! cases (one seed, every variant; several seeds, per case).
 
 use std::path::Path;
 
@@ -54,6 +55,73 @@ pub fn table(dir: &Path, seed: u64) -> anyhow::Result<()> {
                 }
             }
         }
+    }
+    Ok(())
+}
+
+/// What `trifocal-servo accuracy` was asked.
+pub struct AccuracyArgs<'a> {
+    pub dir: &'a Path,
+    pub seeds: (u64, u64),
+    pub only: Option<&'a str>,
+    pub threads: Option<usize>,
+    pub overrides: &'a [String],
+    pub json: Option<&'a Path>,
+}
+
+/// The paper's cases (L1-L3 x cameras) over seeds, in process, as Markdown.
+pub fn accuracy(args: &AccuracyArgs<'_>) -> anyhow::Result<()> {
+    use std::io::IsTerminal;
+    let mut cases = Vec::new();
+    for case in ["l1", "l2", "l3"] {
+        for camera in ["hypercatadioptric", "paracatadioptric", "perspective"] {
+            let name = format!("{case}-{camera}");
+            if args.only.is_some_and(|only| !name.contains(only)) {
+                continue;
+            }
+            let path = args.dir.join(format!("{name}.toml"));
+            cases.push((name, load_scenario(&path, args.overrides)?));
+        }
+    }
+    anyhow::ensure!(!cases.is_empty(), "no case matches --only");
+    let seeds: Vec<u64> = (args.seeds.0..=args.seeds.1).collect();
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let terminal = std::io::stderr().is_terminal();
+    let results = trifocal_pipeline::accuracy::run_cases(&cases, &seeds, threads, |done, total| {
+        if terminal {
+            eprint!("\r  {done}/{total} runs");
+        }
+    });
+    if terminal {
+        eprintln!();
+    }
+    println!(
+        "seeds {}-{}{}",
+        args.seeds.0,
+        args.seeds.1,
+        if args.overrides.is_empty() {
+            String::new()
+        } else {
+            format!(", --set {}", args.overrides.join(" --set "))
+        }
+    );
+    print!("{}", trifocal_pipeline::accuracy::markdown(&results));
+    for c in &results {
+        for r in c.runs.iter().filter(|r| r.failure.is_some()) {
+            println!(
+                "{} seed {}: {}",
+                c.case,
+                r.seed,
+                r.failure.as_deref().unwrap_or_default()
+            );
+        }
+    }
+    if let Some(path) = args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&results)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
     }
     Ok(())
 }

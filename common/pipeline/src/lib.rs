@@ -4,6 +4,7 @@
 //! a run's outputs. The services wrap these same stages, so in-process and multi-process runs
 //! share every line of logic.
 
+pub mod accuracy;
 pub mod camera;
 pub mod control_stage;
 pub mod frame;

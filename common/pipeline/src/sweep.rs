@@ -245,11 +245,26 @@ pub fn run_sweep(
     threads: usize,
     progress: impl Fn(usize, usize) + Sync,
 ) -> Vec<SweepOutcome> {
-    let total = starts.len();
+    let indexed: Vec<(usize, [f64; 3])> = starts.iter().copied().enumerate().collect();
+    parallel_map(&indexed, threads, progress, |&(i, start)| {
+        run_start(base, i, start)
+    })
+}
+
+/// `f` applied to every item on `threads` workers (at least 1, at most one per item; crossbeam
+/// scoped threads taking the next item from a shared counter); the results in item order.
+/// `progress(done, total)` is called after each item, from the worker that ran it.
+pub fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    progress: impl Fn(usize, usize) + Sync,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let total = items.len();
     let workers = threads.clamp(1, total.max(1));
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let mut outcomes: Vec<SweepOutcome> = crossbeam::scope(|scope| {
+    let mut results: Vec<(usize, R)> = crossbeam::scope(|scope| {
         let handles: Vec<_> = (0..workers)
             .map(|_| {
                 scope.spawn(|_| {
@@ -259,7 +274,7 @@ pub fn run_sweep(
                         if i >= total {
                             break;
                         }
-                        mine.push(run_start(base, i, starts[i]));
+                        mine.push((i, f(&items[i])));
                         let finished = done.fetch_add(1, Ordering::AcqRel) + 1;
                         progress(finished, total);
                     }
@@ -269,12 +284,12 @@ pub fn run_sweep(
             .collect();
         handles
             .into_iter()
-            .flat_map(|h| h.join().expect("a sweep worker panicked"))
+            .flat_map(|h| h.join().expect("a worker panicked"))
             .collect()
     })
-    .expect("a sweep worker panicked");
-    outcomes.sort_by_key(|o| o.index);
-    outcomes
+    .expect("a worker panicked");
+    results.sort_by_key(|(i, _)| *i);
+    results.into_iter().map(|(_, r)| r).collect()
 }
 
 /// One start: validate, run, summarise; errors and panics become an outcome with `error`.
@@ -440,7 +455,7 @@ fn add_to(bins: &mut [BinRate], v: f64, converged: bool) {
     bins[i].add(converged);
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
+pub(crate) fn median(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
@@ -453,7 +468,7 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     })
 }
 
-fn max(v: &[f64]) -> Option<f64> {
+pub(crate) fn max(v: &[f64]) -> Option<f64> {
     v.iter().copied().reduce(f64::max)
 }
 
