@@ -92,8 +92,11 @@ pub struct ControllerConfig {
     pub psi_tc: f64,
     /// End fade of xi2d: 0 below `fade_lo`, 1 above `fade_hi` (fractions of |t2(0)|,
     /// defaults 0.025 and 0.05, METHOD.md 3.7). Once xi2d is faded the lateral error is zero
-    /// dynamics and stays: noise-free it is the bulk of the final error (L3: 7.4 mm of x at
-    /// 2.5%/5%, 3.1 mm at 1.25%/2.5%). Smaller values help only while psi is clean.
+    /// dynamics and stays: noise-free it is the whole final error (L3: 8.3 mm of x at
+    /// 2.5%/5%, 3.1 mm at 1.25%/2.5%, < 0.1 mm at 0.5%/1%). Smaller values help only while psi
+    /// is clean and the run ends at rest: at 0.5 px with raw frames, 0.5%/1% turns the
+    /// perspective L2 heading to 12 deg, and 1.25%/2.5% leaves a short run (tau 12 s at
+    /// Ts = 0.02 s) oscillating 4-6 deg in heading when its hold begins short of the goal.
     pub fade_lo: f64,
     /// See `fade_lo`.
     pub fade_hi: f64,
@@ -433,7 +436,7 @@ impl Controller {
             self.st[0].set_frozen(true);
             let v2 = self.st[1].update(m.xi2 - xi2d, ts);
             let w = -cos2 * (xi2d_dot + v2);
-            return self.output(0.0, w, Phase::Rotate, m.xi1, xi2d);
+            return self.output_law(0.0, w, Phase::Rotate, m.xi1, xi2d);
         }
         self.st[0].set_frozen(false);
         let (ts0, xi1s) = *self.track_start.get_or_insert((tr, m.xi1));
@@ -473,7 +476,20 @@ impl Controller {
         } else {
             Phase::Track
         };
-        self.output(v, w, phase, xi1d, xi2d)
+        self.output_law(v, w, phase, xi1d, xi2d)
+    }
+
+    /// The law's command within the limits, with anti-windup: a channel whose command the
+    /// limits clipped takes back this step's integration (channel 0 drives v, channel 1 w).
+    fn output_law(&mut self, v: f64, w: f64, phase: Phase, xi1d: f64, xi2d: f64) -> Command {
+        let c = self.output(v, w, phase, xi1d, xi2d);
+        if c.v != v {
+            self.st[0].undo_integration();
+        }
+        if c.w != w {
+            self.st[1].undo_integration();
+        }
+        c
     }
 
     fn output(&mut self, v: f64, w: f64, phase: Phase, xi1d: f64, xi2d: f64) -> Command {

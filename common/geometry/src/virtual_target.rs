@@ -110,8 +110,15 @@ pub fn outputs(tbar: &TrifocalTensor, tz_norm: f64) -> Outputs {
     let phi = (tbar.t132() / tz_norm).atan2(-tbar.t131() / tz_norm);
     let (s, c) = phi.sin_cos();
     let (t331, t332) = (tbar.t331(), tbar.t332());
-    // Numerator alpha x, denominator -alpha y: atan(x/y) whatever the sign of alpha.
-    let psi = (-(t332 * s - t331 * c) / (t332 * c + t331 * s)).atan();
+    // Numerator alpha x, denominator -alpha y: atan(x/y) whatever the sign of alpha. Exactly at
+    // the goal it is 0/0: 0 there, the value the end fade gives xi2d (a law that lands on the
+    // goal exactly, as the implicit super-twisting does on ideal measurements, must not fault).
+    let (num, den) = (-(t332 * s - t331 * c), t332 * c + t331 * s);
+    let psi = if num == 0.0 && den == 0.0 {
+        0.0
+    } else {
+        (num / den).atan()
+    };
     Outputs {
         xi1: t332,
         xi2: tbar.t132() / tbar.t131(),

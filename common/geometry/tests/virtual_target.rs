@@ -508,3 +508,20 @@ fn robust_source_is_at_least_5x_more_accurate_under_noise() {
     assert!(max_move_angle < 10f64.to_radians());
     assert!(5.0 * mr <= mp, "robust {mr} deg vs paper {mp} deg");
 }
+
+/// At the goal psi = atan(x/y) is 0/0: the outputs give 0 there (what the end fade gives xi2d),
+/// not NaN, so a law that lands on the goal exactly does not fault; next to it psi is atan(x/y).
+#[test]
+fn psi_is_zero_exactly_at_the_goal_and_atan_x_over_y_beside_it() {
+    let c1 = PlanarPose::new(-5.0, -13.0, 0.0);
+    for phi in [0.0, 0.3, -1.2] {
+        let at_goal = TrifocalTensor::from_planar_poses(c1, PlanarPose::new(0.0, 0.0, phi), 1.0);
+        let out = outputs(&at_goal, 1.0);
+        assert_eq!(out.psi, 0.0, "phi {phi}");
+        assert!((out.phi - phi).abs() < 1e-12);
+        let (x, y) = (1e-6, -3e-6);
+        let beside = TrifocalTensor::from_planar_poses(c1, PlanarPose::new(x, y, phi), 1.0);
+        let psi = outputs(&beside, 1.0).psi;
+        assert!((psi - (x / y).atan()).abs() < 1e-9, "phi {phi}: {psi}");
+    }
+}
