@@ -258,9 +258,10 @@ fn invalid_frames_are_counted_and_skipped_in_both_modes() {
     let sandbox = Sandbox::new("nan");
     let faults = [
         "--set",
-        "faults.nan_frames=[50, 120]",
+        // Frames of the law (t = 0 is frame 53: 9 still, 34 moving, 10 at C2(0)).
+        "faults.nan_frames=[70, 140]",
         "--set",
-        "faults.empty_frames=[80]",
+        "faults.empty_frames=[100]",
     ];
     let (status, text) = sandbox.run("l2-hypercatadioptric", "multi", &faults);
     assert_eq!(status.code(), Some(0), "{text}");
@@ -279,7 +280,7 @@ fn invalid_frames_are_counted_and_skipped_in_both_modes() {
         .filter(|l| l.ends_with(",skipped"))
         .map(|l| l.split(',').next().unwrap())
         .collect();
-    assert_eq!(skipped, ["50", "80", "120"]);
+    assert_eq!(skipped, ["70", "100", "140"]);
     // Control holds its command on a skipped frame: the same v and w as the frame before.
     let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
     let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
@@ -289,7 +290,7 @@ fn invalid_frames_are_counted_and_skipped_in_both_modes() {
         .skip(1)
         .map(|l| l.split(',').collect())
         .collect();
-    for frame in [50, 80, 120] {
+    for frame in [70, 100, 140] {
         let i = rows.iter().position(|r| r[0] == frame.to_string()).unwrap();
         let (before, at) = (&rows[i - 1], &rows[i]);
         assert_eq!(
@@ -803,7 +804,8 @@ fn the_realtime_watchdog_stops_the_robot_when_commands_stop() {
     ];
     let child = sandbox.launch("l2-hypercatadioptric", "run", &args);
     let control = service_pid(child.id(), "trifocal-control", None);
-    wait_for_step(&sandbox, "run", 4);
+    // Into the move: after the 9 still frames at C1.
+    wait_for_step(&sandbox, "run", 14);
     // SAFETY: kill(2) on a process of this test.
     unsafe { libc::kill(control as libc::pid_t, libc::SIGSTOP) };
     std::thread::sleep(FREEZE);

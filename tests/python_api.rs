@@ -390,11 +390,13 @@ const SHORT_CONVERGING_RUN: [&str; 18] = [
     "--set",
     "control.tau1_s=2",
     "--set",
-    "t_end_s=15",
+    "t_end_s=20",
     "--set",
     "tolerance.position_m=0.15",
     "--set",
-    "tolerance.orientation_deg=3",
+    // A 12 s law does not end at rest: in process it ends 6-8 cm and 1.9-2.5 deg off over seeds
+    // 1-3 (t_end 20 s); the test is the camera's, the margin is the realtime loop's.
+    "tolerance.orientation_deg=5",
 ];
 
 /// The Python camera of examples/python drives a realtime run (20 ms ticks) to convergence: a

@@ -16,6 +16,8 @@ pub mod phase {
     pub const APPROACH_GO: u32 = 6;
     /// Approach: turning in place to the law's heading.
     pub const APPROACH_TURN: u32 = 7;
+    /// Standing still at C1 while the view at the placement is averaged.
+    pub const STILL: u32 = 8;
 
     /// The `steps.csv` label of a phase code.
     pub const fn label(code: u32) -> Option<&'static str> {
@@ -28,6 +30,7 @@ pub mod phase {
             SKIPPED => Some("skipped"),
             APPROACH_GO => Some("approach-go"),
             APPROACH_TURN => Some("approach-turn"),
+            STILL => Some("still"),
             _ => None,
         }
     }

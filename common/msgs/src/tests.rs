@@ -171,6 +171,7 @@ fn helpers() {
     assert_eq!(phase::label(phase::SKIPPED), Some("skipped"));
     assert_eq!(phase::label(phase::APPROACH_GO), Some("approach-go"));
     assert_eq!(phase::label(phase::APPROACH_TURN), Some("approach-turn"));
+    assert_eq!(phase::label(phase::STILL), Some("still"));
     assert_eq!(phase::label(9), None);
 
     let mut failure = RunFailure::zeroed();

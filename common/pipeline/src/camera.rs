@@ -2,13 +2,14 @@
 //! pixel noise, visibility, and optional dropout and wrong-match injection. Tracking is ideal
 //! (a point keeps its index as track id) except for the injected faults.
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 use trifocal_geometry::camera::Camera;
 use trifocal_geometry::synthetic::{SeededRng, observe_pixel, random_points};
 use trifocal_geometry::tensor::PlanarPose;
 
-use crate::frame::{Feature, FeatureFrame, MAX_FEATURES};
+use crate::frame::{Feature, FeatureFrame, MAX_FEATURES, ViewSet};
 use crate::scenario::{Faults, Scenario};
+use crate::still::mean_view;
 
 /// Height of the real cameras above the plane the scene's heights are measured from.
 const CAMERA_HEIGHT: f64 = 0.0;
@@ -21,6 +22,8 @@ pub struct SyntheticCamera {
     dropout: f64,
     wrong_match_rate: f64,
     faults: Faults,
+    /// Renders the target view is averaged over (`references.still_frames`).
+    still_frames: usize,
     /// Noise and fault draws, separate from the scene's stream so that changing the noise
     /// leaves the scene as it was.
     rng: SeededRng,
@@ -44,6 +47,7 @@ impl SyntheticCamera {
             dropout: scenario.tracking.dropout,
             wrong_match_rate: scenario.tracking.wrong_match_rate,
             faults: scenario.faults.clone(),
+            still_frames: scenario.references.still_frames,
             rng: SeededRng::new(scenario.seed ^ 0x6e6f_6973_6521_5eed),
         }
     }
@@ -57,9 +61,43 @@ impl SyntheticCamera {
         &self.points
     }
 
-    /// Renders the teach image p'' at the target pose C3 (no injected faults).
+    /// Renders the teach view p'' at the target pose C3 (no injected faults): each feature's
+    /// robust mean over `references.still_frames` renders ([`mean_view`]), as a teach step
+    /// averages the frames of a robot standing at the target. Its pixel is the plain mean of
+    /// its renders' pixels (the stages downstream use the bearings).
     pub fn render_target(&mut self, frame: &mut FeatureFrame) {
         self.render_clean(PlanarPose::default(), 0, 0.0, frame);
+        if self.still_frames <= 1 {
+            return;
+        }
+        let mut views = vec![ViewSet::from_frame(frame)];
+        let mut pixels: Vec<(u32, DVec2, u32)> = frame
+            .features()
+            .iter()
+            .map(|f| (f.track_id, f.pixel, 1))
+            .collect();
+        let mut shot = FeatureFrame::new(0, 0.0);
+        for _ in 1..self.still_frames {
+            self.render_clean(PlanarPose::default(), 0, 0.0, &mut shot);
+            views.push(ViewSet::from_frame(&shot));
+            for f in shot.features() {
+                if let Some(p) = pixels.iter_mut().find(|p| p.0 == f.track_id) {
+                    p.1 += f.pixel;
+                    p.2 += 1;
+                }
+            }
+        }
+        let mean = mean_view(&views);
+        frame.reset(0, 0.0);
+        for (id, bearing) in mean.iter() {
+            if let Some(&(_, sum, n)) = pixels.iter().find(|p| p.0 == id) {
+                frame.push(Feature {
+                    track_id: id,
+                    pixel: sum / f64::from(n),
+                    bearing,
+                });
+            }
+        }
     }
 
     /// Renders the view from `pose` into `frame` (reset to `seq`, `time_s`), with the

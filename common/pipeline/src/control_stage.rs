@@ -12,6 +12,8 @@ use crate::frame::{
     VelocityCommand, ViewSet,
 };
 use crate::guard::{CommandBounds, CommandFault};
+use crate::still::{StillViews, mean_tensor};
+use trifocal_geometry::tensor::TrifocalTensor;
 
 /// Fewest points the start and target views must share: T(0) has 12 unknowns... and needs 3
 /// triplets at the very least, but a usable estimate under noise needs far more.
@@ -24,6 +26,8 @@ const MAX_TRANSFER_AMBIGUITY: f64 = 0.5;
 /// The phase of a step, as `steps.csv` names it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StepPhase {
+    /// Standing still at C1: the view at the placement is averaged over still frames.
+    Still,
     /// Open-loop straight move from C1 until odometry reports d0.
     InitialMove,
     /// At C2(0): the real reference views are out, T(0) is awaited.
@@ -53,6 +57,7 @@ impl StepPhase {
 
     pub fn label(self) -> &'static str {
         match self {
+            StepPhase::Still => "still",
             StepPhase::InitialMove => "initial-move",
             StepPhase::VirtualTarget => "virtual-target",
             StepPhase::ApproachGo => "approach-go",
@@ -183,6 +188,8 @@ pub struct ControlSettings {
     pub d0_m: f64,
     /// Its speed, m/s.
     pub move_speed_mps: f64,
+    /// Still frames the view at C1 and T(0) at C2(0) are each averaged over (1: one frame).
+    pub still_frames: usize,
 }
 
 enum State {
@@ -196,6 +203,10 @@ pub struct ControlStage {
     settings: ControlSettings,
     target: ViewSet,
     initial: Option<ViewSet>,
+    /// Still frames at C1 (until `initial` is their mean), then at C2(0) (the current views).
+    still: StillViews,
+    /// T(0) of each still frame at C2(0).
+    t0_estimates: Vec<TrifocalTensor>,
     state: State,
     next_refs_seq: u64,
     vt: Option<VirtualTarget>,
@@ -215,6 +226,8 @@ impl ControlStage {
             settings,
             target,
             initial: None,
+            still: StillViews::new(settings.still_frames),
+            t0_estimates: Vec::with_capacity(settings.still_frames),
             state: State::InitialMove,
             next_refs_seq: 1,
             vt: None,
@@ -243,7 +256,8 @@ impl ControlStage {
 
     /// The state to restart from ([`ControlStage::restore`]), after any step. The virtual
     /// target itself is not in it: the law needs only the reference views' numbers and its
-    /// own state from then on.
+    /// own state from then on. Nor are the still frames of a reference view being averaged:
+    /// the robot stands still meanwhile, so a restored stage takes them again.
     pub fn checkpoint(&self) -> StageCheckpoint<'_> {
         let stage = match self.state {
             State::InitialMove => CheckpointStage::InitialMove,
@@ -324,7 +338,8 @@ impl ControlStage {
     ) -> Result<ControlOutput, ControlStageError> {
         if let Some(fault) = frame.fault() {
             // Seeing nothing at the placement is no broken frame: the scenario is impossible.
-            if self.initial.is_none() && fault == FrameFault::Empty {
+            // (Once still frames of the placement were seen, an empty one is a broken frame.)
+            if self.initial.is_none() && self.still.is_empty() && fault == FrameFault::Empty {
                 return Err(ControlStageError::TooFewVisible {
                     got: 0,
                     need: MIN_VISIBLE_POINTS,
@@ -388,15 +403,20 @@ impl ControlStage {
             State::InitialMove => {
                 if self.initial.is_none() {
                     let view = ViewSet::from_frame(frame);
-                    let shared = view.iter().filter(|(id, _)| self.target.get(*id).is_some());
-                    let got = shared.count();
-                    if got < MIN_VISIBLE_POINTS {
-                        return Err(ControlStageError::TooFewVisible {
-                            got,
-                            need: MIN_VISIBLE_POINTS,
-                        });
+                    if self.still.is_empty() {
+                        self.check_visible(&view)?;
                     }
-                    self.initial = Some(view);
+                    let Some(mean) = self.still.push(view) else {
+                        return Ok(ControlOutput {
+                            command: stop,
+                            phase: StepPhase::Still,
+                            references: None,
+                            telemetry: Telemetry::NONE,
+                        });
+                    };
+                    self.check_visible(&mean)?;
+                    self.still.clear();
+                    self.initial = Some(mean);
                 }
                 let initial = self.initial.as_ref().expect("stored just above");
                 let remaining = self.settings.d0_m - odometry_m;
@@ -431,7 +451,17 @@ impl ControlStage {
             }
             State::AwaitT0 { refs_seq } => {
                 let est = current(estimate, frame.seq, refs_seq)?;
-                self.start_law(frame, odometry_m, est)
+                self.t0_estimates.push(est.tensor);
+                let Some(current_view) = self.still.push(ViewSet::from_frame(frame)) else {
+                    return Ok(ControlOutput {
+                        command: stop,
+                        phase: StepPhase::VirtualTarget,
+                        references: None,
+                        telemetry: Telemetry::NONE,
+                    });
+                };
+                let t0 = mean_tensor(&self.t0_estimates).unwrap_or(est.tensor);
+                self.start_law(frame, odometry_m, &t0, &current_view, est.used)
             }
             State::Tracking { refs_seq, t0_s } => {
                 let est = current(estimate, frame.seq, refs_seq)?;
@@ -444,20 +474,37 @@ impl ControlStage {
         }
     }
 
-    /// t = 0: the virtual target from T(0), the virtual reference views, the first command.
+    /// The first view at C1 must share enough points with the target view.
+    fn check_visible(&self, view: &ViewSet) -> Result<(), ControlStageError> {
+        let got = view
+            .iter()
+            .filter(|(id, _)| self.target.get(*id).is_some())
+            .count();
+        if got < MIN_VISIBLE_POINTS {
+            return Err(ControlStageError::TooFewVisible {
+                got,
+                need: MIN_VISIBLE_POINTS,
+            });
+        }
+        Ok(())
+    }
+
+    /// t = 0: the virtual target from T(0) (the mean of the still frames' estimates at C2(0),
+    /// whose mean view is `current`), the virtual reference views, the first command.
     fn start_law(
         &mut self,
         frame: &FeatureFrame,
         odometry_m: f64,
-        t0: &TensorOutput,
+        t0: &TrifocalTensor,
+        current: &ViewSet,
+        features_used: usize,
     ) -> Result<ControlOutput, ControlStageError> {
         let cfg = self.settings.virtual_target;
-        let vt = VirtualTarget::from_tensor(&t0.tensor, odometry_m, &cfg)?;
+        let vt = VirtualTarget::from_tensor(t0, odometry_m, &cfg)?;
         let initial = self
             .initial
             .clone()
             .expect("the initial view is stored at the first frame");
-        let current = ViewSet::from_frame(frame);
         let virtual_view = ViewSet::from_pairs(initial.iter().filter_map(|(id, p)| {
             let other = match cfg.source {
                 TransferSource::InitialTarget => self.target.get(id)?,
@@ -498,7 +545,7 @@ impl ControlStage {
         // second estimate.
         let m = Measurement::from_tensor(&vt.tbar0, cfg.tz_norm);
         self.vt = Some(vt);
-        let mut out = self.command(frame, 0.0, m, t0.used)?;
+        let mut out = self.command(frame, 0.0, m, features_used)?;
         out.references = Some(refs);
         Ok(out)
     }

@@ -19,6 +19,7 @@ pub mod report;
 pub mod runner;
 pub mod scenario;
 pub mod steps;
+pub mod still;
 pub mod sweep;
 pub mod teach;
 pub mod tensor_stage;

@@ -355,6 +355,7 @@ pub fn control_settings(scenario: &Scenario) -> ControlSettings {
         virtual_target: scenario.virtual_target_config(),
         d0_m: scenario.initial_move.d0_m,
         move_speed_mps: scenario.initial_move.speed_mps,
+        still_frames: scenario.references.still_frames,
     }
 }
 

@@ -85,7 +85,7 @@ fn a_slow_initial_move_is_refused_by_its_duration_or_its_step_count() {
     rejected(
         &["initial_move.speed_mps=0.001", "timing.period_s=1e-4"],
         "initial_move.speed_mps",
-        &["10000002 for the initial move", "1000000 for t_end_s"],
+        &["10000022 for the initial move", "1000000 for t_end_s"],
     );
 }
 
@@ -93,7 +93,8 @@ fn a_slow_initial_move_is_refused_by_its_duration_or_its_step_count() {
 fn an_hour_at_one_kilohertz_is_within_the_bound_and_counted_as_the_runner_counts() {
     let s = with(&["t_end_s=3600", "timing.period_s=0.001"]).unwrap();
     assert_eq!(s.law_steps(), 3_600_000);
-    assert_eq!(s.move_steps(), 10_002);
+    // The move's 10 000 steps, the 2 x 10 still frames of the reference views, and 2.
+    assert_eq!(s.move_steps(), 10_022);
     assert!(s.max_steps() <= MAX_STEPS);
     assert_eq!(RunLength::new(&s).max_steps(), s.max_steps());
     // Realtime: the move's margin (a quarter and 5 frames) is in the count.
@@ -103,13 +104,13 @@ fn an_hour_at_one_kilohertz_is_within_the_bound_and_counted_as_the_runner_counts
         "timing.mode=realtime",
     ])
     .unwrap();
-    assert_eq!(r.move_steps(), 10_000 + 2_500 + 5 + 2);
+    assert_eq!(r.move_steps(), 10_020 + 2_505 + 5 + 2);
     assert_eq!(RunLength::new(&r).max_steps(), r.max_steps());
-    // Just beyond the bound (an hour at 0.86 ms: 4 186 047 + 10 002 + 1 steps): refused.
+    // Just beyond the bound (an hour at 0.86 ms: 4 186 047 + 11 650 + 1 steps): refused.
     rejected(
         &["t_end_s=3600", "timing.period_s=0.00086"],
         "timing.period_s",
-        &["4197678 control steps"],
+        &["4197698 control steps"],
     );
 }
 
@@ -120,13 +121,13 @@ fn recording_more_image_bytes_than_the_disk_budget_is_refused() {
     let base = ["camera.output=images", record.as_str()];
     // The default 333 frames of 800x600 (160 MB) are fine.
     assert!(with(&base).is_ok());
-    // An hour at 100 Hz is 360 000 frames and the move's 1002 (+1): 161 GiB.
+    // An hour at 100 Hz is 360 000 frames and the move's 1022 (+1): 161 GiB.
     let args = [&base[..], &["t_end_s=3600", "timing.period_s=0.01"]].concat();
     let e = with(&args).unwrap_err();
     assert_eq!(e.key(), Some("images.record"), "{e}");
     let text = e.to_string();
     for p in [
-        "361003 frames of 800x600 px",
+        "361023 frames of 800x600 px",
         "161.4 GiB",
         "more than the 64 GiB allowed",
     ] {

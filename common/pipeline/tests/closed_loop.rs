@@ -27,16 +27,12 @@ fn summary(name: &str, s: &Scenario, r: &RunRecord) -> Summary {
 }
 
 /// The accuracy requirement the README states ("Results", "Accuracy requirement"): noise-free,
-/// every case ends within 1 cm and 0.05 deg; at 0.5 px, every case and seed converges, i.e.
-/// ends within the default tolerance of 5 cm and 1 deg, with no failure.
-const NOISE_FREE: (f64, f64) = (0.01, 0.05);
-const NOISY: (f64, f64) = (0.05, 1.0);
-
-/// Cases (start-camera, seed) at 0.5 px that do not meet the requirement today: a known
-/// defect, issue 16 (accuracy). They are run by
-/// `known_accuracy_defects_meet_the_requirement` (ignored, failing) and left out of the
-/// normal test only; remove a case from here once it meets the requirement.
-const KNOWN_ACCURACY_DEFECTS: &[(&str, u64)] = &[("l2-perspective", 1)];
+/// every case ends within 1 cm and 0.01 deg; at 0.5 px, every case and seed converges (no
+/// failure, within the default tolerance) and ends within 2.5 cm and 0.1 deg with an
+/// omnidirectional camera, 5 cm and 0.2 deg with the perspective one.
+const NOISE_FREE: (f64, f64) = (0.01, 0.01);
+const NOISY_OMNI: (f64, f64) = (0.025, 0.1);
+const NOISY_PERSPECTIVE: (f64, f64) = (0.05, 0.2);
 
 /// Asserts the requirement `(position m, orientation deg)` and `converged` on one run.
 fn assert_meets(label: &str, sum: &Summary, (pos, ori): (f64, f64)) {
@@ -65,37 +61,49 @@ fn noise_free_runs_end_within_a_centimetre() {
     }
 }
 
-fn noisy_case(name: &str, seed: u64) {
-    let (s, r) = run(name, &[&format!("seed={seed}")]);
-    let label = format!("{name} seed {seed}");
-    let sum = summary(&label, &s, &r);
-    assert_meets(&label, &sum, NOISY);
-    assert!(sum.max_abs_v_mps < 0.5, "{label}: {}", sum.max_abs_v_mps);
-}
-
 #[test]
 fn noisy_runs_meet_the_accuracy_requirement() {
     for case in CASES {
         for cam in CAMERAS {
+            let requirement = if cam == "perspective" {
+                NOISY_PERSPECTIVE
+            } else {
+                NOISY_OMNI
+            };
             for seed in 1..=3 {
                 let name = format!("{case}-{cam}");
-                if KNOWN_ACCURACY_DEFECTS.contains(&(name.as_str(), seed)) {
-                    eprintln!("{name} seed {seed}: known defect (issue 16), see the ignored test");
-                    continue;
-                }
-                noisy_case(&name, seed);
+                let (s, r) = run(&name, &[&format!("seed={seed}")]);
+                let label = format!("{name} seed {seed}");
+                let sum = summary(&label, &s, &r);
+                assert_meets(&label, &sum, requirement);
+                assert!(sum.max_abs_v_mps < 0.5, "{label}: {}", sum.max_abs_v_mps);
             }
         }
     }
 }
 
+/// The reference views averaged over 10 still frames (the default) end closer than one frame
+/// each, over seeds: the median final error of the omnidirectional cases shrinks.
 #[test]
-#[ignore = "issue 16 (accuracy): these cases miss the README's accuracy requirement today; \
-            cargo test -p trifocal-pipeline --test closed_loop -- --ignored known_accuracy"]
-fn known_accuracy_defects_meet_the_requirement() {
-    for (name, seed) in KNOWN_ACCURACY_DEFECTS {
-        noisy_case(name, *seed);
-    }
+fn averaged_reference_views_end_closer_than_single_frames() {
+    let median_error = |still: &str| {
+        let mut errors = Vec::new();
+        for case in CASES {
+            for seed in 1..=3 {
+                let name = format!("{case}-hypercatadioptric");
+                let (s, r) = run(&name, &[&format!("seed={seed}"), still]);
+                errors.push(summary(&name, &s, &r).final_error.position_m);
+            }
+        }
+        errors.sort_by(f64::total_cmp);
+        errors[errors.len() / 2]
+    };
+    let single = median_error("references.still_frames=1");
+    let averaged = median_error("references.still_frames=10");
+    assert!(
+        averaged < 0.85 * single,
+        "median final error {averaged} m averaged over 10 still frames, {single} m from one"
+    );
 }
 
 #[test]
@@ -115,14 +123,22 @@ fn same_seed_same_steps_csv() {
 fn phases_follow_the_method() {
     let (_, r) = run("l3-hypercatadioptric", &["noise_px=0"]);
     let labels: Vec<&str> = r.steps.iter().map(|s| s.phase.label()).collect();
-    // 1 m at 0.1 m/s and Ts = 0.3 s: 34 steps of the move, one at C2(0) awaiting T(0).
-    let moves = labels.iter().take_while(|l| **l == "initial-move").count();
+    let count_from =
+        |from: usize, label: &str| labels[from..].iter().take_while(|l| **l == label).count();
+    // The view at C1 is the mean of 10 still frames: 9 steps stand still, the 10th moves.
+    let still = count_from(0, "still");
+    assert_eq!(still, 9);
+    // 1 m at 0.1 m/s and Ts = 0.3 s: 34 steps of the move, then 10 still frames at C2(0)
+    // (the first announces the real reference views, the 11th frame there is t = 0).
+    let moves = count_from(still, "initial-move");
     assert_eq!(moves, 34);
-    assert_eq!(labels[moves], "virtual-target");
+    let at_c2 = count_from(still + moves, "virtual-target");
+    assert_eq!(at_c2, 10);
+    let t0_index = still + moves + at_c2;
     // L3 starts with psi0 = 21 deg and phi0 = 0: the plan rotates first.
-    assert_eq!(labels[moves + 1], "rotate");
+    assert_eq!(labels[t0_index], "rotate");
     assert!(labels.contains(&"track") && labels.contains(&"hold"));
-    let t0 = &r.steps[moves + 1];
+    let t0 = &r.steps[t0_index];
     assert_eq!(t0.telemetry.t_s, 0.0);
     // The odometric move ends exactly d0 = 1 m ahead of the start.
     let c2 = t0.pose;
@@ -131,19 +147,23 @@ fn phases_follow_the_method() {
 
 #[test]
 fn the_paper_literal_source_runs_and_is_reported() {
+    // As the paper measures them: each reference view from one frame.
     let (s, r) = run(
         "l2-hypercatadioptric",
-        &["virtual_target.source=\"initial-current\""],
+        &[
+            "virtual_target.source=\"initial-current\"",
+            "references.still_frames=1",
+        ],
     );
     let sum = summary("l2 paper-literal", &s, &r);
     assert!(sum.virtual_target.is_some());
-    // METHOD.md 3.5: at 0.5 px the paper's transfer puts the goal decimetres to metres off.
-    // The run itself goes to its end (the README's table: L2 hypercatadioptric, 46 cm, "not
+    // METHOD.md 3.5: at 0.5 px the paper's transfer from single frames puts the goal decimetres
+    // to metres off. The run itself goes to its end (L2 hypercatadioptric, seed 1: 46 cm, "not
     // converged", no failure): a run that fails for another reason is not this result.
     assert_eq!(sum.failure, None, "{:?}", sum.final_error);
     assert!(!sum.converged, "{:?}", sum.final_error);
     assert!(
-        sum.final_error.position_m > 5.0 * NOISY.0,
+        sum.final_error.position_m > 5.0 * s.tolerance.position_m,
         "{:?}",
         sum.final_error
     );

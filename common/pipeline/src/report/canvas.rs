@@ -119,7 +119,7 @@ impl Series {
 
 pub(super) fn phase_color(label: &str) -> RGBColor {
     match label {
-        "initial-move" => GREY,
+        "still" | "initial-move" => GREY,
         "approach-go" => BROWN,
         "approach-turn" => CYAN,
         "virtual-target" => PURPLE,

@@ -133,7 +133,9 @@ fn law_steps_f64(s: &Scenario) -> f64 {
 }
 
 fn move_steps_f64(s: &Scenario) -> f64 {
-    let nominal = (s.initial_move.d0_m / s.initial_move.speed_mps / s.timing.period_s).ceil();
+    // The still frames at C1 and at C2(0) (the reference views) come before and after it.
+    let nominal = (s.initial_move.d0_m / s.initial_move.speed_mps / s.timing.period_s).ceil()
+        + 2.0 * s.references.still_frames as f64;
     match s.timing.mode {
         TimingMode::Lockstep => nominal + 2.0,
         TimingMode::Realtime => nominal + (nominal / 4.0).floor() + 5.0 + 2.0,

@@ -134,6 +134,9 @@ pub struct Scenario {
     /// The open-loop initial move C1 -> C2(0).
     #[serde(default)]
     pub initial_move: InitialMove,
+    /// How the reference views are measured.
+    #[serde(default)]
+    pub references: References,
     /// How the virtual target is built.
     #[serde(default)]
     pub virtual_target: VirtualTargetSettings,

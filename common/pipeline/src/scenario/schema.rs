@@ -37,6 +37,7 @@ pub(super) fn schema() -> Table {
         points: Default::default(),
         tracking: Default::default(),
         initial_move: Default::default(),
+        references: Default::default(),
         virtual_target: Default::default(),
         control: Default::default(),
         approach: Default::default(),

@@ -1,7 +1,7 @@
 //! The sections of a scenario (its TOML tables) and their defaults.
 
 use serde::{Deserialize, Serialize};
-use trifocal_control::{ApproachMode, ApproachParams, PlanParams};
+use trifocal_control::{ApproachMode, ApproachParams, ControllerConfig, PlanParams};
 use trifocal_geometry::camera::Calibration;
 use trifocal_vision::render::{Block, Room, SensorSettings, TextureKind, WorldSettings};
 
@@ -77,6 +77,19 @@ pub struct InitialMove {
     /// Speed, m/s.
     pub speed_mps: f64,
 }
+
+/// How the three reference views (the target view, the view at C1, T(0) at C2(0)) are
+/// measured: each fixes the virtual target for the whole run, so its noise is a bias no loop
+/// filter removes. Each is averaged over frames taken while the robot stands still.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct References {
+    /// Frames each reference view is averaged over, in [1, `MAX_STILL_FRAMES`].
+    pub still_frames: usize,
+}
+
+/// Most frames a reference view may be averaged over (`references.still_frames`).
+pub const MAX_STILL_FRAMES: usize = 100;
 
 /// How the virtual target view is built at t = 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -280,6 +293,12 @@ impl Default for InitialMove {
     }
 }
 
+impl Default for References {
+    fn default() -> Self {
+        Self { still_frames: 10 }
+    }
+}
+
 impl Default for VirtualTargetSettings {
     fn default() -> Self {
         Self {
@@ -302,8 +321,8 @@ impl Default for ControlSettings {
             k1: [0.03, 0.05],
             k2: [0.001, 0.002],
             psi_filter_s: 3.0,
-            fade_lo: 0.025,
-            fade_hi: 0.05,
+            fade_lo: ControllerConfig::default().fade_lo,
+            fade_hi: ControllerConfig::default().fade_hi,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! The range checks of every key ([`Scenario::validate`]): each error starts with the dotted key
 //! and says what the range is, e.g. `camera.zeta = 1.5 is outside [0, 1]`.
 
-use super::{InvalidValue, MAX_POINTS, MIN_POINTS, Scenario};
+use super::{InvalidValue, MAX_POINTS, MAX_STILL_FRAMES, MIN_POINTS, Scenario};
 
 pub(super) fn fmt_list(values: &[f64]) -> String {
     let items: Vec<String> = values.iter().map(f64::to_string).collect();
@@ -230,6 +230,18 @@ impl Scenario {
             0.0,
             2.0,
         )?;
+
+        // Reference views.
+        let n = self.references.still_frames;
+        if !(1..=MAX_STILL_FRAMES).contains(&n) {
+            return Err(InvalidValue::new(
+                "references.still_frames",
+                format!(
+                    "references.still_frames = {n} is outside [1, {MAX_STILL_FRAMES}] (each \
+                     reference view is averaged over this many still frames; 1 takes one)"
+                ),
+            ));
+        }
 
         // Virtual target.
         let tz = self.virtual_target.tz_norm;

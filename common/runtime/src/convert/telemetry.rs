@@ -13,6 +13,7 @@ wire_codes!(
     StepPhase,
     ConvertError::UnknownPhase,
     {
+        StepPhase::Still = phase::STILL,
         StepPhase::InitialMove = phase::INITIAL_MOVE,
         StepPhase::VirtualTarget = phase::VIRTUAL_TARGET,
         StepPhase::Rotate = phase::ROTATE,
