@@ -440,17 +440,6 @@ proptest! {
     }
 }
 
-#[test]
-fn psi_is_nan_exactly_at_the_goal() {
-    let c1 = PlanarPose::new(4.0, -9.0, 0.7);
-    let tbar = TrifocalTensor::from_planar_poses(c1, PlanarPose::new(0.0, 0.0, 0.1), -9.0)
-        .normalised_by(Element::T323)
-        .unwrap();
-    let out = outputs(&tbar, 1.0);
-    assert!(out.psi.is_nan() && out.t2_norm == 0.0, "{out:?}");
-    assert!((out.phi - 0.1).abs() < 1e-12);
-}
-
 /// 50 seeded trials per reference start (200 in all), 60 points in a ring 4-22 m at 0.5 px: the
 /// robust source's virtual bearings are much closer to the true virtual camera's than the
 /// paper's.

@@ -47,8 +47,9 @@ fn starts_beside_the_target_converge_through_the_approach() {
             assert_eq!(s.domain_warning(), None, "the approach covers {start}");
             let phases = phase_sequence(&r);
             assert_eq!(
-                &phases[..4],
+                &phases[..5],
                 &[
+                    "still",
                     "initial-move",
                     "virtual-target",
                     "approach-go",
@@ -57,7 +58,7 @@ fn starts_beside_the_target_converge_through_the_approach() {
                 "{start}: {phases:?}"
             );
             assert!(
-                phases[4..]
+                phases[5..]
                     .iter()
                     .all(|p| ["rotate", "track", "hold"].contains(p)),
                 "{start}: {phases:?}"
@@ -145,13 +146,13 @@ fn sweep_all_around_the_target_meets_the_success_rates() {
 
 #[test]
 fn skipped_frames_during_the_approach_keep_it_going() {
-    // From this start the go stage drives with |phi| > 90 deg from frame 46 on; frames 60-62
-    // are broken. A skipped frame belongs to the approach: no heading abort, and the summary
+    // From this start the go stage drives with |phi| > 90 deg from frame 64 on (18 still
+    // frames before t = 0); frames 78-80 are broken. A skipped frame belongs to the approach: no heading abort, and the summary
     // counts it in the approach's time.
     let start = "start=[13.381, 0.3543, -44.64]";
     let (_, r, sum) = run(
         "l2-hypercatadioptric",
-        &[start, "faults.nan_frames=[60, 61, 62]"],
+        &[start, "faults.nan_frames=[78, 79, 80]"],
     );
     assert_eq!(sum.failure, None);
     let skipped: Vec<_> = r

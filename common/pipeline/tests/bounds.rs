@@ -53,8 +53,8 @@ fn a_period_too_short_for_the_run_is_refused_with_the_keys_and_the_step_count() 
             &format!("more than the {MAX_STEPS} allowed"),
         ],
     );
-    // The initial move's share is counted too (1 m at 0.1 m/s: 10 s).
-    assert!(text.contains("10000000002 for the initial move"), "{text}");
+    // The initial move's share is counted too (1 m at 0.1 m/s: 10 s, and 2 x 10 still frames).
+    assert!(text.contains("10000000022 for the initial move"), "{text}");
     // A period that would overflow an integer count is still a count, not a panic.
     rejected(
         &["t_end_s=3600", "timing.period_s=1e-300"],

@@ -203,7 +203,12 @@ fn reaching_the_heading_singularity_is_reported_as_a_failure() {
     // the heading through 90 deg.
     let (s, r) = run(
         "l2-perspective",
-        &["start=[9, -9, -40]", "approach.mode=off"],
+        // One frame per reference view: averaged, the run loses the band's points first.
+        &[
+            "start=[9, -9, -40]",
+            "approach.mode=off",
+            "references.still_frames=1",
+        ],
     );
     assert!(
         matches!(r.failure, Some(Failure::HeadingLimit { .. })),
@@ -295,6 +300,7 @@ fn an_initial_move_that_does_not_end_is_a_failure_after_its_allowance() {
             })
             .unwrap()
     };
-    assert_eq!(moving("lockstep"), 103);
-    assert_eq!(moving("realtime"), 100 + 25 + 5 + 3);
+    // 100 steps of the move and 2 x 10 still frames (the reference views), then the margin.
+    assert_eq!(moving("lockstep"), 123);
+    assert_eq!(moving("realtime"), 120 + 30 + 5 + 3);
 }

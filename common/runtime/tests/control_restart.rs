@@ -4,6 +4,10 @@
 //! original from then on. Its commands, telemetry, reference views and checkpoints must be the
 //! original's, bit for bit, in every phase: the initial move, the wait for T(0), the law's
 //! rotation and tracking, and the approach of a start beside the target.
+//!
+//! The scenarios take one frame per reference view (`references.still_frames = 1`): the still
+//! frames being averaged are not in the checkpoint (the robot stands still meanwhile, so a
+//! restored control takes them again, which shifts its later commands by those frames).
 
 use trifocal_geometry::camera::Camera;
 use trifocal_msgs::{self as msgs, Header, Message, source};
@@ -21,7 +25,10 @@ use trifocal_runtime::task::{ControlOutboxes, ControlTask, TensorTask};
 fn scenario(name: &str, sets: &[&str]) -> Scenario {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join(format!("../../launch/scenarios/{name}.toml"));
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let sets: Vec<String> = std::iter::once("references.still_frames=1")
+        .chain(sets.iter().copied())
+        .map(str::to_owned)
+        .collect();
     Scenario::load_with_overrides(&path, &sets).unwrap_or_else(|e| panic!("{e}"))
 }
 

@@ -658,8 +658,8 @@ fn small_messages_round_trip_bitwise() {
 #[test]
 fn unknown_phase_is_an_error() {
     let mut msg = boxed::<msgs::Telemetry>();
-    msg.phase = 8;
-    assert_eq!(telemetry_from_msg(&msg), Err(ConvertError::UnknownPhase(8)));
+    msg.phase = 9;
+    assert_eq!(telemetry_from_msg(&msg), Err(ConvertError::UnknownPhase(9)));
     assert_eq!(
         phase_from_code(u32::MAX),
         Err(ConvertError::UnknownPhase(u32::MAX))

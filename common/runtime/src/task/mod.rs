@@ -88,10 +88,15 @@ pub(crate) mod testing {
     use crate::convert::{OdometryReading, frame_to_msg, odometry_to_msg, target_view_to_msg};
 
     /// `launch/scenarios/l2-hypercatadioptric.toml` (the default run) with `--set` overrides.
+    /// L2 with one frame per reference view (the tasks' joins are the subject, not the
+    /// averaging), and `sets`.
     pub fn scenario(sets: &[&str]) -> Scenario {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../launch/scenarios/l2-hypercatadioptric.toml");
-        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let sets: Vec<String> = std::iter::once("references.still_frames=1")
+            .chain(sets.iter().copied())
+            .map(str::to_owned)
+            .collect();
         Scenario::load_with_overrides(&path, &sets).unwrap_or_else(|e| panic!("{e}"))
     }
 
