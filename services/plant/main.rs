@@ -86,10 +86,15 @@ impl PlantService {
         } else {
             self.applied
         };
+        let (v_mps, w_radps) = if self.plant.is_replaying() {
+            (0.0, 0.0)
+        } else {
+            self.plant.measured_rates()
+        };
         let reading = OdometryReading {
             distance_m: self.plant.odometry_m(),
-            v_mps: applied.v,
-            w_radps: applied.w,
+            v_mps,
+            w_radps,
         };
         self.odometry.send(|m| {
             odometry_to_msg(&reading, Header::new(seq, cmd_capture_ns, source::PLANT), m)

@@ -8,6 +8,7 @@
 //! The modules form a chain, each using only those above it:
 //! - [`unicycle`]: the robot's kinematics and their exact discretisation (the simulated plant);
 //! - [`measurement`]: what one tensor estimate gives the control, and the pose it implies;
+//! - [`estimator`]: the pose filter that fuses the frames' poses with odometry;
 //! - [`limits`]: the magnitude and rate bounds of every command;
 //! - [`super_twisting`]: the auxiliary control of each output channel;
 //! - [`trajectory`]: desired output trajectories, the initial-motion plan and the psi filter;
@@ -18,6 +19,7 @@
 
 pub mod approach;
 pub mod controller;
+pub mod estimator;
 pub mod law;
 pub mod limits;
 pub mod measurement;
@@ -27,6 +29,7 @@ pub mod unicycle;
 
 pub use approach::{Approach, ApproachMode, ApproachParams};
 pub use controller::{Command, ControlError, Controller, ControllerConfig, Phase};
+pub use estimator::{Correction, FilterParams, PoseFilter};
 pub use limits::Limits;
 pub use measurement::{Measurement, PoseEstimate};
 pub use super_twisting::{SuperTwisting, SuperTwistingGains};

@@ -97,7 +97,7 @@ pub struct Outputs {
     /// Heading over the full circle, `atan2(T132/tz_norm, -T131/tz_norm)`.
     pub phi: f64,
     /// Lateral angle `atan(x/y)` by the paper's formula with the heading above; in
-    /// [-pi/2, pi/2], NaN when its ratio is 0/0 (exactly at the goal).
+    /// [-pi/2, pi/2], 0 when its ratio is 0/0 (exactly at the goal).
     pub psi: f64,
     /// `|t2| = |(T331, T332)|` (= |alpha| times the distance to the goal): the controller fades
     /// xi2d as it falls below ~5% of its initial value, where psi is ill-defined.
@@ -107,9 +107,17 @@ pub struct Outputs {
 /// The outputs of a normalised Tbar whose tz-elements equal `tz_norm` (non-zero; a zero
 /// `tz_norm` makes phi, hence psi, NaN).
 pub fn outputs(tbar: &TrifocalTensor, tz_norm: f64) -> Outputs {
-    let phi = (tbar.t132() / tz_norm).atan2(-tbar.t131() / tz_norm);
+    outputs_of_elements(
+        [tbar.t131(), tbar.t132(), tbar.t331(), tbar.t332()],
+        tz_norm,
+    )
+}
+
+/// [`outputs`] from the four elements they read, `[T131, T132, T331, T332]` (e.g. of a pose
+/// that a filter estimated rather than of a measured tensor).
+pub fn outputs_of_elements([t131, t132, t331, t332]: [f64; 4], tz_norm: f64) -> Outputs {
+    let phi = (t132 / tz_norm).atan2(-t131 / tz_norm);
     let (s, c) = phi.sin_cos();
-    let (t331, t332) = (tbar.t331(), tbar.t332());
     // Numerator alpha x, denominator -alpha y: atan(x/y) whatever the sign of alpha. Exactly at
     // the goal it is 0/0: 0 there, the value the end fade gives xi2d (a law that lands on the
     // goal exactly, as the implicit super-twisting does on ideal measurements, must not fault).
@@ -121,7 +129,7 @@ pub fn outputs(tbar: &TrifocalTensor, tz_norm: f64) -> Outputs {
     };
     Outputs {
         xi1: t332,
-        xi2: tbar.t132() / tbar.t131(),
+        xi2: t132 / t131,
         phi,
         psi,
         t2_norm: t331.hypot(t332),

@@ -25,11 +25,12 @@ pub struct Odometry {
     /// `seq` = the frame this reading is the state at (0 at the placement; after applying the
     /// command of frame n, n + 1); `capture_ns` = the command's (0 for seq 0).
     pub header: Header,
-    /// Path length driven since the placement (signed: reversing decreases it), m.
+    /// Path length driven since the placement as the wheels read it (signed: reversing
+    /// decreases it), m. Not the truth: the simulated plant adds the errors of `[odometry]`.
     pub distance_m: f64,
-    /// Forward speed applied over the last step, m/s.
+    /// Forward speed over the last step as the wheels read it, m/s.
     pub v_mps: f64,
-    /// Turn rate applied over the last step, rad/s.
+    /// Turn rate over the last step as the wheels read it, rad/s.
     pub w_radps: f64,
 }
 

@@ -420,9 +420,11 @@ impl ControlStage {
                 }
                 let initial = self.initial.as_ref().expect("stored just above");
                 let remaining = self.settings.d0_m - odometry_m;
-                // Odometry is exact to rounding in simulation; a real robot stops within its
-                // own resolution, which the tolerance of a micrometre ignores.
-                if remaining > 1e-6 {
+                // The move ends within a millimetre of d0 as odometry reads it (what wheel
+                // encoders resolve): the last step is shortened to the remainder, and a noisy
+                // odometry leaves a remainder of its noise, which further steps would only chase.
+                // The scale uses the distance odometry read, not d0.
+                if remaining > 1e-3 {
                     let v = self.settings.move_speed_mps.min(remaining / ts);
                     return Ok(ControlOutput {
                         command: VelocityCommand { v, ..stop },

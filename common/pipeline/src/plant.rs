@@ -1,5 +1,7 @@
 //! The simulated robot: a unicycle that applies each command for one period, integrated
-//! exactly, and its wheel odometry (the distance driven, signed). In a replay of a recording
+//! exactly, and its wheel odometry (the distance driven, signed, and the rates of the last
+//! step) with a differential drive's errors (`[odometry]`: scale, wheelbase, drift, noise;
+//! seeded, so both runners read the same). In a replay of a recording
 //! with ground truth (`images.replay`) it follows the recorded poses instead: the run is open
 //! loop, the commands are computed and reported but drive nothing.
 
@@ -10,12 +12,17 @@ use trifocal_geometry::tensor::PlanarPose;
 use crate::frame::VelocityCommand;
 use crate::guard::{CommandBounds, CommandFault};
 use crate::recording::{Recording, RecordingError};
-use crate::scenario::Scenario;
+use crate::scenario::{OdometryErrors, Scenario};
+use trifocal_geometry::synthetic::SeededRng;
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Plant {
     pose: PlanarPose,
     odometry_m: f64,
+    /// What odometry read over the last step: (v, w), m/s and rad/s.
+    measured_rates: (f64, f64),
+    /// The odometry's errors and their noise draws (`None`: it reads the true motion).
+    errors: Option<(OdometryErrors, SeededRng)>,
     replay: Option<Replay>,
     /// What a command may be ([`Plant::for_scenario`]'s); without, only finite is checked.
     bounds: Option<CommandBounds>,
@@ -61,8 +68,18 @@ impl Plant {
         Self {
             pose: start,
             odometry_m: 0.0,
+            measured_rates: (0.0, 0.0),
+            errors: None,
             replay: None,
             bounds: None,
+        }
+    }
+
+    /// The same robot whose odometry has `errors`, its noise drawn from `seed`.
+    pub fn with_odometry_errors(self, errors: &OdometryErrors, seed: u64) -> Self {
+        Self {
+            errors: (!errors.is_exact()).then(|| (errors.clone(), SeededRng::new(seed))),
+            ..self
         }
     }
 
@@ -76,6 +93,12 @@ impl Plant {
                 None => Self::new(scenario.start_pose()),
             },
         };
+        // A replay's odometry is the recording's motion: no errors are added to it.
+        let plant = if plant.is_replaying() {
+            plant
+        } else {
+            plant.with_odometry_errors(&scenario.odometry, scenario.seed ^ 0x0d0_e7e2_5eed)
+        };
         Ok(Self {
             bounds: Some(CommandBounds::for_scenario(scenario)),
             ..plant
@@ -87,6 +110,8 @@ impl Plant {
         Self {
             pose: poses[0],
             odometry_m: 0.0,
+            measured_rates: (0.0, 0.0),
+            errors: None,
             replay: Some(Replay {
                 poses,
                 period_s,
@@ -107,9 +132,15 @@ impl Plant {
         self.pose
     }
 
-    /// Distance driven along the heading since the placement, m (forward positive).
+    /// Distance driven along the heading since the placement, m (forward positive), as
+    /// odometry reads it.
     pub fn odometry_m(&self) -> f64 {
         self.odometry_m
+    }
+
+    /// Forward speed and turn rate over the last step as odometry reads them, m/s and rad/s.
+    pub fn measured_rates(&self) -> (f64, f64) {
+        self.measured_rates
     }
 
     /// Whether `command` may drive the robot: finite, and within the scenario's bounds
@@ -135,7 +166,11 @@ impl Plant {
         let Some(r) = &mut self.replay else {
             let mut pose = integrate(self.pose, command.v, command.w, dt);
             pose.phi = wrap(pose.phi);
-            let odometry_m = self.odometry_m + command.v * dt;
+            let (ds, dphi) = match &mut self.errors {
+                None => (command.v * dt, command.w * dt),
+                Some((e, rng)) => odometry_read(e, rng, command.v * dt, command.w * dt),
+            };
+            let odometry_m = self.odometry_m + ds;
             let finite = [pose.x, pose.y, pose.phi, odometry_m];
             if !finite.iter().all(|v| v.is_finite()) {
                 return Err(PlantFault::NonFinitePose {
@@ -146,6 +181,11 @@ impl Plant {
             }
             self.pose = pose;
             self.odometry_m = odometry_m;
+            self.measured_rates = if dt > 0.0 {
+                (ds / dt, dphi / dt)
+            } else {
+                (0.0, 0.0)
+            };
             return Ok(());
         };
         r.elapsed_s += dt;
@@ -163,9 +203,63 @@ impl Plant {
     }
 }
 
+/// What odometry reads of a step that drove `ds` m and turned `dphi` rad: the distance scaled
+/// by `1 + scale_error` with noise of `distance_noise_m sqrt|ds|`, the turn scaled by
+/// `1 + turn_scale_error` with `drift_deg_per_m |ds|` and noise of `heading_noise_deg sqrt|ds|`.
+fn odometry_read(e: &OdometryErrors, rng: &mut SeededRng, ds: f64, dphi: f64) -> (f64, f64) {
+    let root = ds.abs().sqrt();
+    let (n_s, n_phi) = (rng.normal(), rng.normal());
+    let read_ds = (1.0 + e.scale_error) * ds + e.distance_noise_m * root * n_s;
+    let read_dphi = (1.0 + e.turn_scale_error) * dphi
+        + (e.drift_deg_per_m * ds.abs() + e.heading_noise_deg * root * n_phi).to_radians();
+    (read_ds, read_dphi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Odometry reads the motion with the model's scale, drift and noise: 10 m straight at a
+    /// 1% scale error read 10.1 m give or take the noise, the heading drifts 0.2 deg/m, the
+    /// same seed reads the same, and exact odometry reads the truth.
+    #[test]
+    fn odometry_reads_the_motion_with_its_errors() {
+        let errors = OdometryErrors {
+            scale_error: 0.01,
+            turn_scale_error: 0.05,
+            drift_deg_per_m: 0.2,
+            distance_noise_m: 0.002,
+            heading_noise_deg: 0.1,
+        };
+        let drive = |plant: &mut Plant, v: f64, w: f64, n: usize| {
+            let mut turned = 0.0;
+            for _ in 0..n {
+                plant
+                    .step(&VelocityCommand { frame_seq: 0, v, w }, 0.1)
+                    .unwrap();
+                turned += plant.measured_rates().1 * 0.1;
+            }
+            turned
+        };
+        let start = PlanarPose::new(0.0, 0.0, 0.0);
+        let mut p = Plant::new(start).with_odometry_errors(&errors, 9);
+        let turned = drive(&mut p, 0.5, 0.0, 200);
+        assert!((p.pose().y - 10.0).abs() < 1e-9, "the robot drives true");
+        assert!((p.odometry_m() - 10.1).abs() < 5.0 * 0.002 * 10f64.sqrt());
+        assert!((turned.to_degrees() - 2.0).abs() < 5.0 * 0.1 * 10f64.sqrt());
+        let mut q = Plant::new(start).with_odometry_errors(&errors, 9);
+        drive(&mut q, 0.5, 0.0, 200);
+        assert_eq!(q.odometry_m(), p.odometry_m(), "seeded");
+        // In place: the turn is read 5% long, with no path to drift or be noisy over.
+        let mut r = Plant::new(start).with_odometry_errors(&errors, 9);
+        let turned = drive(&mut r, 0.0, 0.5, 20);
+        assert!((turned - 1.05).abs() < 1e-12, "{turned}");
+        let mut exact = Plant::new(start).with_odometry_errors(&OdometryErrors::NONE, 9);
+        drive(&mut exact, 0.5, 0.1, 50);
+        let truth = Plant::new(start);
+        assert!(exact.errors.is_none() && truth.errors.is_none());
+        assert!((exact.odometry_m() - 2.5).abs() < 1e-12);
+    }
 
     #[test]
     fn the_plant_refuses_a_non_finite_or_excessive_command_and_a_non_finite_pose() {

@@ -82,6 +82,36 @@ fn noisy_runs_meet_the_accuracy_requirement() {
     }
 }
 
+/// Odometry three times as wrong as the default model (scale, wheelbase, drift, noise): the
+/// scale and every step come from it, and every case still meets the requirement.
+#[test]
+fn odometry_three_times_as_wrong_as_the_default_still_meets_the_requirement() {
+    let d = trifocal_pipeline::scenario::OdometryErrors::default();
+    let sets = [
+        format!("odometry.scale_error={}", 3.0 * d.scale_error),
+        format!("odometry.turn_scale_error={}", 3.0 * d.turn_scale_error),
+        format!("odometry.drift_deg_per_m={}", 3.0 * d.drift_deg_per_m),
+        format!("odometry.distance_noise_m={}", 3.0 * d.distance_noise_m),
+        format!("odometry.heading_noise_deg={}", 3.0 * d.heading_noise_deg),
+    ];
+    for case in CASES {
+        for (cam, requirement) in [
+            ("hypercatadioptric", NOISY_OMNI),
+            ("perspective", NOISY_PERSPECTIVE),
+        ] {
+            for seed in 1..=2 {
+                let name = format!("{case}-{cam}");
+                let seed_set = format!("seed={seed}");
+                let mut all: Vec<&str> = sets.iter().map(String::as_str).collect();
+                all.push(&seed_set);
+                let (s, r) = run(&name, &all);
+                let label = format!("{name} seed {seed}, 3x odometry errors");
+                assert_meets(&label, &summary(&label, &s, &r), requirement);
+            }
+        }
+    }
+}
+
 /// The reference views averaged over 10 still frames (the default) end closer than one frame
 /// each, over seeds: the median final error of the omnidirectional cases shrinks.
 #[test]
@@ -140,9 +170,12 @@ fn phases_follow_the_method() {
     assert!(labels.contains(&"track") && labels.contains(&"hold"));
     let t0 = &r.steps[t0_index];
     assert_eq!(t0.telemetry.t_s, 0.0);
-    // The odometric move ends exactly d0 = 1 m ahead of the start.
+    // The odometric move ends where odometry reads d0 = 1 m: 1 m / (1 + scale_error) ahead
+    // of the start, give or take its noise (0.002 m per sqrt(m)).
     let c2 = t0.pose;
-    assert!(((c2.x + 5.0).hypot(c2.y + 13.0) - 1.0).abs() < 1e-9);
+    let driven = (c2.x + 5.0).hypot(c2.y + 13.0);
+    assert!((driven - 1.0 / 1.005).abs() < 0.006, "{driven} m");
+    assert!((driven - 1.0).abs() > 1e-3, "odometry reads the truth");
 }
 
 #[test]

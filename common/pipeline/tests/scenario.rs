@@ -573,6 +573,20 @@ fn range_checks_of_every_section() {
         ("control.fade_lo=0.06", "control.fade_lo"),
         ("control.fade_lo=-0.01", "control.fade_lo"),
         ("control.fade_hi=1.5", "control.fade_hi"),
+        // reference views, odometry
+        ("references.still_frames=0", "references.still_frames"),
+        ("references.still_frames=101", "references.still_frames"),
+        ("odometry.scale_error=0.5", "odometry.scale_error"),
+        ("odometry.turn_scale_error=nan", "odometry.turn_scale_error"),
+        ("odometry.drift_deg_per_m=-11", "odometry.drift_deg_per_m"),
+        (
+            "odometry.distance_noise_m=-0.001",
+            "odometry.distance_noise_m",
+        ),
+        (
+            "odometry.heading_noise_deg=inf",
+            "odometry.heading_noise_deg",
+        ),
         // approach
         ("approach.trigger_psi_deg=91", "approach.trigger_psi_deg"),
         ("approach.waypoint_psi_deg=0", "approach.waypoint_psi_deg"),

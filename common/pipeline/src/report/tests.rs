@@ -79,6 +79,10 @@ fn the_pose_from_the_tensor_is_the_ground_truth() {
     for (noise, max_relative, max_deg) in [(0.0, 1e-6, 1e-6), (0.5, 0.1, 0.5)] {
         let mut scenario = scenario();
         scenario.noise_px = noise;
+        if noise == 0.0 {
+            // The scale comes from odometry: with its errors the pose is off by them.
+            scenario.odometry = crate::scenario::OdometryErrors::NONE;
+        }
         let run = run_in_process(&scenario).expect("run");
         let alpha = run.virtual_target.expect("t = 0 reached").alpha;
         let (mut n, mut worst, mut worst_deg) = (0, 0f64, 0f64);

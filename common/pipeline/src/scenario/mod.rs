@@ -137,6 +137,9 @@ pub struct Scenario {
     /// How the reference views are measured.
     #[serde(default)]
     pub references: References,
+    /// The error model of the simulated wheel odometry.
+    #[serde(default)]
+    pub odometry: OdometryErrors,
     /// How the virtual target is built.
     #[serde(default)]
     pub virtual_target: VirtualTargetSettings,

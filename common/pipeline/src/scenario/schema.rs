@@ -38,6 +38,7 @@ pub(super) fn schema() -> Table {
         tracking: Default::default(),
         initial_move: Default::default(),
         references: Default::default(),
+        odometry: Default::default(),
         virtual_target: Default::default(),
         control: Default::default(),
         approach: Default::default(),

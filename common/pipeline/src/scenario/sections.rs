@@ -88,6 +88,39 @@ pub struct References {
     pub still_frames: usize,
 }
 
+/// The error model of the simulated wheel odometry, as a differential drive's (Borenstein and
+/// Feng's systematic errors: wheel diameter and wheelbase; plus noise growing with the path):
+/// fusion must never be tested against the truth. Seeded by the scenario's seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OdometryErrors {
+    /// Relative error of the distance (mean wheel diameter), e.g. 0.01: 1 m reads 1.01 m.
+    pub scale_error: f64,
+    /// Relative error of the turn angle (wheelbase), e.g. 0.02.
+    pub turn_scale_error: f64,
+    /// Heading drift per metre driven (unequal wheel diameters), deg/m.
+    pub drift_deg_per_m: f64,
+    /// Standard deviation of the distance noise, m per sqrt(m) driven.
+    pub distance_noise_m: f64,
+    /// Standard deviation of the heading noise, deg per sqrt(m) driven.
+    pub heading_noise_deg: f64,
+}
+
+impl OdometryErrors {
+    /// Every term zero: odometry reads the true motion.
+    pub const NONE: OdometryErrors = OdometryErrors {
+        scale_error: 0.0,
+        turn_scale_error: 0.0,
+        drift_deg_per_m: 0.0,
+        distance_noise_m: 0.0,
+        heading_noise_deg: 0.0,
+    };
+
+    pub fn is_exact(&self) -> bool {
+        *self == Self::NONE
+    }
+}
+
 /// Most frames a reference view may be averaged over (`references.still_frames`).
 pub const MAX_STILL_FRAMES: usize = 100;
 
@@ -289,6 +322,21 @@ impl Default for InitialMove {
         Self {
             d0_m: 1.0,
             speed_mps: 0.1,
+        }
+    }
+}
+
+impl Default for OdometryErrors {
+    /// A small indoor differential drive after a coarse calibration: wheel diameter 0.5% and
+    /// wheelbase 1% off, 0.2 deg/m of drift, 2 mm and 0.1 deg of noise per sqrt(m) (the
+    /// magnitudes UMBmark measures before correction are a few times these).
+    fn default() -> Self {
+        Self {
+            scale_error: 0.005,
+            turn_scale_error: 0.01,
+            drift_deg_per_m: 0.2,
+            distance_noise_m: 0.002,
+            heading_noise_deg: 0.1,
         }
     }
 }

@@ -243,6 +243,18 @@ impl Scenario {
             ));
         }
 
+        // Odometry errors.
+        let o = &self.odometry;
+        for (key, v, bound) in [
+            ("odometry.scale_error", o.scale_error, 0.2),
+            ("odometry.turn_scale_error", o.turn_scale_error, 0.2),
+            ("odometry.drift_deg_per_m", o.drift_deg_per_m, 10.0),
+        ] {
+            closed(key, v, -bound, bound)?;
+        }
+        closed("odometry.distance_noise_m", o.distance_noise_m, 0.0, 0.1)?;
+        closed("odometry.heading_noise_deg", o.heading_noise_deg, 0.0, 10.0)?;
+
         // Virtual target.
         let tz = self.virtual_target.tz_norm;
         finite("virtual_target.tz_norm", tz)?;
