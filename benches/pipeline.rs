@@ -4,7 +4,8 @@
 //! `cargo bench --bench pipeline` (target: at most 20 ms a run on the 2-core machine).
 //!
 //! Also one control step in the law's tracking phase (`ControlStage::step`: the measurement
-//! from Tbar(t), the IO-linearising law, super-twisting, saturation; target at most 5 us).
+//! from Tbar(t), the IO-linearising law, super-twisting, saturation; target at most 5 us), raw
+//! and with the pose filter (`_ekf`: predict, correct, the measurement of the filtered pose).
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -12,10 +13,10 @@ use std::path::PathBuf;
 use criterion::{Criterion, criterion_group, criterion_main};
 use trifocal_geometry::camera::Camera;
 use trifocal_pipeline::camera::SyntheticCamera;
-use trifocal_pipeline::frame::{FeatureFrame, ViewSet};
+use trifocal_pipeline::frame::{FeatureFrame, OdometryReading, ViewSet};
 use trifocal_pipeline::plant::Plant;
 use trifocal_pipeline::runner::{control_stage, run_in_process, tensor_stage};
-use trifocal_pipeline::scenario::Scenario;
+use trifocal_pipeline::scenario::{EstimatorKind, Scenario};
 
 fn scenario(name: &str) -> Scenario {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -35,13 +36,27 @@ fn whole_run(c: &mut Criterion) {
 }
 
 fn control_step(c: &mut Criterion) {
-    let s = scenario("l2-hypercatadioptric");
+    for (label, kind) in [
+        ("control_stage_step_tracking", "none"),
+        ("control_stage_step_tracking_ekf", "ekf"),
+    ] {
+        let mut s = scenario("l2-hypercatadioptric");
+        s.estimator.kind = match kind {
+            "ekf" => EstimatorKind::Ekf,
+            _ => EstimatorKind::None,
+        };
+        control_step_of(c, label, &s);
+    }
+}
+
+/// One control step of `s` in the law's tracking phase, under `label`.
+fn control_step_of(c: &mut Criterion, label: &str, s: &Scenario) {
     let camera = Camera::new(&s.camera).unwrap();
-    let mut synthetic = SyntheticCamera::new(&s, camera);
+    let mut synthetic = SyntheticCamera::new(s, camera);
     let mut frame = FeatureFrame::new(0, 0.0);
     synthetic.render_target(&mut frame);
-    let mut tensor = tensor_stage(&s, &camera);
-    let mut control = control_stage(&s, ViewSet::from_frame(&frame));
+    let mut tensor = tensor_stage(s, &camera);
+    let mut control = control_stage(s, ViewSet::from_frame(&frame));
     let mut plant = Plant::new(s.start_pose());
     let ts = s.timing.period_s;
     // Drive the run into the law's tracking phase (10 s after t = 0).
@@ -50,7 +65,11 @@ fn control_step(c: &mut Criterion) {
         synthetic.render(plant.pose(), seq, seq as f64 * ts, &mut frame);
         let estimate = tensor.step(&frame).unwrap();
         let out = control
-            .step(&frame, plant.odometry_m(), estimate.as_ref())
+            .step(
+                &frame,
+                &OdometryReading::at(plant.odometry_m()),
+                estimate.as_ref(),
+            )
             .unwrap();
         if let Some(refs) = &out.references {
             tensor.set_references(refs.clone());
@@ -62,15 +81,15 @@ fn control_step(c: &mut Criterion) {
             break tensor.step(&frame).unwrap().unwrap();
         }
     };
-    let odometry = plant.odometry_m();
+    let odometry = OdometryReading::at(plant.odometry_m());
     let mut estimate = estimate;
-    c.bench_function("control_stage_step_tracking", |b| {
+    c.bench_function(label, |b| {
         b.iter(|| {
             // The same measurement at the next instant: the law's state moves on as in a run.
             frame.seq += 1;
             frame.time_s += ts;
             estimate.frame_seq = frame.seq;
-            black_box(control.step(&frame, odometry, Some(&estimate)).unwrap())
+            black_box(control.step(&frame, &odometry, Some(&estimate)).unwrap())
         })
     });
 }

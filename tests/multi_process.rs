@@ -58,11 +58,14 @@ fn lockstep_reproduces_the_in_process_run_exactly() {
     // One camera model per start, so all three models cross the process boundary; and a start
     // beside the target, whose approach phases cross it too.
     let beside: &[&str] = &["--set", "start=[10, 0, 0]"];
+    // The pose filter predicts with the plant's odometry messages.
+    let filtered: &[&str] = &["--set", "estimator.kind=\"ekf\""];
     for (name, label, extra) in [
         ("l1-perspective", "l1-perspective", &[][..]),
         ("l2-hypercatadioptric", "l2-hypercatadioptric", &[]),
         ("l3-paracatadioptric", "l3-paracatadioptric", &[]),
         ("l2-hypercatadioptric", "beside", beside),
+        ("l3-hypercatadioptric", "filtered", filtered),
     ] {
         let (status, text) = sandbox.run(name, label, extra);
         let in_process = format!("{label}-in-process");

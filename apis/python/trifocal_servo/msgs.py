@@ -310,7 +310,7 @@ class RunFailure(_Named):
 
 
 #: Capacity of ``ControlCheckpoint.controller``, words.
-CONTROLLER_WORDS = 40
+CONTROLLER_WORDS = 64
 
 
 class ControlCheckpoint(_Named):

@@ -340,6 +340,11 @@ impl Controller {
         self.handover
     }
 
+    /// The scale alpha it was built with.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
     /// The configuration.
     pub fn config(&self) -> &ControllerConfig {
         &self.cfg

@@ -43,6 +43,11 @@ pub struct FilterParams {
     pub initial_sigma: (f64, f64),
     /// Outliers in a row after which the filter restarts from the frame.
     pub max_rejected: u32,
+    /// Standard deviation the pose may wander per step whatever odometry reads, m and rad:
+    /// what the filter does not model (odometry's correlated errors, a frame bias that changes
+    /// with the pose). Without it a robot standing still would make the filter ever surer of
+    /// its estimate and deaf to the frames, keeping whatever bias it had.
+    pub wander: (f64, f64),
 }
 
 impl Default for FilterParams {
@@ -58,6 +63,7 @@ impl Default for FilterParams {
             adapt: 0.05,
             initial_sigma: (0.05, 0.5f64.to_radians()),
             max_rejected: 5,
+            wander: (0.003, 0.03f64.to_radians()),
         }
     }
 }
@@ -143,7 +149,9 @@ impl PoseFilter {
         let var_s = q.distance_noise_m.powi(2) * ds.abs() + (q.distance_scale * ds).powi(2);
         let var_phi = q.heading_noise_rad.powi(2) * ds.abs() + (q.turn_scale * dphi).powi(2);
         let n = nalgebra::Matrix2::new(var_s, 0.0, 0.0, var_phi);
-        self.p = f * self.p * f.transpose() + g * n * g.transpose();
+        let (wp, wh) = q.wander;
+        let wander = Matrix3::from_diagonal(&Vector3::new(wp * wp, wp * wp, wh * wh));
+        self.p = f * self.p * f.transpose() + g * n * g.transpose() + wander;
     }
 
     /// Corrects the estimate with a frame's pose (non-finite: ignored, `Rejected`).

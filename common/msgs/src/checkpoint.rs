@@ -16,7 +16,7 @@ pub mod checkpoint_stage {
 }
 
 /// Capacity of [`ControlCheckpoint::controller`], words.
-pub const CONTROLLER_WORDS: usize = 40;
+pub const CONTROLLER_WORDS: usize = 64;
 
 /// Control's state after the step of frame `header.seq`. Topic
 /// [`crate::topic::CONTROL_CHECKPOINT`]. Published by control in each step after its reference

@@ -25,7 +25,7 @@ fn sizes_and_alignment() {
     assert_eq!(size_of::<Telemetry>(), 88);
     assert_eq!(size_of::<RunControl>(), 40);
     assert_eq!(size_of::<RunFailure>(), 312);
-    assert_eq!(size_of::<ControlCheckpoint>(), 8_664);
+    assert_eq!(size_of::<ControlCheckpoint>(), 8_856);
     assert_eq!(align_of::<FeatureFrame>(), 8);
     assert_eq!(align_of::<ReferenceViews>(), 8);
 }
@@ -471,8 +471,8 @@ fn offsets_match_the_contract() {
     assert_eq!(offset_of!(ControlCheckpoint, features_used), 136);
     assert_eq!(offset_of!(ControlCheckpoint, phase), 140);
     assert_eq!(offset_of!(ControlCheckpoint, controller), 144);
-    assert_eq!(offset_of!(ControlCheckpoint, initial_len), 464);
-    assert_eq!(offset_of!(ControlCheckpoint, initial), 472);
+    assert_eq!(offset_of!(ControlCheckpoint, initial_len), 656);
+    assert_eq!(offset_of!(ControlCheckpoint, initial), 664);
     assert_eq!(offset_of!(Telemetry, t_s), 32);
     assert_eq!(offset_of!(Telemetry, psi_rad), 72);
     assert_eq!(offset_of!(Telemetry, features_used), 80);

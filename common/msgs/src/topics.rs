@@ -198,5 +198,5 @@ topics! {
     // Two publishers: control, and the launcher handing the latest one to a restarted control.
     // No history: a publisher's history dies with its process, so the launcher keeps the copy.
     ControlCheckpoint: CONTROL_CHECKPOINT = "control_checkpoint",
-        history: 0, buffer: FRAME_RECORDER_BUFFER, publishers: 2, subscribers: 8, size: 8_664;
+        history: 0, buffer: FRAME_RECORDER_BUFFER, publishers: 2, subscribers: 8, size: 8_856;
 }

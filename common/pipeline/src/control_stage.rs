@@ -1,15 +1,17 @@
 //! The control stage: the initial odometric move, the virtual target at t = 0, and the control
 //! law afterwards (docs/METHOD.md, "The run, phase by phase").
 
-use trifocal_control::{Controller, ControllerConfig, Measurement, Phase};
+use trifocal_control::{
+    Controller, ControllerConfig, FilterParams, Measurement, Phase, PoseFilter,
+};
 use trifocal_geometry::estimate::BearingTriplet;
 use trifocal_geometry::virtual_target::{
     TransferSource, VirtualTarget, VirtualTargetConfig, VirtualTargetError,
 };
 
 use crate::frame::{
-    FeatureFrame, FrameFault, Recovered, ReferenceKind, ReferenceViews, TensorOutput,
-    VelocityCommand, ViewSet,
+    FeatureFrame, FrameFault, OdometryReading, Recovered, ReferenceKind, ReferenceViews,
+    TensorOutput, VelocityCommand, ViewSet,
 };
 use crate::guard::{CommandBounds, CommandFault};
 use crate::still::{StillViews, mean_tensor};
@@ -154,8 +156,9 @@ pub enum ControlStageError {
     BadCheckpoint(String),
 }
 
-/// Words of the law's state in a [`StageCheckpoint`] ([`Controller::save`]).
-pub const CONTROLLER_STATE_WORDS: usize = Controller::STATE_WORDS;
+/// Words of the law's state in a [`StageCheckpoint`]: [`Controller::save`], then
+/// [`PoseFilter::save`] and the odometry distance the filter last predicted from.
+pub const CONTROLLER_STATE_WORDS: usize = Controller::STATE_WORDS + PoseFilter::WORDS + 1;
 
 /// Which part of the run a [`StageCheckpoint`] was taken in.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -175,8 +178,8 @@ pub struct StageCheckpoint<'a> {
     pub last: (f64, f64),
     /// The view at the placement, until the law runs (it is no longer needed then).
     pub initial: Option<&'a ViewSet>,
-    /// The law's state ([`Controller::save`]), once it runs.
-    pub controller: Option<[f64; Controller::STATE_WORDS]>,
+    /// The law's state (the controller's and the pose filter's), once it runs.
+    pub controller: Option<[f64; CONTROLLER_STATE_WORDS]>,
 }
 
 /// Settings of the stage, from the scenario.
@@ -190,6 +193,8 @@ pub struct ControlSettings {
     pub move_speed_mps: f64,
     /// Still frames the view at C1 and T(0) at C2(0) are each averaged over (1: one frame).
     pub still_frames: usize,
+    /// The pose filter between the tensor and the law (`None`: each frame used raw).
+    pub estimator: Option<FilterParams>,
 }
 
 enum State {
@@ -211,6 +216,9 @@ pub struct ControlStage {
     next_refs_seq: u64,
     vt: Option<VirtualTarget>,
     controller: Option<Controller>,
+    /// The pose filter, once the law runs with one, and the odometry distance it last
+    /// predicted from.
+    filter: Option<(PoseFilter, f64)>,
     /// The last command sent, held over a skipped frame (none yet: stand still).
     last: (f64, f64),
     /// What a command may be before it leaves the stage.
@@ -232,6 +240,7 @@ impl ControlStage {
             next_refs_seq: 1,
             vt: None,
             controller: None,
+            filter: None,
             last: (0.0, 0.0),
             bounds: CommandBounds::new(&settings.controller.limits, settings.move_speed_mps),
             nan_commands: Vec::new(),
@@ -272,7 +281,16 @@ impl ControlStage {
                 State::Tracking { .. } => None,
                 _ => self.initial.as_ref(),
             },
-            controller: self.controller.as_ref().map(Controller::save),
+            controller: self.controller.as_ref().map(|c| {
+                let mut w = [0.0; CONTROLLER_STATE_WORDS];
+                w[..Controller::STATE_WORDS].copy_from_slice(&c.save());
+                if let Some((filter, distance)) = &self.filter {
+                    w[Controller::STATE_WORDS..CONTROLLER_STATE_WORDS - 1]
+                        .copy_from_slice(&filter.save());
+                    w[CONTROLLER_STATE_WORDS - 1] = *distance;
+                }
+                w
+            }),
         }
     }
 
@@ -293,10 +311,25 @@ impl ControlStage {
         stage.next_refs_seq = checkpoint.next_refs_seq;
         stage.last = checkpoint.last;
         stage.initial = checkpoint.initial.cloned();
-        stage.controller = checkpoint
-            .controller
-            .map(|words| Controller::restore(settings.controller, &words))
-            .transpose()?;
+        if let Some(words) = &checkpoint.controller {
+            stage.controller = Some(Controller::restore(
+                settings.controller,
+                &words[..Controller::STATE_WORDS],
+            )?);
+            stage.filter = match settings.estimator {
+                None => None,
+                Some(params) => Some((
+                    PoseFilter::restore(
+                        params,
+                        &words[Controller::STATE_WORDS..CONTROLLER_STATE_WORDS - 1],
+                    )
+                    .ok_or_else(|| {
+                        ControlStageError::BadCheckpoint("not a saved pose filter".to_owned())
+                    })?,
+                    words[CONTROLLER_STATE_WORDS - 1],
+                )),
+            };
+        }
         let consistent = match stage.state {
             State::InitialMove => stage.controller.is_none(),
             State::AwaitT0 { .. } => stage.initial.is_some() && stage.controller.is_none(),
@@ -327,13 +360,14 @@ impl ControlStage {
         self.vt.as_ref()
     }
 
-    /// One step: `frame` is the current image, `odometry_m` the distance driven since the
-    /// placement, `estimate` the tensor stage's output for this frame, if any. An invalid
+    /// One step: `frame` is the current image, `odometry` what the wheels read (the distance
+    /// driven since the placement, the last step's rates), `estimate` the tensor stage's
+    /// output for this frame, if any. An invalid
     /// frame ([`FeatureFrame::fault`]) is skipped: the previous command is held.
     pub fn step(
         &mut self,
         frame: &FeatureFrame,
-        odometry_m: f64,
+        odometry: &OdometryReading,
         estimate: Option<&TensorOutput>,
     ) -> Result<ControlOutput, ControlStageError> {
         if let Some(fault) = frame.fault() {
@@ -371,7 +405,7 @@ impl ControlStage {
                 });
             }
         }
-        let mut out = self.step_valid(frame, odometry_m, estimate)?;
+        let mut out = self.step_valid(frame, odometry, estimate)?;
         if self.nan_commands.contains(&frame.seq) {
             out.command.v = f64::NAN;
             out.command.w = f64::NAN;
@@ -390,9 +424,10 @@ impl ControlStage {
     fn step_valid(
         &mut self,
         frame: &FeatureFrame,
-        odometry_m: f64,
+        odometry: &OdometryReading,
         estimate: Option<&TensorOutput>,
     ) -> Result<ControlOutput, ControlStageError> {
+        let odometry_m = odometry.distance_m;
         let ts = self.settings.controller.ts;
         let stop = VelocityCommand {
             frame_seq: frame.seq,
@@ -467,7 +502,9 @@ impl ControlStage {
             }
             State::Tracking { refs_seq, t0_s } => {
                 let est = current(estimate, frame.seq, refs_seq)?;
-                let m = Measurement::from_tensor(&est.tensor, self.settings.virtual_target.tz_norm);
+                let raw =
+                    Measurement::from_tensor(&est.tensor, self.settings.virtual_target.tz_norm);
+                let m = self.filtered(raw, odometry);
                 // Stamps are nanoseconds: rounding keeps the lockstep times exact multiples of
                 // Ts (no 0.29999999999999893 in steps.csv).
                 let t = ((frame.time_s - t0_s) * 1e9).round() / 1e9;
@@ -546,10 +583,32 @@ impl ControlStage {
         // Tbar(0) is rebuilt exactly from the recovered parameters: the first command needs no
         // second estimate.
         let m = Measurement::from_tensor(&vt.tbar0, cfg.tz_norm);
+        self.filter = self.settings.estimator.map(|params| {
+            let mut filter = PoseFilter::new(params);
+            filter.correct(m.pose(vt.alpha));
+            (filter, odometry_m)
+        });
         self.vt = Some(vt);
         let mut out = self.command(frame, 0.0, m, features_used)?;
         out.references = Some(refs);
         Ok(out)
+    }
+
+    /// The measurement the law reads: the frame's, or with the estimator that of the pose
+    /// filtered with odometry (predicted over the distance and turn read since the last step,
+    /// corrected with the frame's pose; an outlier frame leaves the prediction).
+    fn filtered(&mut self, raw: Measurement, odometry: &OdometryReading) -> Measurement {
+        let (Some((filter, last_distance)), Some(controller)) =
+            (self.filter.as_mut(), self.controller.as_ref())
+        else {
+            return raw;
+        };
+        let alpha = controller.alpha();
+        let ts = self.settings.controller.ts;
+        filter.predict(odometry.distance_m - *last_distance, odometry.w_radps * ts);
+        *last_distance = odometry.distance_m;
+        filter.correct(raw.pose(alpha));
+        Measurement::from_pose(filter.pose(), alpha, self.settings.virtual_target.tz_norm)
     }
 
     fn command(

@@ -283,3 +283,25 @@ pub struct VelocityCommand {
     /// Turn rate, rad/s.
     pub w: f64,
 }
+
+/// What the plant's wheel odometry reads (the `Odometry` message's fields): control measures
+/// the initial move with it and its estimator predicts with it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct OdometryReading {
+    /// Signed path length since the placement, m.
+    pub distance_m: f64,
+    /// Forward speed over the last step, m/s.
+    pub v_mps: f64,
+    /// Turn rate over the last step, rad/s.
+    pub w_radps: f64,
+}
+
+impl OdometryReading {
+    /// A reading of `distance_m` with no motion in the last step.
+    pub fn at(distance_m: f64) -> Self {
+        Self {
+            distance_m,
+            ..Self::default()
+        }
+    }
+}

@@ -93,12 +93,10 @@ impl Plant {
                 None => Self::new(scenario.start_pose()),
             },
         };
-        // A replay's odometry is the recording's motion: no errors are added to it.
-        let plant = if plant.is_replaying() {
-            plant
-        } else {
-            plant.with_odometry_errors(&scenario.odometry, scenario.seed ^ 0x0d0_e7e2_5eed)
-        };
+        // A replay's wheels read the recorded motion with the same errors, drawn from the same
+        // seed: the recorded run's initial move ended where its odometry read d0, and so does
+        // the replay's.
+        let plant = plant.with_odometry_errors(&scenario.odometry, scenario.seed ^ 0x0d0_e7e2_5eed);
         Ok(Self {
             bounds: Some(CommandBounds::for_scenario(scenario)),
             ..plant
@@ -190,13 +188,26 @@ impl Plant {
         };
         r.elapsed_s += dt;
         let frame = ((r.elapsed_s / r.period_s).round() as usize).min(r.poses.len() - 1);
+        let (mut ds_sum, mut dphi_sum) = (0.0, 0.0);
         for k in r.frame..frame {
             let (from, to) = (r.poses[k], r.poses[k + 1]);
             // Along the mean heading of the step (an arc's chord), as wheel odometry counts it.
-            let mid = PlanarPose::new(from.x, from.y, from.phi + 0.5 * wrap(to.phi - from.phi));
+            let dphi = wrap(to.phi - from.phi);
+            let mid = PlanarPose::new(from.x, from.y, from.phi + 0.5 * dphi);
             let (mx, my) = mid.heading();
-            self.odometry_m += (to.x - from.x) * mx + (to.y - from.y) * my;
+            let ds = (to.x - from.x) * mx + (to.y - from.y) * my;
+            let (ds, dphi) = match &mut self.errors {
+                None => (ds, dphi),
+                Some((e, rng)) => odometry_read(e, rng, ds, dphi),
+            };
+            self.odometry_m += ds;
+            (ds_sum, dphi_sum) = (ds_sum + ds, dphi_sum + dphi);
         }
+        self.measured_rates = if dt > 0.0 {
+            (ds_sum / dt, dphi_sum / dt)
+        } else {
+            (0.0, 0.0)
+        };
         r.frame = r.frame.max(frame);
         self.pose = r.poses[r.frame];
         Ok(())

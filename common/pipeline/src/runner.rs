@@ -15,7 +15,8 @@ use crate::control_stage::{
     ControlSettings, ControlStage, ControlStageError, StepPhase, Telemetry,
 };
 use crate::frame::{
-    Feature, FeatureFrame, ReferenceViews, TensorStageError, VelocityCommand, ViewSet,
+    Feature, FeatureFrame, OdometryReading, ReferenceViews, TensorStageError, VelocityCommand,
+    ViewSet,
 };
 use crate::image_camera::{ImageCamera, ImageCameraError};
 use crate::image_tracking::{ImageTracking, TrackedImages};
@@ -356,6 +357,7 @@ pub fn control_settings(scenario: &Scenario) -> ControlSettings {
         d0_m: scenario.initial_move.d0_m,
         move_speed_mps: scenario.initial_move.speed_mps,
         still_frames: scenario.references.still_frames,
+        estimator: scenario.estimator_params(),
     }
 }
 
@@ -642,7 +644,13 @@ fn run_loop(
             },
         };
         let estimated = Instant::now();
-        let out = match control.step(&frame, plant.odometry_m(), estimate.as_ref()) {
+        let (v_mps, w_radps) = plant.measured_rates();
+        let odometry = OdometryReading {
+            distance_m: plant.odometry_m(),
+            v_mps,
+            w_radps,
+        };
+        let out = match control.step(&frame, &odometry, estimate.as_ref()) {
             Ok(o) => o,
             Err(e) => {
                 failure = Some(Failure::from_control(e)?);

@@ -82,18 +82,23 @@ fn noisy_runs_meet_the_accuracy_requirement() {
     }
 }
 
-/// Odometry three times as wrong as the default model (scale, wheelbase, drift, noise): the
-/// scale and every step come from it, and every case still meets the requirement.
-#[test]
-fn odometry_three_times_as_wrong_as_the_default_still_meets_the_requirement() {
+/// The odometry error model at three times its defaults.
+fn three_times_the_odometry_errors() -> Vec<String> {
     let d = trifocal_pipeline::scenario::OdometryErrors::default();
-    let sets = [
+    vec![
         format!("odometry.scale_error={}", 3.0 * d.scale_error),
         format!("odometry.turn_scale_error={}", 3.0 * d.turn_scale_error),
         format!("odometry.drift_deg_per_m={}", 3.0 * d.drift_deg_per_m),
         format!("odometry.distance_noise_m={}", 3.0 * d.distance_noise_m),
         format!("odometry.heading_noise_deg={}", 3.0 * d.heading_noise_deg),
-    ];
+    ]
+}
+
+/// Odometry three times as wrong as the default model (scale, wheelbase, drift, noise): the
+/// scale and every step come from it, and every case still meets the requirement.
+#[test]
+fn odometry_three_times_as_wrong_as_the_default_still_meets_the_requirement() {
+    let sets = three_times_the_odometry_errors();
     for case in CASES {
         for (cam, requirement) in [
             ("hypercatadioptric", NOISY_OMNI),
@@ -110,6 +115,58 @@ fn odometry_three_times_as_wrong_as_the_default_still_meets_the_requirement() {
             }
         }
     }
+}
+
+/// The pose filter (`estimator.kind = "ekf"`) meets the requirement in every case over seeds
+/// 1-3, and with odometry three times as wrong as the default it ends no farther off than the
+/// raw frames do (median over the cases and seeds, 10% of slack).
+#[test]
+fn the_pose_filter_meets_the_requirement_and_does_no_worse_than_raw_frames() {
+    let ekf = "estimator.kind=\"ekf\"";
+    for case in CASES {
+        for cam in CAMERAS {
+            let requirement = if cam == "perspective" {
+                NOISY_PERSPECTIVE
+            } else {
+                NOISY_OMNI
+            };
+            for seed in 1..=3 {
+                let name = format!("{case}-{cam}");
+                let (s, r) = run(&name, &[&format!("seed={seed}"), ekf]);
+                let label = format!("{name} seed {seed}, ekf");
+                assert_meets(&label, &summary(&label, &s, &r), requirement);
+            }
+        }
+    }
+    let x3 = three_times_the_odometry_errors();
+    let median_error = |kind: &str| {
+        let mut errors = Vec::new();
+        for case in CASES {
+            for cam in ["hypercatadioptric", "perspective"] {
+                for seed in 1..=3 {
+                    let name = format!("{case}-{cam}");
+                    let seed_set = format!("seed={seed}");
+                    let mut sets: Vec<&str> = x3.iter().map(String::as_str).collect();
+                    sets.extend([seed_set.as_str(), kind]);
+                    let (s, r) = run(&name, &sets);
+                    let sum = summary(&name, &s, &r);
+                    assert!(
+                        sum.converged,
+                        "{name} seed {seed} {kind}: {:?}",
+                        sum.final_error
+                    );
+                    errors.push(sum.final_error.position_m);
+                }
+            }
+        }
+        errors.sort_by(f64::total_cmp);
+        errors[errors.len() / 2]
+    };
+    let (filtered, raw) = (median_error(ekf), median_error("estimator.kind=\"none\""));
+    assert!(
+        filtered <= 1.1 * raw,
+        "3x odometry errors: median {filtered} m with the filter, {raw} m without"
+    );
 }
 
 /// The reference views averaged over 10 still frames (the default) end closer than one frame

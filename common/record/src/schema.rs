@@ -239,7 +239,7 @@ const CONTROL_CHECKPOINT: Schema = Schema {
         "float64 psi_rad\n",
         "uint32 features_used\n",
         "uint32 phase\n",
-        "float64[40] controller\n",
+        "float64[64] controller\n",
         "uint32 initial_len\n",
         "uint32 pad\n",
         "trifocal_servo/IdBearing[256] initial\n",

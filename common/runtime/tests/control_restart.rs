@@ -248,6 +248,16 @@ fn a_restored_control_sends_the_commands_of_an_uninterrupted_one_through_move_an
 }
 
 #[test]
+fn a_restored_control_with_the_pose_filter_sends_the_commands_of_an_uninterrupted_one() {
+    // The filter's state (pose, covariance, noise estimate) is in the checkpoint too.
+    let phases = restored_tasks_continue_bit_for_bit(&scenario(
+        "l2-hypercatadioptric",
+        &["t_end_s=6", "estimator.kind=\"ekf\""],
+    ));
+    assert!(phases.contains(&StepPhase::Track), "{phases:?}");
+}
+
+#[test]
 fn a_restored_control_sends_the_commands_of_an_uninterrupted_one_through_a_rotation() {
     // L3 starts with the in-place rotation (cut short), then tracks.
     let phases = restored_tasks_continue_bit_for_bit(&scenario(

@@ -140,6 +140,9 @@ pub struct Scenario {
     /// The error model of the simulated wheel odometry.
     #[serde(default)]
     pub odometry: OdometryErrors,
+    /// The pose filter between the tensor stage and the law.
+    #[serde(default)]
+    pub estimator: EstimatorSettings,
     /// How the virtual target is built.
     #[serde(default)]
     pub virtual_target: VirtualTargetSettings,
@@ -244,6 +247,17 @@ impl Scenario {
     // -----------------------------------------------------------------------------------------
     // Conversions for the stages (degrees here, radians there)
     // -----------------------------------------------------------------------------------------
+
+    /// The pose filter's parameters, `None` for `estimator.kind = "none"`.
+    pub fn estimator_params(&self) -> Option<trifocal_control::FilterParams> {
+        match self.estimator.kind {
+            EstimatorKind::None => None,
+            EstimatorKind::Ekf => Some(trifocal_control::FilterParams {
+                gate: self.estimator.gate,
+                ..Default::default()
+            }),
+        }
+    }
 
     /// The control law's configuration: Ts, tau, the plan parameters, the super-twisting gains,
     /// the psi filter, the end fade and the limits, degrees converted to radians;

@@ -39,6 +39,7 @@ pub(super) fn schema() -> Table {
         initial_move: Default::default(),
         references: Default::default(),
         odometry: Default::default(),
+        estimator: Default::default(),
         virtual_target: Default::default(),
         control: Default::default(),
         approach: Default::default(),

@@ -121,6 +121,36 @@ impl OdometryErrors {
     }
 }
 
+/// The pose filter between the tensor stage and the law (`trifocal_control::estimator`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorSettings {
+    /// `"ekf"` or `"none"` (the default: every frame used raw). The filter is not the default
+    /// yet: it halves the median final error and the perspective worst case at 0.5 px, but
+    /// costs 1 px sweeps 1-4 starts of 100 (README, issue 16).
+    pub kind: EstimatorKind,
+    /// Squared Mahalanobis distance beyond which a frame is an outlier (chi-square, 3 degrees
+    /// of freedom: 16.27 is 0.999).
+    pub gate: f64,
+}
+
+/// Which estimator (TOML: `"ekf"`, `"none"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorKind {
+    Ekf,
+    None,
+}
+
+impl Default for EstimatorSettings {
+    fn default() -> Self {
+        Self {
+            kind: EstimatorKind::None,
+            gate: trifocal_control::FilterParams::default().gate,
+        }
+    }
+}
+
 /// Most frames a reference view may be averaged over (`references.still_frames`).
 pub const MAX_STILL_FRAMES: usize = 100;
 

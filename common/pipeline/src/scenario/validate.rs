@@ -255,6 +255,9 @@ impl Scenario {
         closed("odometry.distance_noise_m", o.distance_noise_m, 0.0, 0.1)?;
         closed("odometry.heading_noise_deg", o.heading_noise_deg, 0.0, 10.0)?;
 
+        // Estimator.
+        left_open("estimator.gate", self.estimator.gate, 0.0, 1e6)?;
+
         // Virtual target.
         let tz = self.virtual_target.tz_norm;
         finite("virtual_target.tz_norm", tz)?;

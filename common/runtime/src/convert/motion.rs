@@ -4,17 +4,7 @@ use trifocal_geometry::tensor::PlanarPose;
 use trifocal_msgs::{self as msgs, Header};
 use trifocal_pipeline::frame::VelocityCommand;
 
-/// The plant's wheel odometry as the services handle it (no pipeline type holds it: the plant
-/// stage exposes `odometry_m()` and applies a `VelocityCommand`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct OdometryReading {
-    /// Signed path length since the placement, m.
-    pub distance_m: f64,
-    /// Forward speed applied over the last step, m/s.
-    pub v_mps: f64,
-    /// Turn rate applied over the last step, rad/s.
-    pub w_radps: f64,
-}
+pub use trifocal_pipeline::frame::OdometryReading;
 
 /// A command into a `VelocityCommand` (`header.seq` = `command.frame_seq`).
 pub fn command_to_msg(command: &VelocityCommand, header: Header, out: &mut msgs::VelocityCommand) {

@@ -288,8 +288,8 @@ impl ControlTask {
             );
             return Ok(None);
         }
-        let distance_m = odometry_from_msg(reading).distance_m;
-        match control.step(&self.frame, distance_m, tensor.as_ref()) {
+        let odometry = odometry_from_msg(reading);
+        match control.step(&self.frame, &odometry, tensor.as_ref()) {
             Ok(step) => {
                 if let Some(refs) = &step.references {
                     let mut converted = Ok(());
@@ -361,7 +361,7 @@ mod tests {
     use trifocal_geometry::tensor::TrifocalTensor;
     use trifocal_msgs::{Message, failure_kind, reference_kind};
     use trifocal_pipeline::control_stage::StepPhase;
-    use trifocal_pipeline::frame::TensorOutput;
+    use trifocal_pipeline::frame::{OdometryReading, TensorOutput};
 
     use super::*;
     use crate::convert::{MAX_FEATURES, estimate_to_msg, phase_code};
@@ -514,7 +514,9 @@ mod tests {
             outs.take_log(),
             [("checkpoints", 0), ("commands", 0), ("telemetry", 0)]
         );
-        let expected = in_process.step(&plain0, 0.0, None).unwrap();
+        let expected = in_process
+            .step(&plain0, &OdometryReading::at(0.0), None)
+            .unwrap();
         let sent = outs.commands.sent[0];
         assert_eq!(
             bits([sent.v_mps, sent.w_radps]),
@@ -545,7 +547,9 @@ mod tests {
                 ("telemetry", 1)
             ]
         );
-        let expected = in_process.step(&plain1, d0, None).unwrap();
+        let expected = in_process
+            .step(&plain1, &OdometryReading::at(d0), None)
+            .unwrap();
         let refs = outs.references.sent[0];
         let announced = expected.references.unwrap();
         assert_eq!(
