@@ -61,8 +61,9 @@ fn noise_free_runs_end_within_a_centimetre() {
     }
 }
 
-#[test]
-fn noisy_runs_meet_the_accuracy_requirement() {
+/// Every case and camera over seeds 1-3, with `extra` settings, meets the requirement at 0.5
+/// px (and no command reaches the 0.5 m/s bound).
+fn every_case_meets_the_noisy_requirement(extra: &str) {
     for case in CASES {
         for cam in CAMERAS {
             let requirement = if cam == "perspective" {
@@ -72,14 +73,19 @@ fn noisy_runs_meet_the_accuracy_requirement() {
             };
             for seed in 1..=3 {
                 let name = format!("{case}-{cam}");
-                let (s, r) = run(&name, &[&format!("seed={seed}")]);
-                let label = format!("{name} seed {seed}");
+                let (s, r) = run(&name, &[&format!("seed={seed}"), extra]);
+                let label = format!("{name} seed {seed} {extra}");
                 let sum = summary(&label, &s, &r);
                 assert_meets(&label, &sum, requirement);
                 assert!(sum.max_abs_v_mps < 0.5, "{label}: {}", sum.max_abs_v_mps);
             }
         }
     }
+}
+
+#[test]
+fn noisy_runs_meet_the_accuracy_requirement() {
+    every_case_meets_the_noisy_requirement("estimator.kind=\"none\"");
 }
 
 /// The odometry error model at three times its defaults.
@@ -123,21 +129,7 @@ fn odometry_three_times_as_wrong_as_the_default_still_meets_the_requirement() {
 #[test]
 fn the_pose_filter_meets_the_requirement_and_does_no_worse_than_raw_frames() {
     let ekf = "estimator.kind=\"ekf\"";
-    for case in CASES {
-        for cam in CAMERAS {
-            let requirement = if cam == "perspective" {
-                NOISY_PERSPECTIVE
-            } else {
-                NOISY_OMNI
-            };
-            for seed in 1..=3 {
-                let name = format!("{case}-{cam}");
-                let (s, r) = run(&name, &[&format!("seed={seed}"), ekf]);
-                let label = format!("{name} seed {seed}, ekf");
-                assert_meets(&label, &summary(&label, &s, &r), requirement);
-            }
-        }
-    }
+    every_case_meets_the_noisy_requirement(ekf);
     let x3 = three_times_the_odometry_errors();
     let median_error = |kind: &str| {
         let mut errors = Vec::new();
