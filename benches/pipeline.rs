@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use criterion::{Criterion, criterion_group, criterion_main};
 use trifocal_geometry::camera::Camera;
 use trifocal_pipeline::camera::SyntheticCamera;
-use trifocal_pipeline::frame::{FeatureFrame, OdometryReading, ViewSet};
+use trifocal_pipeline::frame::{FeatureFrame, ViewSet};
 use trifocal_pipeline::plant::Plant;
 use trifocal_pipeline::runner::{control_stage, run_in_process, tensor_stage};
 use trifocal_pipeline::scenario::{EstimatorKind, Scenario};
@@ -65,11 +65,7 @@ fn control_step_of(c: &mut Criterion, label: &str, s: &Scenario) {
         synthetic.render(plant.pose(), seq, seq as f64 * ts, &mut frame);
         let estimate = tensor.step(&frame).unwrap();
         let out = control
-            .step(
-                &frame,
-                &OdometryReading::at(plant.odometry_m()),
-                estimate.as_ref(),
-            )
+            .step(&frame, &plant.odometry(), estimate.as_ref())
             .unwrap();
         if let Some(refs) = &out.references {
             tensor.set_references(refs.clone());
@@ -81,7 +77,8 @@ fn control_step_of(c: &mut Criterion, label: &str, s: &Scenario) {
             break tensor.step(&frame).unwrap().unwrap();
         }
     };
-    let odometry = OdometryReading::at(plant.odometry_m());
+    // Standing where it is: the same reading at every iteration.
+    let odometry = plant.odometry();
     let mut estimate = estimate;
     c.bench_function(label, |b| {
         b.iter(|| {

@@ -92,7 +92,7 @@ fn the_contract_json_is_the_rust_types() {
         msgs::ALL_TOPICS.len()
     );
     let image = &c["images"]["user_header"];
-    assert_eq!(image["type_name"], "trifocal_servo/ImageHeader/v1");
+    assert_eq!(image["type_name"], "trifocal_servo/ImageHeader/v2");
     assert_eq!(image["size"], size_of::<msgs::ImageHeader>());
     assert_eq!(
         field(image, "format")["offset"],

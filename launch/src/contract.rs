@@ -182,7 +182,7 @@ fn messages() -> Vec<(Layout, &'static str, Topic)> {
         m::<Odometry>(layout!(
             Odometry,
             Odometry::zeroed(),
-            [header, distance_m, v_mps, w_radps]
+            [header, distance_m, v_mps, w_radps, heading_rad]
         )),
         m::<GroundTruthPose>(layout!(
             GroundTruthPose,

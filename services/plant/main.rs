@@ -20,7 +20,7 @@ use trifocal_pipeline::frame::VelocityCommand;
 use trifocal_pipeline::plant::{Plant, PlantFault};
 use trifocal_pipeline::scenario::TimingMode;
 use trifocal_runtime::convert::{
-    OdometryReading, command_from_msg, failure_to_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
+    command_from_msg, failure_to_msg, odometry_to_msg, pose_to_msg, stalled_to_msg,
 };
 use trifocal_runtime::graph::END_TO_END;
 use trifocal_runtime::ipc::{Publisher, Subscriber};
@@ -86,16 +86,8 @@ impl PlantService {
         } else {
             self.applied
         };
-        let (v_mps, w_radps) = if self.plant.is_replaying() {
-            (0.0, 0.0)
-        } else {
-            self.plant.measured_rates()
-        };
-        let reading = OdometryReading {
-            distance_m: self.plant.odometry_m(),
-            v_mps,
-            w_radps,
-        };
+        // Odometry reads the motion, recorded or commanded, as the in-process plant reports it.
+        let reading = self.plant.odometry();
         self.odometry.send(|m| {
             odometry_to_msg(&reading, Header::new(seq, cmd_capture_ns, source::PLANT), m)
         })?;

@@ -15,7 +15,7 @@ import time
 from ctypes import c_double, c_uint8, c_uint32, c_uint64
 from typing import Iterable, Sequence
 
-CONTRACT_VERSION = 1
+CONTRACT_VERSION = 2
 MAX_FEATURES = 256
 FAILURE_TEXT_CAPACITY = 256
 
@@ -43,7 +43,7 @@ class feature_flags:
 
 
 class _Named(ctypes.Structure):
-    """A contract structure: ``type_name()`` is ``trifocal_servo/<Class>/v1``."""
+    """A contract structure: ``type_name()`` is ``trifocal_servo/<Class>/v2``."""
 
     @classmethod
     def zeroed(cls):
@@ -238,6 +238,7 @@ class Odometry(_Named):
         ("distance_m", c_double),
         ("v_mps", c_double),
         ("w_radps", c_double),
+        ("heading_rad", c_double),
     ]
 
     @staticmethod

@@ -24,7 +24,7 @@ pub const CONTROLLER_WORDS: usize = 64;
 /// to the new process), recorded like every other topic.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/ControlCheckpoint/v1")]
+#[type_name("trifocal_servo/ControlCheckpoint/v2")]
 pub struct ControlCheckpoint {
     /// `seq`, `capture_ns` = those of the frame of the last step taken.
     pub header: Header,

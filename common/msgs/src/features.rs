@@ -17,7 +17,7 @@ pub mod feature_flags {
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding,
 )]
-#[type_name("trifocal_servo/Feature/v1")]
+#[type_name("trifocal_servo/Feature/v2")]
 pub struct Feature {
     /// Identity of the physical point, stable across frames and equal to its id in the
     /// [`TargetView`].
@@ -60,7 +60,7 @@ impl Feature {
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding,
 )]
-#[type_name("trifocal_servo/IdBearing/v1")]
+#[type_name("trifocal_servo/IdBearing/v2")]
 pub struct IdBearing {
     pub track_id: u32,
     /// Zero.
@@ -137,7 +137,7 @@ fn push_feature(len: &mut u32, all: &mut [Feature; MAX_FEATURES], f: Feature) ->
 /// What the camera saw at one tick. Topic [`crate::topic::FEATURE_FRAME`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/FeatureFrame/v1")]
+#[type_name("trifocal_servo/FeatureFrame/v2")]
 pub struct FeatureFrame {
     /// `seq` = frame number, from 0 (the initial image p), +1 per frame.
     pub header: Header,
@@ -155,7 +155,7 @@ pub struct FeatureFrame {
 /// The teach image p'' taken at the target pose C3. Topic [`crate::topic::TARGET_VIEW`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/TargetView/v1")]
+#[type_name("trifocal_servo/TargetView/v2")]
 pub struct TargetView {
     /// `seq` = 0 (incremented only if a camera re-teaches), `capture_ns` = when it was rendered
     /// or loaded.

@@ -35,7 +35,7 @@ pub mod source {
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding,
 )]
-#[type_name("trifocal_servo/Header/v1")]
+#[type_name("trifocal_servo/Header/v2")]
 pub struct Header {
     /// The frame sequence number this sample belongs to (see each message for its exact rule).
     pub seq: u64,

@@ -24,7 +24,7 @@ pub const MAX_IMAGE_STRIDE: u32 = 4096;
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding,
 )]
-#[type_name("trifocal_servo/ImageHeader/v1")]
+#[type_name("trifocal_servo/ImageHeader/v2")]
 pub struct ImageHeader {
     /// `seq` = frame number as for `FeatureFrame` (0 for the teach image), `capture_ns` = the
     /// exposure.

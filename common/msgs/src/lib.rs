@@ -30,7 +30,7 @@ pub use iceoryx2_bb_elementary_traits::zeroable::Zeroable;
 
 /// Version of this contract. Bumped (with every `type_name` suffix `/vN`) on any change of a
 /// layout or of the meaning of a field.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// Most features a frame or a view carries.
 pub const MAX_FEATURES: usize = 256;

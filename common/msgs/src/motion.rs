@@ -7,7 +7,7 @@ use crate::{PlainOldDataWithoutPadding, ZeroCopySend, Zeroable};
 /// A velocity command for the plant. Topic [`crate::topic::VELOCITY_COMMAND`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/VelocityCommand/v1")]
+#[type_name("trifocal_servo/VelocityCommand/v2")]
 pub struct VelocityCommand {
     /// `seq` and `capture_ns` = those of the frame the command was computed from.
     pub header: Header,
@@ -20,7 +20,7 @@ pub struct VelocityCommand {
 /// Wheel odometry of the plant. Topic [`crate::topic::ODOMETRY`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/Odometry/v1")]
+#[type_name("trifocal_servo/Odometry/v2")]
 pub struct Odometry {
     /// `seq` = the frame this reading is the state at (0 at the placement; after applying the
     /// command of frame n, n + 1); `capture_ns` = the command's (0 for seq 0).
@@ -32,12 +32,16 @@ pub struct Odometry {
     pub v_mps: f64,
     /// Turn rate over the last step as the wheels read it, rad/s.
     pub w_radps: f64,
+    /// Turn since the placement as the wheels read it (counter-clockwise positive, not
+    /// wrapped), rad: a filter predicts a step's turn from two readings, whatever time passed
+    /// between them.
+    pub heading_rad: f64,
 }
 
 /// The robot's true pose, simulation only. Topic [`crate::topic::GROUND_TRUTH_POSE`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/GroundTruthPose/v1")]
+#[type_name("trifocal_servo/GroundTruthPose/v2")]
 pub struct GroundTruthPose {
     /// `seq` as for [`Odometry`]: the frame to be rendered at this pose; `capture_ns` = the
     /// CLOCK_MONOTONIC instant at which the robot is at this pose.

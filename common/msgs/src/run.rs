@@ -18,7 +18,7 @@ pub mod run_command {
 /// The launcher's orders to the plant. Topic [`crate::topic::RUN_CONTROL`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/RunControl/v1")]
+#[type_name("trifocal_servo/RunControl/v2")]
 pub struct RunControl {
     pub header: Header,
     /// [`run_command`].
@@ -61,7 +61,7 @@ pub const FAILURE_TEXT_CAPACITY: usize = 256;
 /// A stage ends the run: why, at which frame. Topic [`crate::topic::RUN_FAILURE`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/RunFailure/v1")]
+#[type_name("trifocal_servo/RunFailure/v2")]
 pub struct RunFailure {
     /// `seq` = the frame at which the run ended; `source` = the stage that ended it.
     pub header: Header,

@@ -39,7 +39,7 @@ pub mod phase {
 /// Control's per-frame record. Topic [`crate::topic::TELEMETRY`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/Telemetry/v1")]
+#[type_name("trifocal_servo/Telemetry/v2")]
 pub struct Telemetry {
     /// `seq` and `capture_ns` = those of the frame.
     pub header: Header,

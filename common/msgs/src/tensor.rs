@@ -43,7 +43,7 @@ pub const fn tensor_index(i: usize, j: usize, k: usize) -> usize {
 /// The views the tensor service pairs every frame with. Topic [`crate::topic::REFERENCE_VIEWS`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/ReferenceViews/v1")]
+#[type_name("trifocal_servo/ReferenceViews/v2")]
 pub struct ReferenceViews {
     /// `seq` = the frame whose processing produced this set; `capture_ns` = that frame's.
     pub header: Header,
@@ -146,7 +146,7 @@ pub mod tensor_status {
 /// The tensor service's answer to one frame. Topic [`crate::topic::TENSOR_ESTIMATE`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Zeroable, PlainOldDataWithoutPadding)]
-#[type_name("trifocal_servo/TensorEstimate/v1")]
+#[type_name("trifocal_servo/TensorEstimate/v2")]
 pub struct TensorEstimate {
     /// `seq` and `capture_ns` = those of the frame estimated from.
     pub header: Header,

@@ -20,7 +20,7 @@ fn sizes_and_alignment() {
     assert_eq!(size_of::<ReferenceViews>(), 16_472);
     assert_eq!(size_of::<TensorEstimate>(), 296);
     assert_eq!(size_of::<VelocityCommand>(), 48);
-    assert_eq!(size_of::<Odometry>(), 56);
+    assert_eq!(size_of::<Odometry>(), 64);
     assert_eq!(size_of::<GroundTruthPose>(), 72);
     assert_eq!(size_of::<Telemetry>(), 88);
     assert_eq!(size_of::<RunControl>(), 40);
@@ -450,6 +450,7 @@ fn offsets_match_the_contract() {
     assert_eq!(offset_of!(TensorEstimate, rms_residual), 288);
     assert_eq!(offset_of!(VelocityCommand, v_mps), 32);
     assert_eq!(offset_of!(Odometry, distance_m), 32);
+    assert_eq!(offset_of!(Odometry, heading_rad), 56);
     assert_eq!(offset_of!(GroundTruthPose, x_m), 32);
     assert_eq!(offset_of!(GroundTruthPose, v_mps), 56);
     assert_eq!(offset_of!(GroundTruthPose, w_radps), 64);

@@ -138,7 +138,7 @@ macro_rules! topics {
 
         $(
             impl Message for $ty {
-                const TYPE_NAME: &'static str = concat!("trifocal_servo/", stringify!($ty), "/v1");
+                const TYPE_NAME: &'static str = concat!("trifocal_servo/", stringify!($ty), "/v2");
                 const TOPIC: Topic = Topic {
                     name: $name,
                     service: topic::$konst,
@@ -186,7 +186,7 @@ topics! {
     VelocityCommand: VELOCITY_COMMAND = "velocity_command",
         history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 48;
     Odometry: ODOMETRY = "odometry",
-        history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 56;
+        history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 64;
     GroundTruthPose: GROUND_TRUTH_POSE = "ground_truth_pose",
         history: 0, buffer: RECORDER_BUFFER, publishers: 1, subscribers: 8, size: 72;
     Telemetry: TELEMETRY = "telemetry",

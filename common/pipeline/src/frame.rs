@@ -294,6 +294,8 @@ pub struct OdometryReading {
     pub v_mps: f64,
     /// Turn rate over the last step, rad/s.
     pub w_radps: f64,
+    /// Turn since the placement, rad (not wrapped).
+    pub heading_rad: f64,
 }
 
 impl OdometryReading {

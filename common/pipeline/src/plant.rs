@@ -1,6 +1,6 @@
 //! The simulated robot: a unicycle that applies each command for one period, integrated
-//! exactly, and its wheel odometry (the distance driven, signed, and the rates of the last
-//! step) with a differential drive's errors (`[odometry]`: scale, wheelbase, drift, noise;
+//! exactly, and its wheel odometry (the distance driven, signed, the turn, and the rates of
+//! the last step) with a differential drive's errors (`[odometry]`: scale, wheelbase, drift, noise;
 //! seeded, so both runners read the same). In a replay of a recording
 //! with ground truth (`images.replay`) it follows the recorded poses instead: the run is open
 //! loop, the commands are computed and reported but drive nothing.
@@ -9,7 +9,7 @@ pub use trifocal_control::integrate;
 use trifocal_control::wrap;
 use trifocal_geometry::tensor::PlanarPose;
 
-use crate::frame::VelocityCommand;
+use crate::frame::{OdometryReading, VelocityCommand};
 use crate::guard::{CommandBounds, CommandFault};
 use crate::recording::{Recording, RecordingError};
 use crate::scenario::{OdometryErrors, Scenario};
@@ -18,9 +18,8 @@ use trifocal_geometry::synthetic::SeededRng;
 #[derive(Clone, Debug)]
 pub struct Plant {
     pose: PlanarPose,
-    odometry_m: f64,
-    /// What odometry read over the last step: (v, w), m/s and rad/s.
-    measured_rates: (f64, f64),
+    /// What odometry reads: since the placement, and over the last step.
+    odometry: OdometryReading,
     /// The odometry's errors and their noise draws (`None`: it reads the true motion).
     errors: Option<(OdometryErrors, SeededRng)>,
     replay: Option<Replay>,
@@ -67,8 +66,7 @@ impl Plant {
     pub fn new(start: PlanarPose) -> Self {
         Self {
             pose: start,
-            odometry_m: 0.0,
-            measured_rates: (0.0, 0.0),
+            odometry: OdometryReading::default(),
             errors: None,
             replay: None,
             bounds: None,
@@ -107,8 +105,7 @@ impl Plant {
     pub fn replaying(poses: Vec<PlanarPose>, period_s: f64) -> Self {
         Self {
             pose: poses[0],
-            odometry_m: 0.0,
-            measured_rates: (0.0, 0.0),
+            odometry: OdometryReading::default(),
             errors: None,
             replay: Some(Replay {
                 poses,
@@ -133,12 +130,18 @@ impl Plant {
     /// Distance driven along the heading since the placement, m (forward positive), as
     /// odometry reads it.
     pub fn odometry_m(&self) -> f64 {
-        self.odometry_m
+        self.odometry.distance_m
     }
 
     /// Forward speed and turn rate over the last step as odometry reads them, m/s and rad/s.
     pub fn measured_rates(&self) -> (f64, f64) {
-        self.measured_rates
+        (self.odometry.v_mps, self.odometry.w_radps)
+    }
+
+    /// Everything odometry reads (the `Odometry` message): distance and turn since the
+    /// placement, and the rates of the last step.
+    pub fn odometry(&self) -> OdometryReading {
+        self.odometry
     }
 
     /// Whether `command` may drive the robot: finite, and within the scenario's bounds
@@ -168,7 +171,7 @@ impl Plant {
                 None => (command.v * dt, command.w * dt),
                 Some((e, rng)) => odometry_read(e, rng, command.v * dt, command.w * dt),
             };
-            let odometry_m = self.odometry_m + ds;
+            let odometry_m = self.odometry.distance_m + ds;
             let finite = [pose.x, pose.y, pose.phi, odometry_m];
             if !finite.iter().all(|v| v.is_finite()) {
                 return Err(PlantFault::NonFinitePose {
@@ -178,12 +181,7 @@ impl Plant {
                 });
             }
             self.pose = pose;
-            self.odometry_m = odometry_m;
-            self.measured_rates = if dt > 0.0 {
-                (ds / dt, dphi / dt)
-            } else {
-                (0.0, 0.0)
-            };
+            self.read(ds, dphi, dt);
             return Ok(());
         };
         r.elapsed_s += dt;
@@ -200,17 +198,24 @@ impl Plant {
                 None => (ds, dphi),
                 Some((e, rng)) => odometry_read(e, rng, ds, dphi),
             };
-            self.odometry_m += ds;
             (ds_sum, dphi_sum) = (ds_sum + ds, dphi_sum + dphi);
         }
-        self.measured_rates = if dt > 0.0 {
-            (ds_sum / dt, dphi_sum / dt)
+        r.frame = r.frame.max(frame);
+        self.pose = r.poses[r.frame];
+        self.read(ds_sum, dphi_sum, dt);
+        Ok(())
+    }
+
+    /// Odometry reads a step of `ds` m and `dphi` rad that took `dt` s.
+    fn read(&mut self, ds: f64, dphi: f64, dt: f64) {
+        let o = &mut self.odometry;
+        o.distance_m += ds;
+        o.heading_rad += dphi;
+        (o.v_mps, o.w_radps) = if dt > 0.0 {
+            (ds / dt, dphi / dt)
         } else {
             (0.0, 0.0)
         };
-        r.frame = r.frame.max(frame);
-        self.pose = r.poses[r.frame];
-        Ok(())
     }
 }
 

@@ -15,8 +15,7 @@ use crate::control_stage::{
     ControlSettings, ControlStage, ControlStageError, StepPhase, Telemetry,
 };
 use crate::frame::{
-    Feature, FeatureFrame, OdometryReading, ReferenceViews, TensorStageError, VelocityCommand,
-    ViewSet,
+    Feature, FeatureFrame, ReferenceViews, TensorStageError, VelocityCommand, ViewSet,
 };
 use crate::image_camera::{ImageCamera, ImageCameraError};
 use crate::image_tracking::{ImageTracking, TrackedImages};
@@ -644,13 +643,7 @@ fn run_loop(
             },
         };
         let estimated = Instant::now();
-        let (v_mps, w_radps) = plant.measured_rates();
-        let odometry = OdometryReading {
-            distance_m: plant.odometry_m(),
-            v_mps,
-            w_radps,
-        };
-        let out = match control.step(&frame, &odometry, estimate.as_ref()) {
+        let out = match control.step(&frame, &plant.odometry(), estimate.as_ref()) {
             Ok(o) => o,
             Err(e) => {
                 failure = Some(Failure::from_control(e)?);

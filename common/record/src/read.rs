@@ -25,6 +25,17 @@ pub enum ReadError {
     },
     #[error("{} is not an MCAP file (it does not start with the MCAP magic bytes)", path.display())]
     NotMcap { path: PathBuf },
+    /// Another contract's messages (their layouts differ): the build that recorded it reads it.
+    #[error(
+        "{} was recorded with message contract version {recorded}; this build reads version \
+         {reads} (docs/CONTRACT.md): read it with the build that recorded it",
+        path.display()
+    )]
+    ContractVersion {
+        path: PathBuf,
+        recorded: String,
+        reads: u32,
+    },
     #[error("{}: the message {sequence} on {topic} is not a {name}: {source}", path.display())]
     Malformed {
         path: PathBuf,
@@ -189,6 +200,31 @@ impl RunLog {
             metadata: BTreeMap::new(),
             damage: None,
         };
+        // Metadata records sit between chunks: a linear pass over the top-level records.
+        if let Ok(reader) = LinearReader::new_with_options(&buf, Options::IgnoreEndMagic.into()) {
+            for record in reader {
+                match record {
+                    Ok(Record::Metadata(m)) => {
+                        log.metadata.insert(m.name, m.metadata);
+                    }
+                    Ok(_) => {}
+                    Err(_) => break, // said below, with the messages
+                }
+            }
+        }
+        // Another contract's layouts would fail as malformed at their first message: say why.
+        if let Some(recorded) = log
+            .metadata
+            .get(crate::RUN_METADATA)
+            .and_then(|m| m.get("contract_version"))
+            && *recorded != msgs::CONTRACT_VERSION.to_string()
+        {
+            return Err(ReadError::ContractVersion {
+                path: path.to_path_buf(),
+                recorded: recorded.clone(),
+                reads: msgs::CONTRACT_VERSION,
+            });
+        }
         // A whole file ends with the magic; without it, read to where the data stops.
         let options = Options::IgnoreEndMagic | Options::ValidateChunkCrcs;
         let whole = buf.ends_with(mcap::MAGIC) && buf.len() > 2 * mcap::MAGIC.len();
@@ -268,18 +304,6 @@ impl RunLog {
                  that did not finish): {} messages of the contract before the end",
                 log.messages.len()
             ));
-        }
-        // Metadata records sit between chunks: a linear pass over the top-level records.
-        if let Ok(reader) = LinearReader::new_with_options(&buf, Options::IgnoreEndMagic.into()) {
-            for record in reader {
-                match record {
-                    Ok(Record::Metadata(m)) => {
-                        log.metadata.insert(m.name, m.metadata);
-                    }
-                    Ok(_) => {}
-                    Err(_) => break, // said above, with the messages
-                }
-            }
         }
         // Channels with no message (only in a whole file's summary).
         if whole
@@ -406,6 +430,34 @@ mod tests {
         assert_eq!(counts["feature_frame"].messages, frames);
         assert_eq!(counts["image"].messages, frames);
         sent
+    }
+
+    /// A recording of another contract version is refused, saying which (its layouts differ:
+    /// read as this version's they would be malformed or, worse, misread).
+    #[test]
+    fn a_recording_of_another_contract_version_is_refused_by_name() {
+        let file = TempFile::new("old-contract");
+        let run = BTreeMap::from([("contract_version".to_string(), "1".to_string())]);
+        let mut w = McapWriter::create(&file.0, &[VelocityCommand::TOPIC], &run).unwrap();
+        w.write(&VelocityCommand::zeroed()).unwrap();
+        w.finish().unwrap();
+        let e = RunLog::open(&file.0).unwrap_err();
+        assert!(matches!(e, ReadError::ContractVersion { .. }), "{e}");
+        let text = e.to_string();
+        assert!(text.contains("contract version 1"), "{text}");
+        assert!(
+            text.contains(&format!("reads version {}", msgs::CONTRACT_VERSION)),
+            "{text}"
+        );
+        // This version's files read.
+        let run = BTreeMap::from([(
+            "contract_version".to_string(),
+            msgs::CONTRACT_VERSION.to_string(),
+        )]);
+        let mut w = McapWriter::create(&file.0, &[VelocityCommand::TOPIC], &run).unwrap();
+        w.write(&VelocityCommand::zeroed()).unwrap();
+        w.finish().unwrap();
+        assert_eq!(RunLog::open(&file.0).unwrap().messages.len(), 1);
     }
 
     #[test]

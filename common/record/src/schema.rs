@@ -162,6 +162,7 @@ const ODOMETRY: Schema = Schema {
         "float64 distance_m\n",
         "float64 v_mps\n",
         "float64 w_radps\n",
+        "float64 heading_rad\n",
         header_def!(),
     ),
 };

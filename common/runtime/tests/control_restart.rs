@@ -17,8 +17,7 @@ use trifocal_pipeline::frame::FeatureFrame;
 use trifocal_pipeline::plant::Plant;
 use trifocal_pipeline::scenario::Scenario;
 use trifocal_runtime::convert::{
-    OdometryReading, command_from_msg, frame_to_msg, odometry_to_msg, target_view_to_msg,
-    telemetry_from_msg,
+    command_from_msg, frame_to_msg, odometry_to_msg, target_view_to_msg, telemetry_from_msg,
 };
 use trifocal_runtime::task::{ControlOutboxes, ControlTask, TensorTask};
 
@@ -95,11 +94,7 @@ fn restored_tasks_continue_bit_for_bit(scenario: &Scenario) -> Vec<StepPhase> {
         if t_s >= scenario.t_end_s {
             break;
         }
-        let reading = OdometryReading {
-            distance_m: plant.odometry_m(),
-            v_mps: 0.0,
-            w_radps: 0.0,
-        };
+        let reading = plant.odometry();
         odometry_to_msg(&reading, Header::new(seq, 0, source::PLANT), &mut odometry);
         camera.render(plant.pose(), seq, seq as f64 * ts, &mut frame);
         let header = Header::new(seq, 1_000 + seq, source::SYNTHETIC_CAMERA);

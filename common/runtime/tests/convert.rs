@@ -593,13 +593,14 @@ fn small_messages_round_trip_bitwise() {
             distance_m: x(&mut rng),
             v_mps: x(&mut rng),
             w_radps: x(&mut rng),
+            heading_rad: x(&mut rng),
         };
         odometry_to_msg(&odo, HEADER, &mut odo_msg);
         assert_eq!(odo_msg.header, HEADER);
         let back = odometry_from_msg(&odo_msg);
         assert_eq!(
-            [back.distance_m, back.v_mps, back.w_radps].map(f64::to_bits),
-            [odo.distance_m, odo.v_mps, odo.w_radps].map(f64::to_bits)
+            [back.distance_m, back.v_mps, back.w_radps, back.heading_rad].map(f64::to_bits),
+            [odo.distance_m, odo.v_mps, odo.w_radps, odo.heading_rad].map(f64::to_bits)
         );
 
         let pose = PlanarPose::new(x(&mut rng), x(&mut rng), x(&mut rng));
@@ -699,6 +700,7 @@ fn per_frame_conversions_do_not_allocate() {
         distance_m: 1.0,
         v_mps: 0.5,
         w_radps: 0.1,
+        heading_rad: 0.2,
     };
     let mut frame_msg = boxed::<msgs::FeatureFrame>();
     let mut est_msg = boxed::<msgs::TensorEstimate>();

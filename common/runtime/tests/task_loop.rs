@@ -12,8 +12,7 @@ use trifocal_pipeline::plant::Plant;
 use trifocal_pipeline::runner::run_in_process;
 use trifocal_pipeline::scenario::Scenario;
 use trifocal_runtime::convert::{
-    OdometryReading, command_from_msg, frame_to_msg, odometry_to_msg, target_view_to_msg,
-    telemetry_to_msg,
+    command_from_msg, frame_to_msg, odometry_to_msg, target_view_to_msg, telemetry_to_msg,
 };
 use trifocal_runtime::task::{ControlOutboxes, ControlTask, Outbox, TaskError, TensorTask};
 
@@ -91,11 +90,7 @@ fn the_tasks_in_a_lockstep_loop_are_the_in_process_run_bit_for_bit_and_allocate_
     for step in &record.steps {
         let seq = step.seq;
         // The plant's reading of the pose the camera sees frame `seq` from.
-        let reading = OdometryReading {
-            distance_m: plant.odometry_m(),
-            v_mps: 0.0,
-            w_radps: 0.0,
-        };
+        let reading = plant.odometry();
         odometry_to_msg(&reading, Header::new(seq, 0, source::PLANT), &mut odometry);
         camera.render(plant.pose(), seq, seq as f64 * ts, &mut frame);
         let capture_ns = 1_000 + seq;

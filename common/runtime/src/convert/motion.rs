@@ -31,6 +31,7 @@ pub fn odometry_to_msg(reading: &OdometryReading, header: Header, out: &mut msgs
     out.distance_m = reading.distance_m;
     out.v_mps = reading.v_mps;
     out.w_radps = reading.w_radps;
+    out.heading_rad = reading.heading_rad;
 }
 
 /// An `Odometry` message back into a reading.
@@ -39,6 +40,7 @@ pub fn odometry_from_msg(msg: &msgs::Odometry) -> OdometryReading {
         distance_m: msg.distance_m,
         v_mps: msg.v_mps,
         w_radps: msg.w_radps,
+        heading_rad: msg.heading_rad,
     }
 }
 

@@ -141,12 +141,11 @@ pub(crate) mod testing {
     /// The plant's reading `seq`: `distance_m` driven since the placement.
     pub fn odometry(seq: u64, distance_m: f64) -> msgs::Odometry {
         let mut m = msgs::Odometry::zeroed();
-        let reading = OdometryReading {
-            distance_m,
-            v_mps: 0.0,
-            w_radps: 0.0,
-        };
-        odometry_to_msg(&reading, Header::new(seq, 0, source::PLANT), &mut m);
+        odometry_to_msg(
+            &OdometryReading::at(distance_m),
+            Header::new(seq, 0, source::PLANT),
+            &mut m,
+        );
         m
     }
 
