@@ -261,10 +261,10 @@ fn invalid_frames_are_counted_and_skipped_in_both_modes() {
     let sandbox = Sandbox::new("nan");
     let faults = [
         "--set",
-        // Frames of the law (t = 0 is frame 53: 9 still, 34 moving, 10 at C2(0)).
-        "faults.nan_frames=[70, 140]",
+        // Frames of the law (t = 0 is frame 93: 29 still, 34 moving, 30 at C2(0)).
+        "faults.nan_frames=[110, 180]",
         "--set",
-        "faults.empty_frames=[100]",
+        "faults.empty_frames=[140]",
     ];
     let (status, text) = sandbox.run("l2-hypercatadioptric", "multi", &faults);
     assert_eq!(status.code(), Some(0), "{text}");
@@ -283,7 +283,7 @@ fn invalid_frames_are_counted_and_skipped_in_both_modes() {
         .filter(|l| l.ends_with(",skipped"))
         .map(|l| l.split(',').next().unwrap())
         .collect();
-    assert_eq!(skipped, ["70", "100", "140"]);
+    assert_eq!(skipped, ["110", "140", "180"]);
     // Control holds its command on a skipped frame: the same v and w as the frame before.
     let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
     let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
@@ -293,7 +293,7 @@ fn invalid_frames_are_counted_and_skipped_in_both_modes() {
         .skip(1)
         .map(|l| l.split(',').collect())
         .collect();
-    for frame in [70, 100, 140] {
+    for frame in [110, 140, 180] {
         let i = rows.iter().position(|r| r[0] == frame.to_string()).unwrap();
         let (before, at) = (&rows[i - 1], &rows[i]);
         assert_eq!(
@@ -807,8 +807,8 @@ fn the_realtime_watchdog_stops_the_robot_when_commands_stop() {
     ];
     let child = sandbox.launch("l2-hypercatadioptric", "run", &args);
     let control = service_pid(child.id(), "trifocal-control", None);
-    // Into the move: after the 9 still frames at C1.
-    wait_for_step(&sandbox, "run", 14);
+    // Into the move: after the 29 still frames at C1.
+    wait_for_step(&sandbox, "run", 34);
     // SAFETY: kill(2) on a process of this test.
     unsafe { libc::kill(control as libc::pid_t, libc::SIGSTOP) };
     std::thread::sleep(FREEZE);

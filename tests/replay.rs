@@ -134,7 +134,8 @@ const SHORT_RECORDED_RUN: [&str; 8] = [
 
 /// The recorded run's commands and the replay's, step by step: the replay plays the same
 /// images from the same poses, so control computes the same commands (to rounding: the
-/// recorded poses are decimal text, the odometry is summed from them).
+/// odometry is read from the recorded poses' differences instead of the commands, and the
+/// pose filter carries those last bits along, 1e-9 deg/s after 100 steps).
 fn same_commands(recorded: &str, replayed: &str) -> usize {
     let rows = |text: &str| -> Vec<Vec<String>> {
         text.lines()
@@ -149,7 +150,7 @@ fn same_commands(recorded: &str, replayed: &str) -> usize {
         // v_mps, w_dps (columns 5 and 6 of steps.csv).
         for c in [5, 6] {
             let (p, q): (f64, f64) = (x[c].parse().unwrap(), y[c].parse().unwrap());
-            assert!((p - q).abs() < 1e-9, "step {}: {p} vs {q}", x[0]);
+            assert!((p - q).abs() < 1e-7, "step {}: {p} vs {q}", x[0]);
         }
     }
     b.len()

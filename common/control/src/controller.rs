@@ -24,7 +24,8 @@ pub enum Phase {
     Rotate,
     /// Tracking of the xi1 cosine and `xi2d = K psi`, up to tau.
     Track,
-    /// After tau: the desired outputs are 0 and the loop keeps regulating.
+    /// After tau: xi1d is 0, xi2d fades to 0 within a tenth of the horizon, and the loop
+    /// keeps regulating.
     Hold,
     /// The measurement was non-finite or |phi| reached the singular band near 90 deg: the
     /// command is (0, 0) and the run must be reported as failed.
@@ -91,12 +92,12 @@ pub struct ControllerConfig {
     /// Time constant of the psi low-pass, s (default 3).
     pub psi_tc: f64,
     /// End fade of xi2d: 0 below `fade_lo`, 1 above `fade_hi` (fractions of |t2(0)|,
-    /// defaults 0.025 and 0.05, METHOD.md 3.7). Once xi2d is faded the lateral error is zero
+    /// defaults 0.005 and 0.01, METHOD.md 3.7). Once xi2d is faded the lateral error is zero
     /// dynamics and stays: noise-free it is the whole final error (L3: 8.3 mm of x at
-    /// 2.5%/5%, 3.1 mm at 1.25%/2.5%, < 0.1 mm at 0.5%/1%). Smaller values help only while psi
-    /// is clean and the run ends at rest: at 0.5 px with raw frames, 0.5%/1% turns the
-    /// perspective L2 heading to 12 deg, and 1.25%/2.5% leaves a short run (tau 12 s at
-    /// Ts = 0.02 s) oscillating 4-6 deg in heading when its hold begins short of the goal.
+    /// 2.5%/5%, 3.1 mm at 1.25%/2.5%, 0.9 mm at 0.75%/1.5%, 0.13 mm at 0.5%/1%). A fade this
+    /// late needs a clean psi, which the pose filter gives (with raw frames at 0.5 px, 0.5%/1%
+    /// turned the perspective L2 heading to 12 deg before the integrator faded with xi2d), and
+    /// channel 2's integrator fading with it (see [`Controller::step`]).
     pub fade_lo: f64,
     /// See `fade_lo`.
     pub fade_hi: f64,
@@ -116,8 +117,8 @@ impl Default for ControllerConfig {
             plan: PlanParams::default(),
             gains: SuperTwistingGains::default(),
             psi_tc: 3.0,
-            fade_lo: 0.025,
-            fade_hi: 0.05,
+            fade_lo: 0.005,
+            fade_hi: 0.01,
             limits: Limits::default(),
             min_cos2_phi: 85f64.to_radians().cos().powi(2),
             approach: ApproachParams::default(),
@@ -125,8 +126,12 @@ impl Default for ControllerConfig {
     }
 }
 
+/// The time fade of xi2d after the horizon, as a fraction of the law's horizon (9 s of the
+/// paper's 90 s; METHOD.md 3.7).
+const HOLD_FADE: f64 = 0.1;
+
 /// Word 0 of [`Controller::save`]: its layout's version.
-const STATE_VERSION: f64 = 1.0;
+const STATE_VERSION: f64 = 2.0;
 
 /// Values latched at the first step (t = 0).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -164,6 +169,9 @@ pub struct Controller {
     /// (start time relative to t0, xi1 at that time) of the xi1 cosine.
     track_start: Option<(f64, f64)>,
     prev: (f64, f64),
+    /// The smallest share of `K psi` in xi2d so far (end fade times hold fade): channel 2's
+    /// integrator is scaled down with it.
+    xi2_share: f64,
 }
 
 impl Controller {
@@ -211,11 +219,12 @@ impl Controller {
             plan: None,
             track_start: None,
             prev: (0.0, 0.0),
+            xi2_share: 1.0,
         })
     }
 
     /// Words of [`Controller::save`].
-    pub const STATE_WORDS: usize = 33;
+    pub const STATE_WORDS: usize = 34;
 
     /// The whole state that changes as the controller runs (integrators, psi filter, time
     /// origin, approach, latched initial values, plan, previous command), exactly, as words for
@@ -255,10 +264,11 @@ impl Controller {
         let (ts0, xi1s) = self.track_start.unwrap_or_default();
         w[18..20].copy_from_slice(&[ts0, xi1s]);
         w[20..22].copy_from_slice(&[self.prev.0, self.prev.1]);
+        w[22] = self.xi2_share;
         if let Some(a) = &self.approach {
             let mut words = [0.0; Approach::WORDS];
             a.save(&mut words);
-            w[22..].copy_from_slice(&words);
+            w[23..].copy_from_slice(&words);
         }
         w
     }
@@ -310,8 +320,12 @@ impl Controller {
         };
         c.track_start = has(5).then_some((w[18], w[19]));
         c.prev = (w[20], w[21]);
+        if !(0.0..=1.0).contains(&w[22]) {
+            return Err(bad(&format!("xi2 share {}", w[22])));
+        }
+        c.xi2_share = w[22];
         c.approach = if has(1) {
-            let words: &[f64; Approach::WORDS] = w[22..]
+            let words: &[f64; Approach::WORDS] = w[23..]
                 .try_into()
                 .expect("the approach's words end the state");
             Some(
@@ -463,8 +477,25 @@ impl Controller {
         } else {
             0.0
         };
-        let xi2d = k * psi_f * fade;
-        let xi2d_dot = k * (psi_dot * fade + psi_f * dfade * rho_dot);
+        // In the hold, xi2d also fades with time (over HOLD_FADE of the horizon): a run whose
+        // hold begins short of the goal would otherwise chase psi, the ratio of two small
+        // numbers, with the late end fade (a 12 s law from 5 m swung 4-6 deg in heading).
+        let (hold, dhold) = cosine_blend(tr - self.horizon, HOLD_FADE * self.horizon, 1.0, 0.0);
+        // Anti-windup of the fades: channel 2's integrator absorbed what the feed-forward of
+        // K psi missed; as that term fades, so does its integral. Without this the heading
+        // drifts in the hold while z2 unwinds at k2 (noise-free, starts approached from 15 m
+        // ended 0.35 deg off at 100 s; with it 0.0 deg).
+        // The share only ever falls: rho jittering in the fade band must not shrink z2 again
+        // on every downward flick.
+        let share = fade * hold;
+        if share < self.xi2_share {
+            let z = self.st[1].z();
+            self.st[1].set_z(z * share / self.xi2_share);
+            self.xi2_share = share;
+        }
+        let xi2d = k * psi_f * fade * hold;
+        let xi2d_dot =
+            k * ((psi_dot * fade + psi_f * dfade * rho_dot) * hold + psi_f * fade * dhold);
 
         let v1 = self.st[0].update(m.xi1 - xi1d, ts);
         let v2 = self.st[1].update(m.xi2 - xi2d, ts);

@@ -8,10 +8,15 @@
 //! a period (millimetres) and the tensor's pose is unbiased over time (its noise is white from
 //! frame to frame), so the filter averages the frames along the motion odometry measures.
 //!
-//! - The measurement noise is not assumed: it is estimated from the innovations (their
-//!   variance minus the filter's own prediction variance, per axis, exponentially weighted),
-//!   so the filter weights frames by what they are worth at the run's noise level and camera.
-//! - An innovation beyond the gate (chi-square, 3 degrees of freedom, 0.999) is an outlier: it
+//! - The measurement noise is not assumed: it is estimated from consecutive frames, per axis
+//!   and exponentially weighted, as half the square of how much more the frame moved than
+//!   odometry says the robot did since the last accepted frame (`(z_k - z_last) - odometry`,
+//!   whose variance is 2 R plus odometry's over those steps), so the filter weights frames by what they are worth at the run's
+//!   noise level, camera and range. Why not from the innovations: a biased prediction (after a
+//!   long drive on odometry's scale error) makes them large, a larger R trusts the frames even
+//!   less, and the bias stays; at 1 px the filter then ended 5 to 50 cm off in 4 of 100 far
+//!   starts. Differences of frames see none of the filter's own error.
+//! - An innovation beyond the gate (a squared Mahalanobis distance of 40) is an outlier: it
 //!   is counted and not used. After [`FilterParams::max_rejected`] in a row the filter trusts
 //!   the frames again (it restarts from the frame), so a wrong prediction cannot lock it out.
 //! - The odometry noise covers its systematic errors too (a scale error is not white): the
@@ -35,19 +40,35 @@ pub struct FilterParams {
     pub heading_noise_rad: f64,
     /// ... and relative to the step's turn (wheelbase error).
     pub turn_scale: f64,
-    /// Squared Mahalanobis distance beyond which a frame is an outlier.
+    /// Squared Mahalanobis distance beyond which a frame is an outlier. Default 40, not the
+    /// chi-square 0.999 point (16.27): frames' errors are not white once few features are
+    /// left, the innovations then spread wider than S says, and rejected good frames restart
+    /// the filter with a jump. From a perspective start that drives past the band of points
+    /// (6, -3, -30 deg), 10 of 10 seeds converge with 40, 6 with 16.27; wild frames (a jump
+    /// of a metre) lie at thousands.
     pub gate: f64,
-    /// Weight of one innovation in the measurement-noise estimate.
+    /// Weight of one frame-to-frame difference in the measurement-noise estimate. The estimate
+    /// assumes the frames' errors are white from frame to frame: errors that persist (a few
+    /// features left, a slowly changing bias) shrink the differences and R comes out low,
+    /// which the wide [`FilterParams::gate`] tolerates.
     pub adapt: f64,
     /// Standard deviations the measurement noise starts from: position m, heading rad.
     pub initial_sigma: (f64, f64),
     /// Outliers in a row after which the filter restarts from the frame.
     pub max_rejected: u32,
-    /// Standard deviation the pose may wander per step whatever odometry reads, m and rad:
-    /// what the filter does not model (odometry's correlated errors, a frame bias that changes
-    /// with the pose). Without it a robot standing still would make the filter ever surer of
-    /// its estimate and deaf to the frames, keeping whatever bias it had.
+    /// Standard deviation the pose may wander per step whatever odometry reads, m and rad,
+    /// plus [`FilterParams::wander_per_m`] of the step's distance: what the filter does not
+    /// model (odometry's correlated errors, a frame bias that changes with the pose). Without
+    /// it the filter would grow ever surer of its estimate and deaf to the frames, keeping
+    /// whatever bias it had.
+    ///
+    /// Why most of it per metre: the unmodelled errors come with motion. A robot standing still
+    /// at the goal should average many frames (a floor of 0.5 mm averages about 30 frames of
+    /// 1.5 cm, a floor of 3 mm only 5: over 40 seeds at 0.5 px the omnidirectional cases ended
+    /// at most 1.1 cm off with a 3 mm floor, 0.6-0.7 cm with this one).
     pub wander: (f64, f64),
+    /// The wander's share per metre driven in the step: m/m and rad/m.
+    pub wander_per_m: (f64, f64),
 }
 
 impl Default for FilterParams {
@@ -59,11 +80,12 @@ impl Default for FilterParams {
             distance_scale: 0.02,
             heading_noise_rad: 0.5f64.to_radians(),
             turn_scale: 0.03,
-            gate: 16.27,
+            gate: 40.0,
             adapt: 0.05,
             initial_sigma: (0.05, 0.5f64.to_radians()),
             max_rejected: 5,
-            wander: (0.003, 0.03f64.to_radians()),
+            wander: (0.0005, 0.005f64.to_radians()),
+            wander_per_m: (0.03, 0.3f64.to_radians()),
         }
     }
 }
@@ -93,11 +115,15 @@ pub struct PoseFilter {
     r: Vector3<f64>,
     outliers: u64,
     rejected_in_a_row: u32,
+    /// The last accepted frame (set when the filter starts) and how far the prediction moved the
+    /// estimate since: the measurement-noise estimate's reference.
+    last_frame: Vector3<f64>,
+    moved: Vector3<f64>,
 }
 
 impl PoseFilter {
     /// Words of [`PoseFilter::save`].
-    pub const WORDS: usize = 18;
+    pub const WORDS: usize = 24;
 
     pub fn new(params: FilterParams) -> Self {
         let (sp, sh) = params.initial_sigma;
@@ -109,6 +135,8 @@ impl PoseFilter {
             r: Vector3::new(sp * sp, sp * sp, sh * sh),
             outliers: 0,
             rejected_in_a_row: 0,
+            last_frame: Vector3::zeros(),
+            moved: Vector3::zeros(),
         }
     }
 
@@ -141,8 +169,10 @@ impl PoseFilter {
         let q = &self.params;
         let mid = self.x[2] + 0.5 * dphi;
         let (s, c) = mid.sin_cos();
-        self.x += Vector3::new(-ds * s, ds * c, dphi);
+        let step = Vector3::new(-ds * s, ds * c, dphi);
+        self.x += step;
         self.x[2] = wrap(self.x[2]);
+        self.moved += step;
         let f = Matrix3::new(1.0, 0.0, -ds * c, 0.0, 1.0, -ds * s, 0.0, 0.0, 1.0);
         // Noise of (distance, turn), mapped through their Jacobian.
         let g = Matrix3x2::new(-s, -0.5 * ds * c, c, -0.5 * ds * s, 0.0, 1.0);
@@ -150,6 +180,8 @@ impl PoseFilter {
         let var_phi = q.heading_noise_rad.powi(2) * ds.abs() + (q.turn_scale * dphi).powi(2);
         let n = nalgebra::Matrix2::new(var_s, 0.0, 0.0, var_phi);
         let (wp, wh) = q.wander;
+        let (wp_m, wh_m) = q.wander_per_m;
+        let (wp, wh) = (wp + wp_m * ds.abs(), wh + wh_m * ds.abs());
         let wander = Matrix3::from_diagonal(&Vector3::new(wp * wp, wp * wp, wh * wh));
         self.p = f * self.p * f.transpose() + g * n * g.transpose() + wander;
     }
@@ -166,6 +198,7 @@ impl PoseFilter {
             self.rejected_in_a_row = 0;
             self.x = zv;
             self.p = Matrix3::from_diagonal(&self.r);
+            self.remember(zv);
             return Correction::Started;
         }
         let mut nu = zv - self.x;
@@ -183,12 +216,15 @@ impl PoseFilter {
             return Correction::Rejected;
         }
         self.rejected_in_a_row = 0;
-        // The frames' noise, from what the innovation shows beyond the prediction's own.
+        // The frames' noise, from how much more the frame moved than odometry says.
+        let mut jump = zv - self.last_frame - self.moved;
+        jump[2] = wrap(jump[2]);
         let a = self.params.adapt;
         for i in 0..3 {
-            let sample = (nu[i] * nu[i] - self.p[(i, i)]).max(MIN_R[i]);
+            let sample = 0.5 * jump[i] * jump[i];
             self.r[i] = ((1.0 - a) * self.r[i] + a * sample).max(MIN_R[i]);
         }
+        self.remember(zv);
         let k = self.p * s_inv;
         self.x += k * nu;
         self.x[2] = wrap(self.x[2]);
@@ -197,6 +233,11 @@ impl PoseFilter {
         self.p =
             i_k * self.p * i_k.transpose() + k * Matrix3::from_diagonal(&self.r) * k.transpose();
         Correction::Accepted
+    }
+
+    fn remember(&mut self, frame: Vector3<f64>) {
+        self.last_frame = frame;
+        self.moved = Vector3::zeros();
     }
 
     /// The state, exactly, as words for a checkpoint ([`PoseFilter::restore`]).
@@ -209,6 +250,8 @@ impl PoseFilter {
         w[13..16].copy_from_slice(self.r.as_slice());
         w[16] = self.outliers as f64;
         w[17] = f64::from(self.rejected_in_a_row);
+        w[18..21].copy_from_slice(self.last_frame.as_slice());
+        w[21..24].copy_from_slice(self.moved.as_slice());
         w
     }
 
@@ -227,6 +270,8 @@ impl PoseFilter {
             r: Vector3::new(w[13], w[14], w[15]),
             outliers: w[16] as u64,
             rejected_in_a_row: w[17] as u32,
+            last_frame: Vector3::new(w[18], w[19], w[20]),
+            moved: Vector3::new(w[21], w[22], w[23]),
         })
     }
 }
@@ -321,7 +366,9 @@ mod tests {
         let g = PoseFilter::restore(FilterParams::default(), &f.save()).unwrap();
         assert_eq!(g, f);
         assert!(PoseFilter::restore(FilterParams::default(), &[0.0; 3]).is_none());
-        assert!(PoseFilter::restore(FilterParams::default(), &[f64::NAN; 18]).is_none());
+        assert!(
+            PoseFilter::restore(FilterParams::default(), &[f64::NAN; PoseFilter::WORDS]).is_none()
+        );
     }
 
     #[test]

@@ -52,8 +52,8 @@ pub fn cosine_blend(t: f64, dur: f64, from: f64, to: f64) -> (f64, f64) {
 ///
 /// Why: psi = atan(x/y) is 0/0 at the goal, so `K psi` becomes meaningless in the last few
 /// centimetres. By then the lateral error has been absorbed, and the heading only has to reach
-/// 0. Choice: a C1 smoothstep from 0 at `rho = lo` (default 2.5%) to 1 at `rho = hi`
-/// (default 5%); unlike a linear ramp its derivative is continuous, so the feed-forward of the
+/// 0. Choice: a C1 smoothstep from 0 at `rho = lo` (default 0.5%) to 1 at `rho = hi`
+/// (default 1%); unlike a linear ramp its derivative is continuous, so the feed-forward of the
 /// fade (`K psi fade'(rho) rho'`) does not jump.
 pub fn end_fade(rho: f64, lo: f64, hi: f64) -> (f64, f64) {
     if rho >= hi {

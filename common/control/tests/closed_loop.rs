@@ -218,7 +218,7 @@ fn run_around(start: Pose, tz_norm: f64) -> AroundOutcome {
 }
 
 /// Starts all around the target (every 30 deg of bearing, 5 to 15 m, headings -60..60 deg):
-/// with exact measurements every one reaches the target within 2.5 cm; those beside it (|psi0| > 45 deg at
+/// with exact measurements every one reaches the target within 5 mm and 0.01 deg; those beside it (|psi0| > 45 deg at
 /// t = 0) through the approach, the others exactly as without it.
 #[test]
 fn starts_all_around_the_target_reach_it() {
@@ -237,11 +237,11 @@ fn starts_all_around_the_target_reach_it() {
                     .abs()
                     .to_degrees();
                 worst = (worst.0.max(pos), worst.1.max(ori));
-                // 2.5 cm: once the end fade has set xi2d to 0 the lateral error is zero
-                // dynamics (METHOD.md 3.7); from 15 m it leaves up to 2.05 cm (an approached
-                // start, 60 deg) with the implicit super-twisting, 1.8 cm with the explicit one.
+                // 5 mm: once the end fade has set xi2d to 0 the lateral error is zero
+                // dynamics (METHOD.md 3.7); the fade at 0.5%/1% of |t2(0)| leaves up to 2.1 mm
+                // (at 2.5%/5% it was 2.05 cm), and the integrator fading with it 0.0 deg.
                 assert!(
-                    pos < 0.025 && ori < 0.05,
+                    pos < 0.005 && ori < 0.01,
                     "{name}: ended {pos} m, {ori} deg off"
                 );
                 if beside {

@@ -2,7 +2,7 @@
 //! law afterwards (docs/METHOD.md, "The run, phase by phase").
 
 use trifocal_control::{
-    Controller, ControllerConfig, FilterParams, Measurement, Phase, PoseFilter,
+    Controller, ControllerConfig, FilterParams, Measurement, Phase, PoseFilter, wrap,
 };
 use trifocal_geometry::estimate::BearingTriplet;
 use trifocal_geometry::virtual_target::{
@@ -157,8 +157,12 @@ pub enum ControlStageError {
 }
 
 /// Words of the law's state in a [`StageCheckpoint`]: [`Controller::save`], then
-/// [`PoseFilter::save`] and the odometry distance the filter last predicted from.
-pub const CONTROLLER_STATE_WORDS: usize = Controller::STATE_WORDS + PoseFilter::WORDS + 1;
+/// [`PoseFilter::save`] and the odometry distance and turn the filter last predicted from.
+pub const CONTROLLER_STATE_WORDS: usize = Controller::STATE_WORDS + PoseFilter::WORDS + 2;
+
+/// Where the filter's words sit in the law's state.
+const FILTER_WORDS: std::ops::Range<usize> =
+    Controller::STATE_WORDS..Controller::STATE_WORDS + PoseFilter::WORDS;
 
 /// Which part of the run a [`StageCheckpoint`] was taken in.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -216,9 +220,9 @@ pub struct ControlStage {
     next_refs_seq: u64,
     vt: Option<VirtualTarget>,
     controller: Option<Controller>,
-    /// The pose filter, once the law runs with one, and the odometry distance it last
+    /// The pose filter, once the law runs with one, and the odometry (distance, turn) it last
     /// predicted from.
-    filter: Option<(PoseFilter, f64)>,
+    filter: Option<(PoseFilter, (f64, f64))>,
     /// The last command sent, held over a skipped frame (none yet: stand still).
     last: (f64, f64),
     /// What a command may be before it leaves the stage.
@@ -284,10 +288,9 @@ impl ControlStage {
             controller: self.controller.as_ref().map(|c| {
                 let mut w = [0.0; CONTROLLER_STATE_WORDS];
                 w[..Controller::STATE_WORDS].copy_from_slice(&c.save());
-                if let Some((filter, distance)) = &self.filter {
-                    w[Controller::STATE_WORDS..CONTROLLER_STATE_WORDS - 1]
-                        .copy_from_slice(&filter.save());
-                    w[CONTROLLER_STATE_WORDS - 1] = *distance;
+                if let Some((filter, (distance, heading))) = &self.filter {
+                    w[FILTER_WORDS].copy_from_slice(&filter.save());
+                    w[FILTER_WORDS.end..].copy_from_slice(&[*distance, *heading]);
                 }
                 w
             }),
@@ -318,16 +321,16 @@ impl ControlStage {
             )?);
             stage.filter = match settings.estimator {
                 None => None,
-                Some(params) => Some((
-                    PoseFilter::restore(
-                        params,
-                        &words[Controller::STATE_WORDS..CONTROLLER_STATE_WORDS - 1],
-                    )
-                    .ok_or_else(|| {
-                        ControlStageError::BadCheckpoint("not a saved pose filter".to_owned())
-                    })?,
-                    words[CONTROLLER_STATE_WORDS - 1],
-                )),
+                Some(params) => {
+                    let bad = |what: &str| ControlStageError::BadCheckpoint(what.to_owned());
+                    let filter = PoseFilter::restore(params, &words[FILTER_WORDS])
+                        .ok_or_else(|| bad("not a saved pose filter"))?;
+                    let last = (words[FILTER_WORDS.end], words[FILTER_WORDS.end + 1]);
+                    if !(last.0.is_finite() && last.1.is_finite()) {
+                        return Err(bad("the filter's last odometry reading is not finite"));
+                    }
+                    Some((filter, last))
+                }
             };
         }
         let consistent = match stage.state {
@@ -498,7 +501,7 @@ impl ControlStage {
                     });
                 };
                 let t0 = mean_tensor(&self.t0_estimates).unwrap_or(est.tensor);
-                self.start_law(frame, odometry_m, &t0, &current_view, est.used)
+                self.start_law(frame, odometry, &t0, &current_view, est.used)
             }
             State::Tracking { refs_seq, t0_s } => {
                 let est = current(estimate, frame.seq, refs_seq)?;
@@ -533,13 +536,13 @@ impl ControlStage {
     fn start_law(
         &mut self,
         frame: &FeatureFrame,
-        odometry_m: f64,
+        odometry: &OdometryReading,
         t0: &TrifocalTensor,
         current: &ViewSet,
         features_used: usize,
     ) -> Result<ControlOutput, ControlStageError> {
         let cfg = self.settings.virtual_target;
-        let vt = VirtualTarget::from_tensor(t0, odometry_m, &cfg)?;
+        let vt = VirtualTarget::from_tensor(t0, odometry.distance_m, &cfg)?;
         let initial = self
             .initial
             .clone()
@@ -586,7 +589,7 @@ impl ControlStage {
         self.filter = self.settings.estimator.map(|params| {
             let mut filter = PoseFilter::new(params);
             filter.correct(m.pose(vt.alpha));
-            (filter, odometry_m)
+            (filter, (odometry.distance_m, odometry.heading_rad))
         });
         self.vt = Some(vt);
         let mut out = self.command(frame, 0.0, m, features_used)?;
@@ -598,15 +601,21 @@ impl ControlStage {
     /// filtered with odometry (predicted over the distance and turn read since the last step,
     /// corrected with the frame's pose; an outlier frame leaves the prediction).
     fn filtered(&mut self, raw: Measurement, odometry: &OdometryReading) -> Measurement {
-        let (Some((filter, last_distance)), Some(controller)) =
+        let (Some((filter, last)), Some(controller)) =
             (self.filter.as_mut(), self.controller.as_ref())
         else {
             return raw;
         };
         let alpha = controller.alpha();
-        let ts = self.settings.controller.ts;
-        filter.predict(odometry.distance_m - *last_distance, odometry.w_radps * ts);
-        *last_distance = odometry.distance_m;
+        // The step's distance and turn from two readings: exact whatever time passed between
+        // them (realtime frames are not Ts apart). The turn is wrapped: a driver may publish
+        // its heading in [-pi, pi). A reading that is not finite is left out: the next one
+        // spans both steps.
+        let now = (odometry.distance_m, odometry.heading_rad);
+        if now.0.is_finite() && now.1.is_finite() {
+            filter.predict(now.0 - last.0, wrap(now.1 - last.1));
+            *last = now;
+        }
         filter.correct(raw.pose(alpha));
         Measurement::from_pose(filter.pose(), alpha, self.settings.virtual_target.tz_norm)
     }

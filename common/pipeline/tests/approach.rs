@@ -109,50 +109,58 @@ fn in_domain_runs_do_not_use_the_approach() {
     }
 }
 
-/// The acceptance sweep: 100 starts all around the target (5-15 m, any bearing,
-/// |phi| < 80 deg), seed 1, L2 scene: at least 97 converge at 0.5 px and 90 at 1 px, for both
-/// omnidirectional cameras. (`trifocal-servo sweep launch/scenarios/l2-hypercatadioptric.toml
-/// --starts 100 --seed 1 [--set noise_px=1]` gives the same counts.)
+/// The acceptance sweep: 100 starts all around the target (5-15 m, any bearing, |phi| < 80
+/// deg), start seeds 1-3, L2 scene: at least 99 converge at 0.5 px and 97 at 1 px, for both
+/// omnidirectional cameras (measured: 100 in each). (`trifocal-servo sweep
+/// launch/scenarios/l2-hypercatadioptric.toml --starts 100 --seed S [--set noise_px=1]` gives
+/// the same counts.)
 #[test]
 fn sweep_all_around_the_target_meets_the_success_rates() {
-    let starts = sweep::starts(&StartDistribution::default(), 100, 1);
-    for cam in ["hypercatadioptric", "paracatadioptric"] {
-        for (noise, need) in [(0.5, 97), (1.0, 90)] {
-            let base = scenario(&format!("l2-{cam}"), &[&format!("noise_px={noise}")]);
-            let outcomes = run_sweep(&base, &starts, 2, |_, _| {});
-            let report = sweep::report(&outcomes);
-            let failed: Vec<String> = outcomes
-                .iter()
-                .filter(|o| o.kind != OutcomeKind::Converged)
-                .map(|o| format!("#{} {:?} {}", o.index, o.start, o.kind.label()))
-                .collect();
-            eprintln!(
-                "{cam} {noise} px: {} of 100 converged (inside {}/{}, outside {}/{}); failed {failed:?}",
-                report.converged,
-                report.inside_domain.converged,
-                report.inside_domain.total,
-                report.outside_domain.converged,
-                report.outside_domain.total
-            );
-            assert!(
-                report.converged >= need,
-                "{cam} at {noise} px: {} of 100 converged, {need} needed; failed {failed:?}",
-                report.converged
-            );
-            assert_eq!(report.errors, 0, "every start can run");
+    for seed in 1..=3 {
+        let starts = sweep::starts(&StartDistribution::default(), 100, seed);
+        for cam in ["hypercatadioptric", "paracatadioptric"] {
+            for (noise, need) in [(0.5, 99), (1.0, 97)] {
+                let base = scenario(&format!("l2-{cam}"), &[&format!("noise_px={noise}")]);
+                let outcomes = run_sweep(&base, &starts, 2, |_, _| {});
+                let report = sweep::report(&outcomes);
+                let failed: Vec<String> = outcomes
+                    .iter()
+                    .filter(|o| o.kind != OutcomeKind::Converged)
+                    .map(|o| format!("#{} {:?} {}", o.index, o.start, o.kind.label()))
+                    .collect();
+                eprintln!(
+                    "start seed {seed}, {cam} {noise} px: {} of 100 converged (inside {}/{}, outside {}/{}); failed {failed:?}",
+                    report.converged,
+                    report.inside_domain.converged,
+                    report.inside_domain.total,
+                    report.outside_domain.converged,
+                    report.outside_domain.total
+                );
+                assert!(
+                    report.converged >= need,
+                    "start seed {seed}, {cam} at {noise} px: {} of 100 converged, {need} needed; failed {failed:?}",
+                    report.converged
+                );
+                assert_eq!(report.errors, 0, "every start can run");
+            }
         }
     }
 }
 
 #[test]
 fn skipped_frames_during_the_approach_keep_it_going() {
-    // From this start the go stage drives with |phi| > 90 deg from frame 64 on (18 still
-    // frames before t = 0); frames 78-80 are broken. A skipped frame belongs to the approach: no heading abort, and the summary
-    // counts it in the approach's time.
+    // From this start the go stage drives with |phi| > 90 deg from frame 64 on (with 10
+    // still frames per reference: 18 before t = 0); frames 78-80 are broken. A skipped frame
+    // belongs to the approach: no heading abort, and the summary counts it in the approach's
+    // time.
     let start = "start=[13.381, 0.3543, -44.64]";
     let (_, r, sum) = run(
         "l2-hypercatadioptric",
-        &[start, "faults.nan_frames=[78, 79, 80]"],
+        &[
+            start,
+            "references.still_frames=10",
+            "faults.nan_frames=[78, 79, 80]",
+        ],
     );
     assert_eq!(sum.failure, None);
     let skipped: Vec<_> = r

@@ -53,8 +53,8 @@ fn a_period_too_short_for_the_run_is_refused_with_the_keys_and_the_step_count() 
             &format!("more than the {MAX_STEPS} allowed"),
         ],
     );
-    // The initial move's share is counted too (1 m at 0.1 m/s: 10 s, and 2 x 10 still frames).
-    assert!(text.contains("10000000022 for the initial move"), "{text}");
+    // The initial move's share is counted too (1 m at 0.1 m/s: 10 s, and 2 x 30 still frames).
+    assert!(text.contains("10000000062 for the initial move"), "{text}");
     // A period that would overflow an integer count is still a count, not a panic.
     rejected(
         &["t_end_s=3600", "timing.period_s=1e-300"],
@@ -85,7 +85,7 @@ fn a_slow_initial_move_is_refused_by_its_duration_or_its_step_count() {
     rejected(
         &["initial_move.speed_mps=0.001", "timing.period_s=1e-4"],
         "initial_move.speed_mps",
-        &["10000022 for the initial move", "1000000 for t_end_s"],
+        &["10000062 for the initial move", "1000000 for t_end_s"],
     );
 }
 
@@ -93,8 +93,8 @@ fn a_slow_initial_move_is_refused_by_its_duration_or_its_step_count() {
 fn an_hour_at_one_kilohertz_is_within_the_bound_and_counted_as_the_runner_counts() {
     let s = with(&["t_end_s=3600", "timing.period_s=0.001"]).unwrap();
     assert_eq!(s.law_steps(), 3_600_000);
-    // The move's 10 000 steps, the 2 x 10 still frames of the reference views, and 2.
-    assert_eq!(s.move_steps(), 10_022);
+    // The move's 10 000 steps, the 2 x 30 still frames of the reference views, and 2.
+    assert_eq!(s.move_steps(), 10_062);
     assert!(s.max_steps() <= MAX_STEPS);
     assert_eq!(RunLength::new(&s).max_steps(), s.max_steps());
     // Realtime: the move's margin (a quarter and 5 frames) is in the count.
@@ -104,13 +104,13 @@ fn an_hour_at_one_kilohertz_is_within_the_bound_and_counted_as_the_runner_counts
         "timing.mode=realtime",
     ])
     .unwrap();
-    assert_eq!(r.move_steps(), 10_020 + 2_505 + 5 + 2);
+    assert_eq!(r.move_steps(), 10_060 + 2_515 + 5 + 2);
     assert_eq!(RunLength::new(&r).max_steps(), r.max_steps());
-    // Just beyond the bound (an hour at 0.86 ms: 4 186 047 + 11 650 + 1 steps): refused.
+    // Just beyond the bound (an hour at 0.86 ms: 4 186 047 + 11 690 + 1 steps): refused.
     rejected(
         &["t_end_s=3600", "timing.period_s=0.00086"],
         "timing.period_s",
-        &["4197698 control steps"],
+        &["4197738 control steps"],
     );
 }
 
@@ -121,13 +121,13 @@ fn recording_more_image_bytes_than_the_disk_budget_is_refused() {
     let base = ["camera.output=images", record.as_str()];
     // The default 333 frames of 800x600 (160 MB) are fine.
     assert!(with(&base).is_ok());
-    // An hour at 100 Hz is 360 000 frames and the move's 1022 (+1): 161 GiB.
+    // An hour at 100 Hz is 360 000 frames and the move's 1062 (+1): 161 GiB.
     let args = [&base[..], &["t_end_s=3600", "timing.period_s=0.01"]].concat();
     let e = with(&args).unwrap_err();
     assert_eq!(e.key(), Some("images.record"), "{e}");
     let text = e.to_string();
     for p in [
-        "361023 frames of 800x600 px",
+        "361063 frames of 800x600 px",
         "161.4 GiB",
         "more than the 64 GiB allowed",
     ] {

@@ -27,12 +27,15 @@ fn summary(name: &str, s: &Scenario, r: &RunRecord) -> Summary {
 }
 
 /// The accuracy requirement the README states ("Results", "Accuracy requirement"): noise-free,
-/// every case ends within 1 cm and 0.01 deg; at 0.5 px, every case and seed converges (no
-/// failure, within the default tolerance) and ends within 2.5 cm and 0.1 deg with an
-/// omnidirectional camera, 5 cm and 0.2 deg with the perspective one.
-const NOISE_FREE: (f64, f64) = (0.01, 0.01);
-const NOISY_OMNI: (f64, f64) = (0.025, 0.1);
-const NOISY_PERSPECTIVE: (f64, f64) = (0.05, 0.2);
+/// every case ends within 1 mm and 0.01 deg; at 0.5 px, every case and seed converges (no
+/// failure, within the default tolerance) and ends within 1 cm and 0.05 deg with an
+/// omnidirectional camera, 3 cm and 0.2 deg with the perspective one. With raw frames
+/// (`estimator.kind = "none"`): 2.5 cm and 0.1 deg, 5 cm and 0.2 deg.
+const NOISE_FREE: (f64, f64) = (0.001, 0.01);
+const NOISY_OMNI: (f64, f64) = (0.01, 0.05);
+const NOISY_PERSPECTIVE: (f64, f64) = (0.03, 0.2);
+const RAW_OMNI: (f64, f64) = (0.025, 0.1);
+const RAW_PERSPECTIVE: (f64, f64) = (0.05, 0.2);
 
 /// Asserts the requirement `(position m, orientation deg)` and `converged` on one run.
 fn assert_meets(label: &str, sum: &Summary, (pos, ori): (f64, f64)) {
@@ -50,7 +53,7 @@ fn assert_meets(label: &str, sum: &Summary, (pos, ori): (f64, f64)) {
 }
 
 #[test]
-fn noise_free_runs_end_within_a_centimetre() {
+fn noise_free_runs_end_within_a_millimetre() {
     for case in CASES {
         for cam in CAMERAS {
             let name = format!("{case}-{cam}");
@@ -61,15 +64,15 @@ fn noise_free_runs_end_within_a_centimetre() {
     }
 }
 
-/// Every case and camera over seeds 1-3, with `extra` settings, meets the requirement at 0.5
-/// px (and no command reaches the 0.5 m/s bound).
-fn every_case_meets_the_noisy_requirement(extra: &str) {
+/// Every case and camera over seeds 1-3, with `extra` settings, meets the requirement
+/// `(omnidirectional, perspective)` at 0.5 px (and no command reaches the 0.5 m/s bound).
+fn every_case_meets_the_noisy_requirement(extra: &str, (omni, perspective): RequirementPair) {
     for case in CASES {
         for cam in CAMERAS {
             let requirement = if cam == "perspective" {
-                NOISY_PERSPECTIVE
+                perspective
             } else {
-                NOISY_OMNI
+                omni
             };
             for seed in 1..=3 {
                 let name = format!("{case}-{cam}");
@@ -83,9 +86,23 @@ fn every_case_meets_the_noisy_requirement(extra: &str) {
     }
 }
 
+/// (position m, orientation deg) for the omnidirectional cameras and for the perspective one.
+type RequirementPair = ((f64, f64), (f64, f64));
+
 #[test]
 fn noisy_runs_meet_the_accuracy_requirement() {
-    every_case_meets_the_noisy_requirement("estimator.kind=\"none\"");
+    // The default, named.
+    every_case_meets_the_noisy_requirement(
+        "estimator.kind=\"ekf\"",
+        (NOISY_OMNI, NOISY_PERSPECTIVE),
+    );
+}
+
+/// Raw frames (`estimator.kind = "none"`, the law reading every frame's tensor) still meet the
+/// looser requirement the project had before the pose filter.
+#[test]
+fn raw_frames_meet_the_looser_requirement() {
+    every_case_meets_the_noisy_requirement("estimator.kind=\"none\"", (RAW_OMNI, RAW_PERSPECTIVE));
 }
 
 /// The odometry error model at three times its defaults.
@@ -123,13 +140,11 @@ fn odometry_three_times_as_wrong_as_the_default_still_meets_the_requirement() {
     }
 }
 
-/// The pose filter (`estimator.kind = "ekf"`) meets the requirement in every case over seeds
-/// 1-3, and with odometry three times as wrong as the default it ends no farther off than the
-/// raw frames do (median over the cases and seeds, 10% of slack).
+/// With odometry three times as wrong as the default the pose filter (the default) ends no
+/// farther off than the raw frames do (median over the cases and seeds, 10% of slack).
 #[test]
-fn the_pose_filter_meets_the_requirement_and_does_no_worse_than_raw_frames() {
+fn with_bad_odometry_the_pose_filter_does_no_worse_than_raw_frames() {
     let ekf = "estimator.kind=\"ekf\"";
-    every_case_meets_the_noisy_requirement(ekf);
     let x3 = three_times_the_odometry_errors();
     let median_error = |kind: &str| {
         let mut errors = Vec::new();
@@ -161,7 +176,7 @@ fn the_pose_filter_meets_the_requirement_and_does_no_worse_than_raw_frames() {
     );
 }
 
-/// The reference views averaged over 10 still frames (the default) end closer than one frame
+/// The reference views averaged over 30 still frames (the default) end closer than one frame
 /// each, over seeds: the median final error of the omnidirectional cases shrinks.
 #[test]
 fn averaged_reference_views_end_closer_than_single_frames() {
@@ -178,10 +193,10 @@ fn averaged_reference_views_end_closer_than_single_frames() {
         errors[errors.len() / 2]
     };
     let single = median_error("references.still_frames=1");
-    let averaged = median_error("references.still_frames=10");
+    let averaged = median_error("references.still_frames=30");
     assert!(
         averaged < 0.85 * single,
-        "median final error {averaged} m averaged over 10 still frames, {single} m from one"
+        "median final error {averaged} m averaged over 30 still frames, {single} m from one"
     );
 }
 
@@ -204,15 +219,15 @@ fn phases_follow_the_method() {
     let labels: Vec<&str> = r.steps.iter().map(|s| s.phase.label()).collect();
     let count_from =
         |from: usize, label: &str| labels[from..].iter().take_while(|l| **l == label).count();
-    // The view at C1 is the mean of 10 still frames: 9 steps stand still, the 10th moves.
+    // The view at C1 is the mean of 30 still frames: 29 steps stand still, the 30th moves.
     let still = count_from(0, "still");
-    assert_eq!(still, 9);
-    // 1 m at 0.1 m/s and Ts = 0.3 s: 34 steps of the move, then 10 still frames at C2(0)
-    // (the first announces the real reference views, the 11th frame there is t = 0).
+    assert_eq!(still, 29);
+    // 1 m at 0.1 m/s and Ts = 0.3 s: 34 steps of the move, then 30 still frames at C2(0)
+    // (the first announces the real reference views, the 31st frame there is t = 0).
     let moves = count_from(still, "initial-move");
     assert_eq!(moves, 34);
     let at_c2 = count_from(still + moves, "virtual-target");
-    assert_eq!(at_c2, 10);
+    assert_eq!(at_c2, 30);
     let t0_index = still + moves + at_c2;
     // L3 starts with psi0 = 21 deg and phi0 = 0: the plan rotates first.
     assert_eq!(labels[t0_index], "rotate");
@@ -263,20 +278,25 @@ fn too_few_visible_points_is_a_clear_error() {
 #[test]
 fn losing_the_scene_is_reported_as_a_failure() {
     // A perspective camera turning away from the band of points while the published law
-    // manoeuvres from beside the target.
-    let (_, r) = run(
-        "l2-perspective",
-        &["start=[6, -3, -30]", "approach.mode=off"],
-    );
-    assert!(
-        matches!(r.failure, Some(Failure::FeaturesLost { .. })),
-        "{:?}",
-        r.failure
-    );
-    // The approach, which keeps |phi| within approach.heading_limit_deg, keeps the scene in
-    // view and converges from the same start.
-    let (s, r) = run("l2-perspective", &["start=[6, -3, -30]"]);
-    assert!(summary("l2-perspective approach", &s, &r).converged);
+    // manoeuvres from beside the target; the approach, which keeps |phi| within
+    // approach.heading_limit_deg, keeps the scene in view and converges from the same start
+    // (10 of 10 seeds with the pose filter's default gate).
+    for seed in ["seed=1", "seed=2", "seed=3"] {
+        let (_, r) = run(
+            "l2-perspective",
+            &["start=[6, -3, -30]", "approach.mode=off", seed],
+        );
+        assert!(
+            matches!(r.failure, Some(Failure::FeaturesLost { .. })),
+            "{seed}: {:?}",
+            r.failure
+        );
+        let (s, r) = run("l2-perspective", &["start=[6, -3, -30]", seed]);
+        assert!(
+            summary("l2-perspective approach", &s, &r).converged,
+            "{seed}"
+        );
+    }
 }
 
 #[test]
@@ -285,11 +305,13 @@ fn reaching_the_heading_singularity_is_reported_as_a_failure() {
     // the heading through 90 deg.
     let (s, r) = run(
         "l2-perspective",
-        // One frame per reference view: averaged, the run loses the band's points first.
+        // One frame per reference view and raw frames: averaged, or filtered, the run loses
+        // the band's points first.
         &[
             "start=[9, -9, -40]",
             "approach.mode=off",
             "references.still_frames=1",
+            "estimator.kind=\"none\"",
         ],
     );
     assert!(
@@ -333,9 +355,12 @@ fn wrong_matches_need_the_robust_estimator() {
         "l2-hypercatadioptric",
         &["tracking.wrong_match_rate=0.1", "tracking.robust=\"off\""],
     );
+    // Without the robust estimator the run does not converge: with raw frames it ends on the
+    // heading singularity; the pose filter gates many of the wrong tensors, but not enough,
+    // and the robot ends metres off.
     let plain = summary("l2 10% wrong matches, linear", &s, &r);
     assert!(!plain.converged);
-    assert!(plain.failure.is_some());
+    assert!(plain.final_error.position_m > 1.0 || plain.failure.is_some());
 }
 
 #[test]
@@ -382,7 +407,7 @@ fn an_initial_move_that_does_not_end_is_a_failure_after_its_allowance() {
             })
             .unwrap()
     };
-    // 100 steps of the move and 2 x 10 still frames (the reference views), then the margin.
-    assert_eq!(moving("lockstep"), 123);
-    assert_eq!(moving("realtime"), 120 + 30 + 5 + 3);
+    // 100 steps of the move and 2 x 30 still frames (the reference views), then the margin.
+    assert_eq!(moving("lockstep"), 163);
+    assert_eq!(moving("realtime"), 160 + 40 + 5 + 3);
 }

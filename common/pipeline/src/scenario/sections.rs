@@ -125,12 +125,13 @@ impl OdometryErrors {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorSettings {
-    /// `"ekf"` or `"none"` (the default: every frame used raw). The filter is not the default
-    /// yet: it halves the median final error and the perspective worst case at 0.5 px, but
-    /// costs 1 px sweeps 1-4 starts of 100 (README, issue 16).
+    /// `"ekf"` (the default) or `"none"` (every frame used raw, as before the filter).
+    /// Measured in the README: with the filter the omnidirectional worst case at 0.5 px is
+    /// 0.6-0.7 cm over seeds 1-10 and over 40 (raw frames, same defaults otherwise: 1.4-1.6 cm
+    /// over seeds 1-10).
     pub kind: EstimatorKind,
-    /// Squared Mahalanobis distance beyond which a frame is an outlier (chi-square, 3 degrees
-    /// of freedom: 16.27 is 0.999).
+    /// Squared Mahalanobis distance beyond which a frame is an outlier (default 40; see
+    /// `trifocal_control::FilterParams::gate` for why not chi-square's 16.27).
     pub gate: f64,
 }
 
@@ -145,7 +146,7 @@ pub enum EstimatorKind {
 impl Default for EstimatorSettings {
     fn default() -> Self {
         Self {
-            kind: EstimatorKind::None,
+            kind: EstimatorKind::Ekf,
             gate: trifocal_control::FilterParams::default().gate,
         }
     }
@@ -373,7 +374,9 @@ impl Default for OdometryErrors {
 
 impl Default for References {
     fn default() -> Self {
-        Self { still_frames: 10 }
+        // 30 (9 s still at Ts = 0.3 s): over 40 seeds at 0.5 px the omnidirectional cases end
+        // at most 1.0-1.3 cm off with 10, 0.7-0.8 cm with 20 and 0.6-0.7 cm with 30 (README).
+        Self { still_frames: 30 }
     }
 }
 
