@@ -120,6 +120,71 @@ fn the_teach_tool_writes_what_the_tracker_teaches_and_refuses_bad_images() {
     }
 }
 
+/// Several teach images of a camera standing still: the teach is taken from their pixel mean
+/// (written as target.png), whose noise is the frames' / sqrt(N) against the clean image; and
+/// images of different sizes are refused, naming them.
+#[test]
+fn the_teach_tool_averages_still_frames() {
+    let _one = one_at_a_time();
+    let sandbox = Sandbox::new("teach-mean");
+    let clean = read_png(&rendered_target(&sandbox.dir)).unwrap();
+    // Sensor noise of 6 grey levels (sigma), seeded, on 9 copies.
+    let mut rng = trifocal_geometry::synthetic::SeededRng::new(11);
+    let (n, sigma) = (9, 6.0);
+    let mut files = Vec::new();
+    let mut frames = Vec::new();
+    for k in 0..n {
+        let mut noisy = clean.clone();
+        let mut view = noisy.view_mut();
+        for j in 0..clean.height() {
+            for p in view.row_mut(j) {
+                *p = (f64::from(*p) + sigma * rng.normal())
+                    .round()
+                    .clamp(0.0, 255.0) as u8;
+            }
+        }
+        let file = sandbox.out(&format!("still-{k}.png"));
+        write_png(&noisy.view(), &file).unwrap();
+        files.push(file);
+        frames.push(noisy);
+    }
+    let rms = |image: &Image| {
+        let sq: f64 = image
+            .data()
+            .iter()
+            .zip(clean.data())
+            .map(|(&a, &b)| (f64::from(a) - f64::from(b)).powi(2))
+            .sum();
+        (sq / image.data().len() as f64).sqrt()
+    };
+    let calibration = scenario("l2-hypercatadioptric");
+    let out = sandbox.out("teach");
+    let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"teach"];
+    args.extend(files.iter().map(|f| f as &dyn AsRef<std::ffi::OsStr>));
+    args.extend([
+        &"--calibration" as &dyn AsRef<std::ffi::OsStr>,
+        &calibration,
+        &"--out",
+        &out,
+    ]);
+    let (code, text) = servo(&args);
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("the mean of 9 images"), "{text}");
+    let kept = read_png(&out.join(TEACH_IMAGE)).unwrap();
+    assert_eq!(kept, Image::mean(&frames).unwrap());
+    let (one, mean) = (rms(&frames[0]), rms(&kept));
+    // sigma / sqrt(9) = 2 levels, plus the rounding of the mean and of the clipped dark pixels.
+    assert!(mean < 0.45 * one, "mean {mean} levels off, one frame {one}");
+    assert!(Teach::load(&out).unwrap().points.len() >= 12);
+
+    let small = sandbox.out("small.png");
+    write_png(&Image::new(640, 480).unwrap().view(), &small).unwrap();
+    let (code, text) = servo(&[&"teach", &files[0], &small, &"--calibration", &calibration]);
+    assert_eq!(code, Some(2), "{text}");
+    assert!(text.contains("must all have one size"), "{text}");
+    assert!(text.contains("640x480"), "{text}");
+}
+
 /// A short image run, recorded: 12 s of the law after the initial move.
 const SHORT_RECORDED_RUN: [&str; 8] = [
     "--set",

@@ -119,8 +119,12 @@ enum Command {
     /// pose and write the teach directory (teach.toml, target.png, keypoints.bin and teach.png,
     /// what was kept) that image runs and `replay` read (docs/CONTRACT.md section 3).
     Teach {
-        /// The teach image (PNG, grey or colour), at the calibration's resolution.
-        image: PathBuf,
+        /// The teach image (PNG, grey or colour), at the calibration's resolution; several
+        /// images taken with the robot standing still at the target are averaged pixel by
+        /// pixel first (their noise / sqrt(N), as `references.still_frames` averages the other
+        /// reference views; 10-30 frames).
+        #[arg(required = true, num_args = 1..)]
+        image: Vec<PathBuf>,
         /// The camera's calibration: OpenCV FileStorage YAML/JSON, Kalibr camchain.yaml, or a
         /// scenario / teach / calibration TOML (its [camera]).
         #[arg(long)]

@@ -1,5 +1,6 @@
-//! `trifocal-servo teach IMAGE --calibration FILE`: the teach step of a real camera. The
-//! tracker's detector on the image taken at the target pose, written as a teach directory
+//! `trifocal-servo teach IMAGE... --calibration FILE`: the teach step of a real camera. The
+//! tracker's detector on the image taken at the target pose (the pixel mean of several taken
+//! standing still there), written as a teach directory
 //! (`trifocal_pipeline::teach`: teach.toml, target.png, keypoints.bin, teach.png) that a
 //! scenario's `images.teach` or `trifocal-servo replay --teach` reads.
 
@@ -9,36 +10,59 @@ use std::time::Instant;
 use anyhow::Context;
 use trifocal_geometry::camera::Calibration;
 use trifocal_pipeline::teach::{PREVIEW_FILE, Teach};
+use trifocal_vision::image::Image;
 use trifocal_vision::png::read_png;
 
 use crate::run::load_scenario;
 
-/// Writes the teach directory of `image` into `out` (default `runs/teach-<image stem>`);
-/// returns it.
+/// Writes the teach directory of `images` (one, or the pixel mean of several) into `out`
+/// (default `runs/teach-<first image's stem>`); returns it.
 pub fn teach(
-    image: &Path,
+    images: &[PathBuf],
     calibration: &Path,
     camera: Option<&str>,
     description: &str,
     out: Option<PathBuf>,
 ) -> anyhow::Result<PathBuf> {
+    let first = images.first().context("no teach image given")?;
     let calibration = load_calibration(calibration, camera)?;
     let out = out.unwrap_or_else(|| {
-        let stem = image
+        let stem = first
             .file_stem()
             .map_or("image".into(), |s| s.to_string_lossy().into_owned());
         PathBuf::from("runs").join(format!("teach-{stem}"))
     });
-    let pixels = read_png(image)?;
+    // Each PNG error names its file.
+    let frames = images
+        .iter()
+        .map(|path| read_png(path))
+        .collect::<Result<Vec<_>, _>>()?;
+    let pixels = match frames.as_slice() {
+        [one] => one.clone(),
+        several => Image::mean(several).with_context(|| {
+            let sizes: Vec<String> = images
+                .iter()
+                .zip(several)
+                .map(|(p, i)| format!("{} is {}x{}", p.display(), i.width(), i.height()))
+                .collect();
+            format!(
+                "the teach images must all have one size to be averaged: {}",
+                sizes.join(", ")
+            )
+        })?,
+    };
     let started = Instant::now();
-    let teach = Teach::from_image(pixels, calibration, description, image)?;
+    let teach = Teach::from_image(pixels, calibration, description, first)?;
     let detect_s = started.elapsed().as_secs_f64();
     let file = teach.write(&out)?;
     let keypoints = teach.keypoints.as_ref().map_or(0, |k| k.len());
+    let source = match images.len() {
+        1 => first.display().to_string(),
+        n => format!("the mean of {n} images from {}", first.display()),
+    };
     println!(
-        "{}: {keypoints} keypoints (detected in {detect_s:.2} s), the {} strongest are the \
-         target view",
-        image.display(),
+        "{source}: {keypoints} keypoints (detected in {detect_s:.2} s), the {} strongest are \
+         the target view",
         teach.points.len()
     );
     println!("  teach file: {}", file.display());

@@ -222,11 +222,60 @@ impl Image {
             data: &mut self.data,
         }
     }
+
+    /// The pixel-wise mean of `images`, rounded to the nearest level: frames of a camera
+    /// standing still, whose sensor noise the mean divides by sqrt(N) (a teach from several
+    /// frames, as `references.still_frames` averages the other reference views). `Err` for no
+    /// image or for images of different sizes.
+    pub fn mean(images: &[Image]) -> Result<Image, ImageError> {
+        let Some(first) = images.first() else {
+            return Err(ImageError::Empty {
+                width: 0,
+                height: 0,
+            });
+        };
+        let (width, height) = (first.width, first.height);
+        let mut sums = vec![0u32; first.data.len()];
+        for image in images {
+            image.view().expect_size(width, height)?;
+            for (sum, &p) in sums.iter_mut().zip(&image.data) {
+                *sum += u32::from(p);
+            }
+        }
+        let n = images.len() as u32;
+        Ok(Image {
+            width,
+            height,
+            data: sums.iter().map(|&s| ((s + n / 2) / n) as u8).collect(),
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_mean_of_images_is_per_pixel_and_rounded() {
+        let image = |levels: [u8; 4]| {
+            let mut i = Image::new(2, 2).unwrap();
+            i.data.copy_from_slice(&levels);
+            i
+        };
+        let mean = Image::mean(&[image([0, 10, 255, 1]), image([1, 20, 255, 2])]).unwrap();
+        // (0 + 1) / 2 = 0.5 rounds up, as (1 + 2) / 2 = 1.5 does.
+        assert_eq!(mean.data(), &[1, 15, 255, 2]);
+        assert_eq!(
+            Image::mean(&[image([7, 8, 9, 10])]).unwrap().data(),
+            &[7, 8, 9, 10]
+        );
+        assert!(matches!(Image::mean(&[]), Err(ImageError::Empty { .. })));
+        let other = Image::new(3, 2).unwrap();
+        assert!(matches!(
+            Image::mean(&[image([0; 4]), other]),
+            Err(ImageError::WrongSize { width: 3, .. })
+        ));
+    }
 
     #[test]
     fn views_check_their_buffer() {
