@@ -33,16 +33,16 @@ pub fn teach(
         PathBuf::from("runs").join(format!("teach-{stem}"))
     });
     // Each PNG error names its file.
-    let frames = images
+    let mut frames = images
         .iter()
         .map(|path| read_png(path))
         .collect::<Result<Vec<_>, _>>()?;
-    let pixels = match frames.as_slice() {
-        [one] => one.clone(),
-        several => Image::mean(several).with_context(|| {
+    let pixels = match frames.len() {
+        1 => frames.pop().expect("one image"),
+        _ => Image::mean(&frames).with_context(|| {
             let sizes: Vec<String> = images
                 .iter()
-                .zip(several)
+                .zip(&frames)
                 .map(|(p, i)| format!("{} is {}x{}", p.display(), i.width(), i.height()))
                 .collect();
             format!(

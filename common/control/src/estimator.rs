@@ -11,8 +11,8 @@
 //! - The measurement noise is not assumed: it is estimated from consecutive frames, per axis
 //!   and exponentially weighted, as half the square of how much more the frame moved than
 //!   odometry says the robot did since the last accepted frame (`(z_k - z_last) - odometry`,
-//!   whose variance is 2 R plus odometry's over those steps), so the filter weights frames by what they are worth at the run's
-//!   noise level, camera and range. Why not from the innovations: a biased prediction (after a
+//!   whose variance is 2 R plus odometry's over those steps), so the filter weights frames by
+//!   what they are worth at the run's noise level, camera and range. Why not from the innovations: a biased prediction (after a
 //!   long drive on odometry's scale error) makes them large, a larger R trusts the frames even
 //!   less, and the bias stays; at 1 px the filter then ended 5 to 50 cm off in 4 of 100 far
 //!   starts. Differences of frames see none of the filter's own error.

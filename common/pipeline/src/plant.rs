@@ -127,17 +127,6 @@ impl Plant {
         self.pose
     }
 
-    /// Distance driven along the heading since the placement, m (forward positive), as
-    /// odometry reads it.
-    pub fn odometry_m(&self) -> f64 {
-        self.odometry.distance_m
-    }
-
-    /// Forward speed and turn rate over the last step as odometry reads them, m/s and rad/s.
-    pub fn measured_rates(&self) -> (f64, f64) {
-        (self.odometry.v_mps, self.odometry.w_radps)
-    }
-
     /// Everything odometry reads (the `Odometry` message): distance and turn since the
     /// placement, and the rates of the last step.
     pub fn odometry(&self) -> OdometryReading {
@@ -247,25 +236,28 @@ mod tests {
             distance_noise_m: 0.002,
             heading_noise_deg: 0.1,
         };
+        // The turn odometry read over the drive, and its rate agrees with it step by step.
         let drive = |plant: &mut Plant, v: f64, w: f64, n: usize| {
-            let mut turned = 0.0;
+            let before = plant.odometry().heading_rad;
             for _ in 0..n {
+                let heading = plant.odometry().heading_rad;
                 plant
                     .step(&VelocityCommand { frame_seq: 0, v, w }, 0.1)
                     .unwrap();
-                turned += plant.measured_rates().1 * 0.1;
+                let o = plant.odometry();
+                assert!((o.w_radps * 0.1 - (o.heading_rad - heading)).abs() < 1e-12);
             }
-            turned
+            plant.odometry().heading_rad - before
         };
         let start = PlanarPose::new(0.0, 0.0, 0.0);
         let mut p = Plant::new(start).with_odometry_errors(&errors, 9);
         let turned = drive(&mut p, 0.5, 0.0, 200);
         assert!((p.pose().y - 10.0).abs() < 1e-9, "the robot drives true");
-        assert!((p.odometry_m() - 10.1).abs() < 5.0 * 0.002 * 10f64.sqrt());
+        assert!((p.odometry().distance_m - 10.1).abs() < 5.0 * 0.002 * 10f64.sqrt());
         assert!((turned.to_degrees() - 2.0).abs() < 5.0 * 0.1 * 10f64.sqrt());
         let mut q = Plant::new(start).with_odometry_errors(&errors, 9);
         drive(&mut q, 0.5, 0.0, 200);
-        assert_eq!(q.odometry_m(), p.odometry_m(), "seeded");
+        assert_eq!(q.odometry().distance_m, p.odometry().distance_m, "seeded");
         // In place: the turn is read 5% long, with no path to drift or be noisy over.
         let mut r = Plant::new(start).with_odometry_errors(&errors, 9);
         let turned = drive(&mut r, 0.0, 0.5, 20);
@@ -274,7 +266,7 @@ mod tests {
         drive(&mut exact, 0.5, 0.1, 50);
         let truth = Plant::new(start);
         assert!(exact.errors.is_none() && truth.errors.is_none());
-        assert!((exact.odometry_m() - 2.5).abs() < 1e-12);
+        assert!((exact.odometry().distance_m - 2.5).abs() < 1e-12);
     }
 
     #[test]
@@ -304,7 +296,7 @@ mod tests {
             );
         }
         assert_eq!(
-            (p.pose(), p.odometry_m()),
+            (p.pose(), p.odometry().distance_m),
             (start, 0.0),
             "a refused command moves nothing"
         );
@@ -347,7 +339,11 @@ mod tests {
         // Two periods at once (realtime: a late command): both steps are counted.
         p.step(&stop, 0.6).unwrap();
         assert_eq!(p.pose(), poses[3]);
-        assert!((p.odometry_m() - 0.2).abs() < 1e-12, "{}", p.odometry_m());
+        assert!(
+            (p.odometry().distance_m - 0.2).abs() < 1e-12,
+            "{}",
+            p.odometry().distance_m
+        );
         // Past the end: the last pose.
         p.step(&stop, 0.3).unwrap();
         assert_eq!(p.pose(), poses[3]);
@@ -361,9 +357,17 @@ mod tests {
         ];
         let mut p = Plant::replaying(poses, 0.1);
         p.step(&stop, 0.1).unwrap();
-        assert!((p.odometry_m() - 0.3).abs() < 1e-12, "{}", p.odometry_m());
+        assert!(
+            (p.odometry().distance_m - 0.3).abs() < 1e-12,
+            "{}",
+            p.odometry().distance_m
+        );
         p.step(&stop, 0.1).unwrap();
-        assert!((p.odometry_m() - 0.2).abs() < 1e-12, "{}", p.odometry_m());
+        assert!(
+            (p.odometry().distance_m - 0.2).abs() < 1e-12,
+            "{}",
+            p.odometry().distance_m
+        );
         assert!(p.is_replaying() && !Plant::new(PlanarPose::default()).is_replaying());
     }
 }
